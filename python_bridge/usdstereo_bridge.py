@@ -1,0 +1,853 @@
+"""The pxr side of usdstereo: reads composed stages and authors layers.
+
+Run by the Rust tool as one subprocess per invocation; it speaks the protocol
+in PROTOCOL.md on stdin/stdout. Composition (references, payloads, variants,
+instancing, time samples) is USD's job, done here by pxr; every computation
+on the result is the Rust tool's. This file knows no stereo math: it finds
+the rig's prims, reads values by name, and writes whatever layer
+description it is given.
+
+Every failure becomes one `error` message whose text names the file, prim
+or attribute; a Python traceback never reaches the user.
+"""
+import os
+import sys
+import time
+import traceback
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import numpy as np  # noqa: E402
+
+import protocol  # noqa: E402
+
+from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, Vt  # noqa: E402
+
+GENERATED_KEY = "usdstereo:generated"
+STEREO_ATTRS = {
+    "interaxial": "stereo:interaxial",
+    "convergence_distance": "stereo:convergenceDistance",
+    "screen_width": "stereo:screenWidth",
+    "max_positive_parallax": "stereo:maxPositiveParallax",
+    "max_negative_parallax": "stereo:maxNegativeParallax",
+}
+# Batches of mesh data are flushed at about this size, so memory stays flat.
+BATCH_BYTES = 64 << 20
+
+
+class BridgeError(Exception):
+    """A user-facing failure: `kind` per PROTOCOL.md and a one-line message."""
+
+    def __init__(self, kind, message):
+        super().__init__(message)
+        self.kind = kind
+        self.message = message
+
+
+# ---------------------------------------------------------------- reading
+
+
+def open_stage(path):
+    if not os.path.exists(path):
+        raise BridgeError("stage", f"{path}: no such file")
+    if os.path.isdir(path):
+        raise BridgeError("stage", f"{path}: is a folder, not a USD stage")
+    if not os.access(path, os.R_OK):
+        raise BridgeError("stage", f"{path}: cannot be read (permission denied)")
+    try:
+        stage = Usd.Stage.Open(path, Usd.Stage.LoadAll)
+    except Tf.ErrorException as e:
+        raise BridgeError("stage", f"{path}: not a readable USD stage ({_first_line(e)})")
+    if stage is None:
+        raise BridgeError("stage", f"{path}: not a readable USD stage")
+    missing = _unresolved_layers(stage)
+    if missing:
+        raise BridgeError("stage", f"{path}: {missing}")
+    return stage
+
+
+def _first_line(e):
+    """The useful line of a pxr error: its quoted message, without the C++
+    function and file it came from."""
+    for line in str(e).strip().splitlines():
+        line = line.strip()
+        if " : '" in line:
+            line = line.split(" : '", 1)[1].rstrip("'")
+        if line and not line.startswith("Error in"):
+            return line.rstrip(".").strip()
+    return type(e).__name__
+
+
+def _unresolved_layers(stage):
+    """A sublayer, reference or payload that does not resolve is an error:
+    the shot would compose without part of itself."""
+    errors = stage.GetCompositionErrors()
+    if not errors:
+        return None
+    more = f" (and {len(errors) - 1} more composition errors)" if len(errors) > 1 else ""
+    first = str(errors[0]).strip().splitlines()[0].rstrip(".")
+    return first.replace("; skipping", "") + more
+
+
+def frame_list(stage, path, frames):
+    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    authored = stage.HasAuthoredTimeCodeRange()
+    if frames is None:
+        a, b = (start, end) if authored else (start, start)
+    else:
+        a, b = frames
+        if b < a:
+            raise BridgeError("frames", f"--frames {_fmt(a)}:{_fmt(b)} is reversed (the first frame must not be after the last)")
+        if authored and (a < start or b > end):
+            raise BridgeError(
+                "frames",
+                f"--frames {_fmt(a)}:{_fmt(b)} is outside the stage's frame range {_fmt(start)}:{_fmt(end)} ({path})",
+            )
+    n = int(np.floor(b - a + 1e-9)) + 1
+    if n > 1_000_000:
+        raise BridgeError("frames", f"frame range {_fmt(a)}:{_fmt(b)} has {n} frames; at most 1000000 are supported")
+    return [a + i for i in range(n)]
+
+
+def _fmt(v):
+    return str(int(v)) if float(v).is_integer() else str(v)
+
+
+def is_generated(prim):
+    return bool(prim.GetCustomDataByKey(GENERATED_KEY))
+
+
+def _has_stereo_attrs(prim):
+    if prim.HasAPI("StereoCameraAPI") if _schema_registered() else False:
+        return True
+    if "StereoCameraAPI" in (prim.GetMetadata("apiSchemas").GetAddedOrExplicitItems() if prim.HasMetadata("apiSchemas") else []):
+        return True
+    return any(prim.GetAttribute(n).HasAuthoredValue() for n in ("stereo:interaxial", "stereo:convergenceDistance"))
+
+
+_SCHEMA = None
+
+
+def _schema_registered():
+    global _SCHEMA
+    if _SCHEMA is None:
+        _SCHEMA = bool(Usd.SchemaRegistry.GetTypeFromSchemaTypeName("StereoCameraAPI"))
+    return _SCHEMA
+
+
+def _role(prim):
+    a = UsdGeom.Camera(prim).GetStereoRoleAttr()
+    return a.Get() if a and a.HasAuthoredValue() else "mono"
+
+
+def find_rig(stage, path, camera):
+    """Returns ("api", camera_prim) or ("pair", parent, left, right)."""
+    if camera is not None:
+        if not Sdf.Path.IsValidPathString(camera) or not Sdf.Path(camera).IsAbsolutePath():
+            raise BridgeError("camera", f"--camera {camera}: not an absolute prim path")
+        prim = stage.GetPrimAtPath(camera)
+        if not prim or not prim.IsActive():
+            raise BridgeError("camera", f"{path}: no prim at {camera}")
+        if prim.IsA(UsdGeom.Camera) and _has_stereo_attrs(prim):
+            return ("api", prim)
+        if prim.IsA(UsdGeom.Camera) and _role(prim) in ("left", "right"):
+            prim = prim.GetParent()
+        pair = _pair_under(prim)
+        if pair:
+            return ("pair", prim) + pair
+        if not prim.IsA(UsdGeom.Camera) and _has_stereo_attrs(prim):
+            raise BridgeError("camera", f"{camera}: StereoCameraAPI is on a {prim.GetTypeName() or 'typeless'} prim; it applies to Camera prims only")
+        raise BridgeError(
+            "camera",
+            f"{camera}: not a stereo camera (a Camera with stereo:interaxial and stereo:convergenceDistance, "
+            "or the parent of a stereoRole left/right camera pair)",
+        )
+    api, pairs = [], []
+    it = iter(Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate))
+    for prim in it:
+        if is_generated(prim):
+            it.PruneChildren()
+            continue
+        if prim.IsA(UsdGeom.Camera) and _has_stereo_attrs(prim):
+            api.append(prim)
+        elif not prim.IsA(UsdGeom.Camera) and prim.HasAuthoredMetadata("apiSchemas") and _has_stereo_attrs(prim) \
+                and "StereoCameraAPI" in prim.GetMetadata("apiSchemas").GetAddedOrExplicitItems():
+            raise BridgeError("camera", f"{prim.GetPath()}: StereoCameraAPI is on a {prim.GetTypeName() or 'typeless'} prim; it applies to Camera prims only")
+        pair = _pair_under(prim)
+        if pair and not (prim.IsA(UsdGeom.Camera) and _has_stereo_attrs(prim)):
+            pairs.append((prim,) + pair)
+    candidates = [("api", p) for p in api] + [("pair",) + p for p in pairs]
+    if not candidates:
+        raise BridgeError(
+            "camera",
+            f"{path}: no stereo camera (no Camera with stereo:interaxial/stereo:convergenceDistance "
+            "and no stereoRole left/right camera pair)",
+        )
+    if len(candidates) > 1:
+        names = ", ".join(str(c[1].GetPath()) for c in candidates)
+        raise BridgeError("camera", f"{path}: several stereo cameras ({names}); choose one with --camera")
+    return candidates[0]
+
+
+def _pair_under(prim):
+    if prim.IsPseudoRoot():
+        return None
+    left = [c for c in prim.GetChildren() if c.IsA(UsdGeom.Camera) and not is_generated(c) and _role(c) == "left"]
+    right = [c for c in prim.GetChildren() if c.IsA(UsdGeom.Camera) and not is_generated(c) and _role(c) == "right"]
+    if len(left) == 1 and len(right) == 1:
+        return (left[0], right[0])
+    if left or right:
+        if len(left) > 1 or len(right) > 1:
+            raise BridgeError("camera", f"{prim.GetPath()}: has {len(left)} left and {len(right)} right stereoRole cameras; expected one of each")
+    return None
+
+
+def camera_samples(w, prim, times):
+    cam = UsdGeom.Camera(prim)
+    n = len(times)
+    out = {k: np.zeros(n) for k in (
+        "focal_length", "horizontal_aperture", "vertical_aperture",
+        "horizontal_aperture_offset", "vertical_aperture_offset", "near", "far")}
+    mats = np.zeros((n, 16))
+    proj = []
+    for i, t in enumerate(times):
+        gf = cam.GetCamera(Usd.TimeCode(t))
+        out["focal_length"][i] = gf.focalLength
+        out["horizontal_aperture"][i] = gf.horizontalAperture
+        out["vertical_aperture"][i] = gf.verticalAperture
+        out["horizontal_aperture_offset"][i] = gf.horizontalApertureOffset
+        out["vertical_aperture_offset"][i] = gf.verticalApertureOffset
+        rng = gf.clippingRange
+        out["near"][i], out["far"][i] = rng.min, rng.max
+        proj.append("orthographic" if gf.projection == Gf.Camera.Orthographic else "perspective")
+        mats[i] = np.asarray(prim_world(prim, t)).reshape(16)
+    d = {k: w.blob(v, "f64") for k, v in out.items()}
+    d["path"] = str(prim.GetPath())
+    d["projection"] = proj
+    d["local_to_world"] = w.blob(mats, "f64")
+    return d
+
+
+def prim_world(prim, t):
+    return UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode(t)) if prim.IsA(UsdGeom.Xformable) \
+        else Gf.Matrix4d(1)
+
+
+def stereo_attributes(w, prim, times):
+    d = {"path": str(prim.GetPath())}
+    for key, name in STEREO_ATTRS.items():
+        attr = prim.GetAttribute(name)
+        if attr and attr.HasAuthoredValue():
+            vals = np.array([_float(attr, t, prim, name) for t in times])
+            d[key] = w.blob(vals, "f64")
+        else:
+            d[key] = None
+    for key, name in (("convergence_mode", "stereo:convergenceMode"), ("pivot", "stereo:pivot")):
+        attr = prim.GetAttribute(name)
+        d[key] = str(attr.Get()) if attr and attr.HasAuthoredValue() else None
+    return d
+
+
+def _float(attr, t, prim, name):
+    v = attr.Get(Usd.TimeCode(t))
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise BridgeError("camera", f"{prim.GetPath()}: {name} is not a number ({v!r})")
+
+
+def read_rig(w, stage, path, camera, times):
+    found = find_rig(stage, path, camera)
+    if found[0] == "api":
+        prim = found[1]
+        return {"type": "rig", "kind": "api", "camera": camera_samples(w, prim, times),
+                "attributes": stereo_attributes(w, prim, times)}, [str(prim.GetPath())]
+    _, parent, left, right = found
+    mats = np.array([np.asarray(prim_world(parent, t)).reshape(16) for t in times])
+    return {"type": "rig", "kind": "pair", "parent": str(parent.GetPath()),
+            "parent_to_world": w.blob(mats, "f64"),
+            "left": camera_samples(w, left, times), "right": camera_samples(w, right, times),
+            "attributes": stereo_attributes(w, parent, times)}, [str(parent.GetPath())]
+
+
+class Track:
+    """A per-frame value that is usually constant: `static` or `frames`."""
+
+    __slots__ = ("static", "frames")
+
+    def __init__(self, static=None, frames=None):
+        self.static, self.frames = static, frames
+
+    def at(self, i):
+        return self.static if self.frames is None else self.frames[i]
+
+    def animated(self):
+        return self.frames is not None
+
+
+def compose(a, b):
+    """Row-vector matrices: `a` then `b` (a is more local)."""
+    if not a.animated() and not b.animated():
+        return Track(a.static @ b.static)
+    n = len(a.frames) if a.animated() else len(b.frames)
+    return Track(frames=np.array([a.at(i) @ b.at(i) for i in range(n)]))
+
+
+def both(a, b):
+    if a.frames is None and b.frames is None:
+        return Track(a.static and b.static)
+    n = len(a.frames) if a.frames is not None else len(b.frames)
+    return Track(frames=np.array([bool(a.at(i)) and bool(b.at(i)) for i in range(n)]))
+
+
+def _visible_anywhere(v):
+    return bool(v.static) if v.frames is None else bool(np.any(v.frames))
+
+
+class SceneReader:
+    """Walks the composed stage and streams meshes, shapes and placements."""
+
+    def __init__(self, stage, times, out, exclude):
+        self.stage, self.times, self.out = stage, times, out
+        self.exclude = set(exclude)
+        self.caches = [UsdGeom.XformCache(Usd.TimeCode(t)) for t in times]
+        self.vis_varies, self.xf_varies = {}, {}
+        self.prototypes = {}
+        self.mesh_count = 0
+        self.batch = None
+        self.shapes = []
+        self.placements = []
+        self.stats = {"meshes": 0, "shapes": 0, "placements": 0, "prototypes": 0}
+        self._new_batch()
+
+    # -- variability (prim and ancestors), cached per path
+
+    def _varies(self, cache, prim, test, stop):
+        path = prim.GetPath()
+        if path in cache:
+            return cache[path]
+        if prim.IsPseudoRoot() or prim == stop:
+            cache[path] = False
+            return False
+        v = test(prim) or self._varies(cache, prim.GetParent(), test, stop)
+        cache[path] = v
+        return v
+
+    def _xform_varies(self, prim, root):
+        return self._varies(self.xf_varies, prim,
+                            lambda p: p.IsA(UsdGeom.Xformable) and UsdGeom.Xformable(p).TransformMightBeTimeVarying(),
+                            root)
+
+    def _vis_varies(self, prim, root):
+        return self._varies(self.vis_varies, prim,
+                            lambda p: p.IsA(UsdGeom.Imageable) and UsdGeom.Imageable(p).GetVisibilityAttr().ValueMightBeTimeVarying(),
+                            root)
+
+    # -- tracks
+
+    def transform(self, prim, root):
+        """prim's transform relative to `root` (None: world), per frame if it varies."""
+        def at(i):
+            if root is None:
+                m = self.caches[i].GetLocalToWorldTransform(prim)
+            else:
+                m, _ = self.caches[i].ComputeRelativeTransform(prim, root)
+            return np.asarray(m, dtype=np.float64)
+        if self._xform_varies(prim, root):
+            return Track(frames=np.array([at(i) for i in range(len(self.times))]))
+        return Track(at(0))
+
+    def visibility(self, prim, root):
+        """Visible per frame: on the stage, as ComputeVisibility says; inside
+        a prototype, from the prototype root down only (what is above a point
+        instancer's prototype, such as a hidden container, does not hide it)."""
+        def visible(t):
+            if root is None:
+                return UsdGeom.Imageable(prim).ComputeVisibility(t) != UsdGeom.Tokens.invisible
+            p = prim
+            while True:
+                if p.IsA(UsdGeom.Imageable) and UsdGeom.Imageable(p).GetVisibilityAttr().Get(t) == UsdGeom.Tokens.invisible:
+                    return False
+                if p == root or p.IsPseudoRoot():
+                    return True
+                p = p.GetParent()
+        if self._vis_varies(prim, root):
+            return Track(frames=np.array([visible(Usd.TimeCode(t)) for t in self.times]))
+        return Track(visible(Usd.TimeCode(self.times[0])))
+
+    # -- traversal
+
+    def collect(self, root, in_prototype):
+        """Items (mesh id, transform Track relative to root, visibility Track,
+        label suffix) of every drawable gprim under `root`."""
+        items = []
+        rel_root = root if in_prototype else None
+        if in_prototype and root.IsInstance():
+            return self.prototype_items(root.GetPrototype())
+        it = iter(Usd.PrimRange(root, Usd.PrimDefaultPredicate))
+        for prim in it:
+            if is_generated(prim) or str(prim.GetPath()) in self.exclude:
+                it.PruneChildren()
+                continue
+            if not prim.IsA(UsdGeom.Imageable):
+                continue
+            purpose = UsdGeom.Imageable(prim).ComputePurpose()
+            if purpose in (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy):
+                it.PruneChildren()
+                continue
+            vis = self.visibility(prim, rel_root)
+            if not _visible_anywhere(vis):
+                it.PruneChildren()
+                continue
+            suffix = self._suffix(prim, root, in_prototype)
+            if prim.IsA(UsdGeom.PointInstancer):
+                it.PruneChildren()
+                items.extend(self.instancer_items(prim, rel_root, vis, suffix))
+            elif prim.IsInstance() and prim != root:
+                xf = self.transform(prim, rel_root)
+                for mesh, rel, v, sub in self.prototype_items(prim.GetPrototype()):
+                    items.append((mesh, compose(rel, xf), both(v, vis), suffix + sub))
+            elif prim.IsA(UsdGeom.Gprim):
+                mesh = self.add_gprim(prim)
+                if mesh is not None:
+                    items.append((mesh, self.transform(prim, rel_root), vis, suffix))
+        return items
+
+    @staticmethod
+    def _suffix(prim, root, in_prototype):
+        if not in_prototype:
+            return str(prim.GetPath())
+        rel = prim.GetPath().MakeRelativePath(root.GetPath())
+        return "" if str(rel) == "." else "/" + str(rel)
+
+    def prototype_items(self, proto):
+        key = str(proto.GetPath())
+        if key not in self.prototypes:
+            self.prototypes[key] = self.collect(proto, True)
+            self.stats["prototypes"] += 1
+        return self.prototypes[key]
+
+    def instancer_items(self, pi_prim, rel_root, vis, label):
+        pi = UsdGeom.PointInstancer(pi_prim)
+        targets = pi.GetPrototypesRel().GetForwardedTargets()
+        protos = []
+        for t in targets:
+            p = self.stage.GetPrimAtPath(t)
+            if not p:
+                raise BridgeError("geometry", f"{pi_prim.GetPath()}: prototype {t} does not exist")
+            protos.append(self.collect(p, True))
+        varies = any(a.ValueMightBeTimeVarying() for a in (
+            pi.GetProtoIndicesAttr(), pi.GetPositionsAttr(), pi.GetOrientationsAttr(), pi.GetScalesAttr(),
+            pi.GetInvisibleIdsAttr(), pi.GetOrientationsfAttr() if hasattr(pi, "GetOrientationsfAttr") else pi.GetOrientationsAttr()))
+        frames = range(len(self.times)) if varies else [0]
+        per_frame = []
+        for i in frames:
+            t = Usd.TimeCode(self.times[i])
+            xf = pi.ComputeInstanceTransformsAtTime(t, t, UsdGeom.PointInstancer.IncludeProtoXform,
+                                                    UsdGeom.PointInstancer.IgnoreMask)
+            idx = pi.GetProtoIndicesAttr().Get(t)
+            idx = np.asarray(idx if idx is not None else [], dtype=np.int64)
+            mats = np.asarray(xf, dtype=np.float64).reshape(-1, 4, 4) if xf is not None and len(xf) else np.zeros((0, 4, 4))
+            if len(mats) != len(idx):
+                raise BridgeError("geometry", f"{pi_prim.GetPath()}: protoIndices has {len(idx)} entries but the instance transforms {len(mats)} (positions must match)")
+            if len(idx) and (idx.min() < 0 or idx.max() >= len(protos)):
+                raise BridgeError("geometry", f"{pi_prim.GetPath()}: protoIndices refers to prototype {int(idx.max() if idx.max() >= len(protos) else idx.min())} but there are {len(protos)}")
+            mask = pi.ComputeMaskAtTime(t)
+            mask = np.ones(len(idx), bool) if mask is None or len(mask) == 0 else np.asarray(mask, bool)
+            per_frame.append((idx, mats, mask))
+        counts = {len(f[0]) for f in per_frame}
+        if len(counts) > 1:
+            raise BridgeError("geometry", f"{pi_prim.GetPath()}: the number of instances changes over the frame range (not supported)")
+        idx0 = per_frame[0][0]
+        if varies and any(not np.array_equal(f[0], idx0) for f in per_frame):
+            raise BridgeError("geometry", f"{pi_prim.GetPath()}: protoIndices change over the frame range (not supported)")
+        pi_xf = self.transform(pi_prim, rel_root)
+        items = []
+        for j in range(len(idx0)):
+            if varies:
+                inst = Track(frames=np.array([f[1][j] for f in per_frame]))
+                inst_vis = Track(frames=np.array([f[2][j] for f in per_frame]))
+            else:
+                inst = Track(per_frame[0][1][j])
+                inst_vis = Track(bool(per_frame[0][2][j]))
+            v = both(inst_vis, vis)
+            if not _visible_anywhere(v):
+                continue
+            inst_world = compose(inst, pi_xf)
+            for mesh, rel, pv, _sub in protos[idx0[j]]:
+                items.append((mesh, compose(rel, inst_world), both(pv, v), f"{label}[{j}]"))
+        return items
+
+    # -- geometry
+
+    def add_gprim(self, prim):
+        t0 = Usd.TimeCode(self.times[0])
+        path = str(prim.GetPath())
+        if prim.IsA(UsdGeom.Mesh):
+            return self.add_mesh(prim, path, t0)
+        shape = self.shape_params(prim, t0)
+        if shape is None:
+            return None  # curves, points, volumes: not surfaces
+        shape["path"] = path
+        self.flush_batch()
+        self.shapes.append(shape)
+        self.stats["shapes"] += 1
+        mid = self.mesh_count
+        self.mesh_count += 1
+        return mid
+
+    def shape_params(self, prim, t):
+        def get(name):
+            a = prim.GetAttribute(name)
+            v = a.Get(t) if a else None
+            if a and a.ValueMightBeTimeVarying():
+                raise BridgeError("geometry", f"{prim.GetPath()}: {name} is animated; animated implicit-shape parameters are not supported (convert to a Mesh)")
+            return float(v) if v is not None else None
+
+        def axis():
+            a = prim.GetAttribute("axis")
+            return str(a.Get(t)) if a and a.Get(t) else "Z"
+        tn = prim.GetTypeName()
+        if prim.IsA(UsdGeom.Cube):
+            return {"type": "Cube", "size": get("size")}
+        if prim.IsA(UsdGeom.Sphere):
+            return {"type": "Sphere", "radius": get("radius")}
+        if prim.IsA(UsdGeom.Cone):
+            return {"type": "Cone", "radius": get("radius"), "height": get("height"), "axis": axis()}
+        if tn in ("Cylinder_1", "Capsule_1"):
+            kind = "Cylinder" if tn == "Cylinder_1" else "Capsule"
+            return {"type": kind, "radius_bottom": get("radiusBottom"), "radius_top": get("radiusTop"),
+                    "height": get("height"), "axis": axis()}
+        if prim.IsA(UsdGeom.Cylinder) or prim.IsA(UsdGeom.Capsule):
+            r = get("radius")
+            return {"type": "Cylinder" if prim.IsA(UsdGeom.Cylinder) else "Capsule",
+                    "radius_bottom": r, "radius_top": r, "height": get("height"), "axis": axis()}
+        if tn == "Plane":
+            return {"type": "Plane", "width": get("width"), "length": get("length"), "axis": axis()}
+        return None
+
+    def add_mesh(self, prim, path, t0):
+        # Mesh ids are the order of arrival: shapes read before this mesh
+        # must be sent before it (a shape flushes pending meshes likewise).
+        if self.shapes:
+            self.flush_batch()
+        mesh = UsdGeom.Mesh(prim)
+        pts_attr = mesh.GetPointsAttr()
+        pts = pts_attr.Get(t0)
+        counts = mesh.GetFaceVertexCountsAttr().Get(t0)
+        indices = mesh.GetFaceVertexIndicesAttr().Get(t0)
+        if pts is None or counts is None or indices is None or len(pts) == 0 or len(counts) == 0:
+            return None
+        for a, name in ((mesh.GetFaceVertexCountsAttr(), "faceVertexCounts"), (mesh.GetFaceVertexIndicesAttr(), "faceVertexIndices")):
+            if a.ValueMightBeTimeVarying() and len(a.GetTimeSamples()) > 1:
+                vals = [np.asarray(a.Get(Usd.TimeCode(t))) for t in self.times]
+                if any(not np.array_equal(v, vals[0]) for v in vals):
+                    raise BridgeError("geometry", f"{path}: {name} changes over the frame range (animated topology is not supported)")
+        holes = mesh.GetHoleIndicesAttr().Get(t0)
+        b = self.batch
+        b["paths"].append(path)
+        b["left_handed"].append(mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded)
+        p = np.asarray(pts, dtype=np.float32).reshape(-1, 3)
+        b["points"].append(p)
+        b["counts"].append(np.asarray(counts, dtype=np.int32))
+        b["indices"].append(np.asarray(indices, dtype=np.int32))
+        b["holes"].append(np.asarray(holes if holes is not None else [], dtype=np.int32))
+        b["bytes"] += p.nbytes + 4 * (len(counts) + len(indices))
+        if pts_attr.ValueMightBeTimeVarying():
+            frames = []
+            for t in self.times:
+                v = pts_attr.Get(Usd.TimeCode(t))
+                a = np.asarray(v if v is not None else [], dtype=np.float32).reshape(-1, 3)
+                if a.shape != p.shape:
+                    raise BridgeError("geometry", f"{path}: points has {len(a)} entries at frame {_fmt(t)} but {len(p)} at frame {_fmt(self.times[0])} (animated topology is not supported)")
+                frames.append(a)
+            b["animated"].append((len(b["paths"]) - 1, np.stack(frames)))
+            b["bytes"] += p.nbytes * len(self.times)
+        self.stats["meshes"] += 1
+        mid = self.mesh_count
+        self.mesh_count += 1
+        if b["bytes"] > BATCH_BYTES:
+            self.flush_batch()
+        return mid
+
+    def _new_batch(self):
+        self.batch = {"paths": [], "left_handed": [], "points": [], "counts": [], "indices": [],
+                      "holes": [], "animated": [], "bytes": 0}
+
+    def flush_batch(self):
+        """Sends pending meshes (and shapes), keeping mesh ids in order."""
+        b = self.batch
+        if b["paths"]:
+            w = protocol.Writer()
+            header = {
+                "type": "meshes",
+                "paths": b["paths"],
+                "left_handed": b["left_handed"],
+                "point_counts": w.blob([len(p) for p in b["points"]], "u32"),
+                "points": w.blob(np.concatenate(b["points"]), "f32"),
+                "face_counts_len": w.blob([len(c) for c in b["counts"]], "u32"),
+                "face_counts": w.blob(np.concatenate(b["counts"]), "i32"),
+                "indices_len": w.blob([len(c) for c in b["indices"]], "u32"),
+                "indices": w.blob(np.concatenate(b["indices"]), "i32"),
+                "holes_len": w.blob([len(c) for c in b["holes"]], "u32"),
+                "holes": w.blob(np.concatenate(b["holes"]) if b["holes"] else np.zeros(0), "i32"),
+                "animated": [{"mesh": i, "points": w.blob(a, "f32")} for i, a in b["animated"]],
+            }
+            w.send(self.out, header)
+            self._new_batch()
+        if self.shapes:
+            protocol.send(self.out, {"type": "shapes", "shapes": self.shapes})
+            self.shapes = []
+
+    def send_placements(self, items):
+        w = protocol.Writer()
+        n = len(items)
+        mesh = np.zeros(n, dtype=np.uint32)
+        static = np.zeros((n, 16))
+        animated, visibility, labels = [], [], []
+        for j, (m, xf, vis, label) in enumerate(items):
+            mesh[j] = m
+            labels.append(label)
+            if xf.animated():
+                animated.append({"placement": j, "to_world": w.blob(xf.frames.reshape(-1, 16), "f64")})
+                static[j] = xf.frames[0].reshape(16)
+            else:
+                static[j] = xf.static.reshape(16)
+            if vis.frames is not None and not np.all(vis.frames):
+                visibility.append({"placement": j, "visible": w.blob(vis.frames.astype(np.uint8), "u8")})
+        w.send(self.out, {"type": "placements", "labels": labels, "mesh": w.blob(mesh, "u32"),
+                          "static_to_world": w.blob(static, "f64"), "animated": animated,
+                          "visibility": visibility})
+        self.stats["placements"] += n
+
+    def run(self):
+        items = self.collect(self.stage.GetPseudoRoot(), False)
+        self.flush_batch()
+        self.send_placements(items)
+
+
+def read_scene(out, request):
+    t_start = time.perf_counter()
+    path = request["stage"]
+    stage = open_stage(path)
+    times = frame_list(stage, path, request.get("frames"))
+    info = {
+        "type": "stage_info",
+        "stage": path,
+        "up_axis": str(UsdGeom.GetStageUpAxis(stage)),
+        "meters_per_unit": UsdGeom.GetStageMetersPerUnit(stage),
+        "start_time_code": stage.GetStartTimeCode(),
+        "end_time_code": stage.GetEndTimeCode(),
+        "time_codes_per_second": stage.GetTimeCodesPerSecond(),
+        "frames_per_second": stage.GetFramesPerSecond(),
+        "frames": times,
+    }
+    w = protocol.Writer()
+    rig, rig_prims = read_rig(w, stage, path, request.get("camera"), times)
+    protocol.send(out, info)
+    w.send(out, rig)
+    reader = SceneReader(stage, times, out, rig_prims)
+    reader.run()
+    reader.stats["seconds"] = time.perf_counter() - t_start
+    protocol.send(out, {"type": "done", "stats": reader.stats})
+
+
+# ---------------------------------------------------------------- writing
+
+
+def _value(type_name, value, blobs, what):
+    """Turns a protocol value into what Sdf expects for `type_name`."""
+    vtn = Sdf.ValueTypeNames.Find(type_name)
+    if not vtn:
+        raise BridgeError("request", f"{what}: unknown value type {type_name}")
+    if "json" in value:
+        v = value["json"]
+        if isinstance(v, str) and v in ("inf", "-inf", "nan") and vtn.scalarType in (Sdf.ValueTypeNames.Float, Sdf.ValueTypeNames.Double, Sdf.ValueTypeNames.Half):
+            v = float(v)
+        cls = vtn.type.pythonClass
+        if vtn.isArray and cls is not None:
+            return cls(v) if not (v and isinstance(v[0], list)) else cls([tuple(x) for x in v])
+        if cls is not None and isinstance(v, list):
+            return cls(*v)
+        return v
+    a = protocol.array(value, blobs)
+    cls = vtn.type.pythonClass
+    if vtn.isArray:
+        return cls.FromNumpy(np.require(a, requirements="AC"))
+    if type_name.startswith("matrix4"):
+        return Gf.Matrix4d(*[float(x) for x in a.reshape(16)])
+    if a.ndim == 0 or a.size == 1:
+        return a.reshape(()).item()
+    return cls(*a.reshape(-1).tolist())
+
+
+def author_layer(layer, desc, blobs):
+    md = desc["metadata"]
+    layer.comment = md.get("comment") or ""
+    with Sdf.ChangeBlock():
+        prims = desc["prims"]
+        for p in prims:
+            path = Sdf.Path(p["path"])
+            spec = Sdf.CreatePrimInLayer(layer, path)
+            spec.specifier = Sdf.SpecifierDef if p["specifier"] == "def" else Sdf.SpecifierOver
+            if p.get("type"):
+                spec.typeName = p["type"]
+            if p.get("kind"):
+                spec.kind = p["kind"]
+            if p.get("apiSchemas"):
+                spec.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=p["apiSchemas"]))
+            if p.get("customData"):
+                spec.SetInfo("customData", _plain(p["customData"]))
+            for a in p.get("attributes", []):
+                what = f"{p['path']}.{a['name']}"
+                vtn = Sdf.ValueTypeNames.Find(a["type"])
+                var = Sdf.VariabilityUniform if a.get("uniform") else Sdf.VariabilityVarying
+                attr = Sdf.AttributeSpec(spec, a["name"], vtn, var)
+                if attr is None:
+                    raise BridgeError("write", f"{what}: cannot be created")
+                if a.get("default") is not None:
+                    attr.default = _value(a["type"], a["default"], blobs, what)
+                s = a.get("samples")
+                if s:
+                    for t, v in zip(s["times"], s["values"]):
+                        layer.SetTimeSample(attr.path, float(t), _value(a["type"], v, blobs, what))
+                if a.get("connection"):
+                    attr.connectionPathList.explicitItems = [Sdf.Path(a["connection"])]
+                for k, v in sorted((a.get("metadata") or {}).items()):
+                    attr.SetInfo(k, v)
+            for r in p.get("relationships", []):
+                rel = Sdf.RelationshipSpec(spec, r["name"], custom=False)
+                rel.targetPathList.explicitItems = [Sdf.Path(t) for t in r["targets"]]
+    layer.startTimeCode = md["startTimeCode"]
+    layer.endTimeCode = md["endTimeCode"]
+    layer.timeCodesPerSecond = md["timeCodesPerSecond"]
+    layer.framesPerSecond = md["framesPerSecond"]
+    if md.get("defaultPrim"):
+        layer.defaultPrim = md["defaultPrim"]
+    if md.get("subLayers"):
+        layer.subLayerPaths = list(md["subLayers"])
+    root = layer.pseudoRoot
+    root.SetInfo("upAxis", md["upAxis"])
+    root.SetInfo("metersPerUnit", float(md["metersPerUnit"]))
+    layer.customLayerData = _plain(md.get("customLayerData") or {})
+
+
+def _plain(v):
+    """JSON → values Sdf dictionaries accept (floats stay floats)."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items() if x is not None}
+    if isinstance(v, list):
+        if v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+            return Vt.DoubleArray([float(x) for x in v])
+        if v and all(isinstance(x, str) for x in v):
+            return Vt.StringArray(v)
+        return [_plain(x) for x in v]
+    return v
+
+
+def write_layer(out, request, blobs):
+    path = os.path.abspath(request["path"])
+    folder = os.path.dirname(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".usda", ".usdc", ".usd"):
+        raise BridgeError("write", f"{request['path']}: the output must end in .usda, .usdc or .usd")
+    if not os.path.isdir(folder):
+        raise BridgeError("write", f"{request['path']}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise BridgeError("write", f"{request['path']}: the folder {folder} is not writable")
+    if os.path.isdir(path):
+        raise BridgeError("write", f"{request['path']}: is a folder")
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp-{os.getpid()}{ext}")
+    try:
+        layer = Sdf.Layer.CreateNew(tmp, args={"format": "usda" if ext == ".usda" else "usdc"})
+        if layer is None:
+            raise BridgeError("write", f"{request['path']}: cannot create a layer there")
+        author_layer(layer, request["layer"], blobs)
+        if not layer.Save():
+            raise BridgeError("write", f"{request['path']}: saving failed")
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except Tf.ErrorException as e:
+        raise BridgeError("write", f"{request['path']}: {_first_line(e)}")
+    except OSError as e:
+        raise BridgeError("write", f"{request['path']}: {e.strerror or e}")
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    protocol.send(out, {"type": "done"})
+
+
+# ---------------------------------------------------------------- validation
+
+
+def validate(out, request):
+    from pxr import UsdValidation
+    layers = request["layers"]
+    root = Sdf.Layer.CreateAnonymous(".usda")
+    root.subLayerPaths = [os.path.abspath(p) for p in layers]
+    stage = Usd.Stage.Open(root)
+    ctx = UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
+    errors, warnings = [], []
+    for e in ctx.Validate(stage):
+        text = e.GetMessage() if hasattr(e, "GetMessage") else str(e)
+        sites = ", ".join(str(s.GetPrim().GetPath()) for s in e.GetSites() if s.IsPrim()) if hasattr(e, "GetSites") else ""
+        name = str(e.GetName()) if hasattr(e, "GetName") else ""
+        entry = f"{name}: {text}" + (f" ({sites})" if sites else "")
+        if e.GetType() == UsdValidation.ValidationErrorType.Error:
+            errors.append(entry)
+        else:
+            warnings.append(entry)
+    protocol.send(out, {"type": "validation", "errors": errors, "warnings": warnings})
+    protocol.send(out, {"type": "done"})
+
+
+# ---------------------------------------------------------------- main loop
+
+
+def main():
+    out = sys.stdout.buffer
+    # pxr and numpy must never write to the protocol stream.
+    sys.stdout = sys.stderr
+    protocol.send(out, {"type": "hello", "protocol": protocol.VERSION, "usd_version": list(Usd.GetVersion()),
+                        "schema_registered": _schema_registered()})
+    inp = sys.stdin.buffer
+    while True:
+        try:
+            msg = protocol.receive(inp)
+        except protocol.ProtocolError as e:
+            protocol.send(out, {"type": "error", "kind": "request", "message": f"bad request frame: {e}"})
+            return 2
+        if msg is None:
+            return 0
+        header, blobs = msg
+        kind = header.get("type")
+        try:
+            if kind == "quit":
+                return 0
+            if kind == "read_scene":
+                read_scene(out, header)
+            elif kind == "write_layer":
+                write_layer(out, header, blobs)
+            elif kind == "validate":
+                validate(out, header)
+            else:
+                raise BridgeError("request", f"unknown request {kind!r}")
+        except BridgeError as e:
+            protocol.send(out, {"type": "error", "kind": e.kind, "message": e.message})
+        except Tf.ErrorException as e:
+            protocol.send(out, {"type": "error", "kind": "stage", "message": _first_line(e)})
+        except Exception as e:  # a bug here must still be one line for the user
+            traceback.print_exc(file=sys.stderr)
+            protocol.send(out, {"type": "error", "kind": "internal",
+                                "message": f"internal bridge error: {type(e).__name__}: {e}"})
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except (BrokenPipeError, KeyboardInterrupt):
+        sys.exit(1)

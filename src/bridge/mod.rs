@@ -1,0 +1,518 @@
+//! The pxr bridge: one Python subprocess per run that reads composed stages
+//! and authors layers, spoken to in the protocol of [`protocol`].
+//!
+//! The bridge lives in the project's `python_bridge/` and runs on the
+//! project's virtualenv with the `StereoCameraAPI` schema plugin registered.
+//! [`Environment::locate`] finds all three from anywhere: environment
+//! variables first (`USDSTEREO_HOME`, `USDSTEREO_PYTHON`), then the project
+//! the executable was built in, so `target/release/usdstereo` works from any
+//! directory and any shell.
+
+pub mod protocol;
+
+use std::io::{BufReader, BufWriter, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::sync::{Arc, Mutex};
+
+use glam::{DAffine3, DMat4, Vec3};
+use rayon::prelude::*;
+use serde_json::{json, Value as Json};
+
+use crate::layer::Layer;
+use crate::scene::*;
+use crate::shapes::{self, Shape};
+use protocol::{read_message, write_message, Message, ProtocolError};
+
+/// Where the tool finds its Python side.
+#[derive(Clone, Debug)]
+pub struct Environment {
+    pub home: PathBuf,
+    pub python: PathBuf,
+    pub bridge_script: PathBuf,
+    pub schema_plugin: PathBuf,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error("{0}")]
+    Setup(String),
+    #[error("cannot start the USD bridge ({python}): {source}")]
+    Spawn { python: PathBuf, source: std::io::Error },
+    #[error("the USD bridge stopped unexpectedly{}", tail(.stderr))]
+    Died { stderr: String },
+    #[error("the USD bridge sent something unexpected: {0}")]
+    Protocol(String),
+    /// A failure the bridge reported, already one line naming what is wrong.
+    #[error("{message}")]
+    Reported { kind: String, message: String },
+    #[error("{stage}: {prim}: {source}")]
+    Topology { stage: String, prim: String, source: TopologyError },
+    #[error("{stage}: {prim}: {source}")]
+    Shape { stage: String, prim: String, source: shapes::ShapeError },
+}
+
+fn tail(stderr: &str) -> String {
+    let last: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    match last.last() {
+        Some(l) => format!(": {}", l.trim()),
+        None => String::new(),
+    }
+}
+
+impl From<ProtocolError> for BridgeError {
+    fn from(e: ProtocolError) -> Self {
+        BridgeError::Protocol(e.to_string())
+    }
+}
+
+const BRIDGE_SCRIPT: &str = "python_bridge/usdstereo_bridge.py";
+const SCHEMA_PLUGIN: &str = "schemas/StereoCameraAPI";
+
+impl Environment {
+    /// Finds the project, its virtualenv and the schema plugin.
+    pub fn locate() -> Result<Environment, BridgeError> {
+        let home = Self::home()?;
+        let python = match std::env::var_os("USDSTEREO_PYTHON") {
+            Some(p) => PathBuf::from(p),
+            None => home.join(".venv/bin/python"),
+        };
+        if !python.exists() {
+            return Err(BridgeError::Setup(format!(
+                "the project's Python environment is missing ({}); run `make setup` in {} (or set USDSTEREO_PYTHON)",
+                python.display(),
+                home.display()
+            )));
+        }
+        Ok(Environment {
+            bridge_script: home.join(BRIDGE_SCRIPT),
+            schema_plugin: home.join(SCHEMA_PLUGIN),
+            python,
+            home,
+        })
+    }
+
+    fn home() -> Result<PathBuf, BridgeError> {
+        let is_home = |p: &Path| p.join(BRIDGE_SCRIPT).is_file();
+        if let Some(h) = std::env::var_os("USDSTEREO_HOME") {
+            let h = PathBuf::from(h);
+            return if is_home(&h) {
+                Ok(h)
+            } else {
+                Err(BridgeError::Setup(format!("USDSTEREO_HOME={} has no {BRIDGE_SCRIPT}", h.display())))
+            };
+        }
+        // <home>/target/<profile>/usdstereo (and deps/ for test binaries).
+        if let Ok(exe) = std::env::current_exe().and_then(|e| e.canonicalize()) {
+            for up in exe.ancestors().skip(1).take(4) {
+                if is_home(up) {
+                    return Ok(up.to_path_buf());
+                }
+            }
+        }
+        let built = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        if is_home(&built) {
+            return Ok(built);
+        }
+        Err(BridgeError::Setup(format!(
+            "cannot find the usdstereo project (its {BRIDGE_SCRIPT}); set USDSTEREO_HOME to the project folder"
+        )))
+    }
+
+    /// `PXR_PLUGINPATH_NAME` with the schema plugin first (absolute: pxr
+    /// resolves relative entries against its own library folder).
+    pub fn plugin_path(&self) -> std::ffi::OsString {
+        let mut v = std::ffi::OsString::from(self.schema_plugin.canonicalize().unwrap_or(self.schema_plugin.clone()));
+        if let Some(old) = std::env::var_os("PXR_PLUGINPATH_NAME") {
+            if !old.is_empty() {
+                v.push(":");
+                v.push(old);
+            }
+        }
+        v
+    }
+}
+
+/// A running bridge process.
+pub struct Bridge {
+    child: Child,
+    stdin: BufWriter<ChildStdin>,
+    stdout: BufReader<ChildStdout>,
+    stderr: Arc<Mutex<String>>,
+    pub usd_version: Vec<u64>,
+    pub schema_registered: bool,
+}
+
+/// What `read_scene` asks for.
+#[derive(Clone, Debug, Default)]
+pub struct SceneRequest {
+    pub stage: PathBuf,
+    pub camera: Option<String>,
+    pub frames: Option<(f64, f64)>,
+}
+
+/// Statistics the bridge reports with a scene (for `--verbose`).
+#[derive(Clone, Debug, Default)]
+pub struct ReadStats {
+    pub bridge: Json,
+}
+
+impl Bridge {
+    pub fn start(env: &Environment) -> Result<Bridge, BridgeError> {
+        let mut child = Command::new(&env.python)
+            // -E: ignore PYTHON* variables of whatever shell we run in; -s: no
+            // user site-packages. The virtualenv alone decides what imports.
+            .arg("-E")
+            .arg("-s")
+            .arg(&env.bridge_script)
+            .env("PXR_PLUGINPATH_NAME", env.plugin_path())
+            .env("PYTHONUNBUFFERED", "1")
+            .env("PYTHONDONTWRITEBYTECODE", "1")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|source| BridgeError::Spawn { python: env.python.clone(), source })?;
+        let stderr = Arc::new(Mutex::new(String::new()));
+        {
+            let sink = stderr.clone();
+            let mut pipe = child.stderr.take().unwrap();
+            std::thread::spawn(move || {
+                let mut buf = [0u8; 8192];
+                while let Ok(n) = pipe.read(&mut buf) {
+                    if n == 0 {
+                        break;
+                    }
+                    let mut s = sink.lock().unwrap();
+                    // Keep the last 64 KiB: enough to explain a crash.
+                    s.push_str(&String::from_utf8_lossy(&buf[..n]));
+                    if s.len() > 65536 {
+                        let cut = s.len() - 65536;
+                        let cut = (cut..s.len()).find(|&i| s.is_char_boundary(i)).unwrap_or(cut);
+                        s.drain(..cut);
+                    }
+                }
+            });
+        }
+        let stdin = BufWriter::new(child.stdin.take().unwrap());
+        let stdout = BufReader::with_capacity(1 << 20, child.stdout.take().unwrap());
+        let mut bridge = Bridge { child, stdin, stdout, stderr, usd_version: vec![], schema_registered: false };
+        let hello = bridge.receive()?;
+        if hello.kind() != "hello" {
+            return Err(BridgeError::Protocol(format!("expected hello, got {}", hello.kind())));
+        }
+        if hello.get("protocol").as_u64() != Some(protocol::VERSION as u64) {
+            return Err(BridgeError::Protocol(format!("the bridge speaks protocol {}", hello.get("protocol"))));
+        }
+        bridge.usd_version = hello.get("usd_version").as_array().map(|a| a.iter().filter_map(Json::as_u64).collect()).unwrap_or_default();
+        bridge.schema_registered = hello.get("schema_registered").as_bool().unwrap_or(false);
+        Ok(bridge)
+    }
+
+    /// The bridge's diagnostics so far (pxr warnings, for `--verbose`).
+    pub fn diagnostics(&self) -> String {
+        self.stderr.lock().unwrap().clone()
+    }
+
+    fn died(&mut self) -> BridgeError {
+        let _ = self.child.wait();
+        // Give the stderr thread a moment to drain the pipe.
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        BridgeError::Died { stderr: self.diagnostics() }
+    }
+
+    fn send(&mut self, msg: &Message) -> Result<(), BridgeError> {
+        write_message(&mut self.stdin, msg).map_err(|_| self.died())
+    }
+
+    fn receive(&mut self) -> Result<Message, BridgeError> {
+        match read_message(&mut self.stdout) {
+            Ok(m) if m.kind() == "error" => Err(BridgeError::Reported {
+                kind: m.get("kind").as_str().unwrap_or("internal").into(),
+                message: m.get("message").as_str().unwrap_or("unknown error").into(),
+            }),
+            Ok(m) => Ok(m),
+            Err(ProtocolError::Closed) | Err(ProtocolError::Io(_)) => Err(self.died()),
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    /// Reads the composed stage: stage info, rig samples, geometry.
+    pub fn read_scene(&mut self, req: &SceneRequest) -> Result<(Scene, ReadStats), BridgeError> {
+        self.send(&Message::new(json!({
+            "type": "read_scene",
+            "stage": req.stage.to_string_lossy(),
+            "camera": req.camera,
+            "frames": req.frames.map(|(a, b)| vec![a, b]),
+        })))?;
+        let stage_name = req.stage.display().to_string();
+        let info = self.receive()?;
+        let frames: Vec<f64> = info.get("frames").as_array().map(|a| a.iter().filter_map(Json::as_f64).collect()).unwrap_or_default();
+        let stage = StageInfo {
+            path: req.stage.clone(),
+            up_axis: if info.get("up_axis").as_str() == Some("Z") { UpAxis::Z } else { UpAxis::Y },
+            meters_per_unit: info.get("meters_per_unit").as_f64().unwrap_or(0.01),
+            start_time_code: info.get("start_time_code").as_f64().unwrap_or(0.0),
+            end_time_code: info.get("end_time_code").as_f64().unwrap_or(0.0),
+            time_codes_per_second: info.get("time_codes_per_second").as_f64().unwrap_or(24.0),
+            frames_per_second: info.get("frames_per_second").as_f64().unwrap_or(24.0),
+        };
+        let nf = frames.len();
+        let rig_msg = self.receive()?;
+        let rig = decode_rig(&rig_msg, nf)?;
+        let mut meshes: Vec<Mesh> = Vec::new();
+        let mut placements: Vec<Placement> = Vec::new();
+        let stats;
+        loop {
+            let m = self.receive()?;
+            match m.kind() {
+                "meshes" => meshes.extend(decode_meshes(&m, nf, &stage_name)?),
+                "shapes" => meshes.extend(decode_shapes(&m, &stage_name)?),
+                "placements" => placements.extend(decode_placements(&m, nf, meshes.len())?),
+                "done" => {
+                    stats = ReadStats { bridge: m.get("stats").clone() };
+                    break;
+                }
+                other => return Err(BridgeError::Protocol(format!("unexpected message {other}"))),
+            }
+        }
+        Ok((Scene { stage, frames, rig, meshes, placements }, stats))
+    }
+
+    /// Authors `layer` at `path` (atomically: written aside, then renamed).
+    pub fn write_layer(&mut self, path: &Path, layer: &Layer) -> Result<(), BridgeError> {
+        let (body, blobs) = crate::layer::encode(layer);
+        let header = json!({"type": "write_layer", "path": path.to_string_lossy(), "layer": body});
+        self.send(&Message { header, blobs })?;
+        self.expect_done()
+    }
+
+    /// Runs pxr's UsdValidation on the stage the layers compose (strongest
+    /// first); returns (errors, warnings).
+    pub fn validate(&mut self, layers: &[PathBuf]) -> Result<(Vec<String>, Vec<String>), BridgeError> {
+        let paths: Vec<String> = layers.iter().map(|p| p.to_string_lossy().into_owned()).collect();
+        self.send(&Message::new(json!({"type": "validate", "layers": paths})))?;
+        let m = self.receive()?;
+        let list = |k: &str| m.get(k).as_array().map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect()).unwrap_or_default();
+        let out = (list("errors"), list("warnings"));
+        self.expect_done()?;
+        Ok(out)
+    }
+
+    fn expect_done(&mut self) -> Result<(), BridgeError> {
+        let m = self.receive()?;
+        if m.kind() == "done" {
+            Ok(())
+        } else {
+            Err(BridgeError::Protocol(format!("expected done, got {}", m.kind())))
+        }
+    }
+}
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        let _ = write_message(&mut self.stdin, &Message::new(json!({"type": "quit"})));
+        let _ = self.child.wait();
+    }
+}
+
+fn perr(m: impl Into<String>) -> BridgeError {
+    BridgeError::Protocol(m.into())
+}
+
+fn matrices(m: &Message, r: &Json, n: usize) -> Result<Vec<DAffine3>, BridgeError> {
+    let (v, shape) = m.f64s(r)?;
+    if shape != [n, 16] {
+        return Err(perr(format!("matrices of shape {shape:?}, expected [{n}, 16]")));
+    }
+    Ok(v.chunks_exact(16).map(|c| DAffine3::from_mat4(DMat4::from_cols_slice(c))).collect())
+}
+
+fn floats(m: &Message, r: &Json, n: usize) -> Result<Vec<f64>, BridgeError> {
+    let (v, shape) = m.f64s(r)?;
+    if shape != [n] {
+        return Err(perr(format!("values of shape {shape:?}, expected [{n}]")));
+    }
+    Ok(v)
+}
+
+fn decode_camera(m: &Message, c: &Json, n: usize) -> Result<CameraSamples, BridgeError> {
+    let f = |k: &str| floats(m, &c[k], n);
+    Ok(CameraSamples {
+        path: c["path"].as_str().unwrap_or("").into(),
+        projection: c["projection"].as_array().map(|a| a.iter().map(|v| v.as_str().unwrap_or("").to_string()).collect()).unwrap_or_default(),
+        local_to_world: matrices(m, &c["local_to_world"], n)?,
+        focal_length: f("focal_length")?,
+        horizontal_aperture: f("horizontal_aperture")?,
+        vertical_aperture: f("vertical_aperture")?,
+        horizontal_aperture_offset: f("horizontal_aperture_offset")?,
+        vertical_aperture_offset: f("vertical_aperture_offset")?,
+        near: f("near")?,
+        far: f("far")?,
+    })
+}
+
+fn decode_attributes(m: &Message, a: &Json, n: usize) -> Result<StereoAttributes, BridgeError> {
+    let opt = |k: &str| -> Result<Option<Vec<f64>>, BridgeError> {
+        if a[k].is_null() {
+            Ok(None)
+        } else {
+            floats(m, &a[k], n).map(Some)
+        }
+    };
+    Ok(StereoAttributes {
+        path: a["path"].as_str().unwrap_or("").into(),
+        interaxial: opt("interaxial")?,
+        convergence_distance: opt("convergence_distance")?,
+        screen_width: opt("screen_width")?,
+        max_positive_parallax: opt("max_positive_parallax")?,
+        max_negative_parallax: opt("max_negative_parallax")?,
+        convergence_mode: a["convergence_mode"].as_str().map(String::from),
+        pivot: a["pivot"].as_str().map(String::from),
+    })
+}
+
+fn decode_rig(m: &Message, n: usize) -> Result<RigInput, BridgeError> {
+    if m.kind() != "rig" {
+        return Err(perr(format!("expected rig, got {}", m.kind())));
+    }
+    match m.get("kind").as_str() {
+        Some("api") => Ok(RigInput::Api {
+            camera: decode_camera(m, m.get("camera"), n)?,
+            attributes: decode_attributes(m, m.get("attributes"), n)?,
+        }),
+        Some("pair") => Ok(RigInput::Pair {
+            parent: m.get("parent").as_str().unwrap_or("").into(),
+            parent_to_world: matrices(m, m.get("parent_to_world"), n)?,
+            left: decode_camera(m, m.get("left"), n)?,
+            right: decode_camera(m, m.get("right"), n)?,
+            attributes: decode_attributes(m, m.get("attributes"), n)?,
+        }),
+        other => Err(perr(format!("unknown rig kind {other:?}"))),
+    }
+}
+
+/// Splits a flat array into consecutive runs of the given lengths.
+fn runs<'a, T>(flat: &'a [T], lens: &[u32], what: &str) -> Result<Vec<&'a [T]>, BridgeError> {
+    let mut out = Vec::with_capacity(lens.len());
+    let mut at = 0usize;
+    for &l in lens {
+        let end = at.checked_add(l as usize).filter(|&e| e <= flat.len()).ok_or_else(|| perr(format!("{what} runs overflow")))?;
+        out.push(&flat[at..end]);
+        at = end;
+    }
+    Ok(out)
+}
+
+fn to_vec3(v: &[f32]) -> Vec<Vec3> {
+    v.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
+}
+
+fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<Vec<Mesh>, BridgeError> {
+    let paths: Vec<String> = m.get("paths").as_array().ok_or_else(|| perr("meshes without paths"))?.iter().map(|p| p.as_str().unwrap_or("").to_string()).collect();
+    let left: Vec<bool> = m.get("left_handed").as_array().map(|a| a.iter().map(|v| v.as_bool().unwrap_or(false)).collect()).unwrap_or_default();
+    let (point_counts, _) = m.u32s(m.get("point_counts"))?;
+    let (points, _) = m.f32s(m.get("points"))?;
+    let (fc_len, _) = m.u32s(m.get("face_counts_len"))?;
+    let (fc, _) = m.i32s(m.get("face_counts"))?;
+    let (ix_len, _) = m.u32s(m.get("indices_len"))?;
+    let (ix, _) = m.i32s(m.get("indices"))?;
+    let (h_len, _) = m.u32s(m.get("holes_len"))?;
+    let (h, _) = m.i32s(m.get("holes"))?;
+    let n = paths.len();
+    if [point_counts.len(), fc_len.len(), ix_len.len(), h_len.len(), left.len()].iter().any(|&l| l != n) {
+        return Err(perr("mesh batch arrays disagree in length"));
+    }
+    let pts3: Vec<u32> = point_counts.iter().map(|c| c * 3).collect();
+    let pts = runs(&points, &pts3, "points")?;
+    let fcs = runs(&fc, &fc_len, "faceVertexCounts")?;
+    let ixs = runs(&ix, &ix_len, "faceVertexIndices")?;
+    let hs = runs(&h, &h_len, "holeIndices")?;
+    let mut animated: Vec<Option<Vec<Vec<Vec3>>>> = vec![None; n];
+    for a in m.get("animated").as_array().into_iter().flatten() {
+        let i = a["mesh"].as_u64().filter(|&i| (i as usize) < n).ok_or_else(|| perr("animated mesh index"))? as usize;
+        let (v, shape) = m.f32s(&a["points"])?;
+        if shape.len() != 3 || shape[0] != nf || shape[2] != 3 {
+            return Err(perr(format!("animated points of shape {shape:?}")));
+        }
+        let per = shape[1] * 3;
+        animated[i] = Some(v.chunks_exact(per.max(1)).map(to_vec3).collect());
+    }
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let track = match animated[i].take_if_some() {
+                Some(frames) => Track::PerFrame(frames),
+                None => Track::Static(to_vec3(pts[i])),
+            };
+            Mesh::from_polygons(paths[i].clone(), track, fcs[i], ixs[i], hs[i], left[i])
+                .map_err(|source| BridgeError::Topology { stage: stage.into(), prim: paths[i].clone(), source })
+        })
+        .collect()
+}
+
+/// `Option::clone` for the parallel map above, which cannot take from a
+/// shared vector.
+trait TakeIfSome<T> {
+    fn take_if_some(&self) -> Option<T>;
+}
+
+impl<T: Clone> TakeIfSome<T> for Option<T> {
+    fn take_if_some(&self) -> Option<T> {
+        self.clone()
+    }
+}
+
+fn decode_shapes(m: &Message, stage: &str) -> Result<Vec<Mesh>, BridgeError> {
+    let list = m.get("shapes").as_array().ok_or_else(|| perr("shapes without a list"))?;
+    list.iter()
+        .map(|s| {
+            let prim = s["path"].as_str().unwrap_or("").to_string();
+            // A missing parameter means the schema's fallback was unreadable;
+            // use USD's documented fallbacks.
+            let mut s = s.clone();
+            let defaults = match s["type"].as_str() {
+                Some("Cube") => json!({"size": 2.0}),
+                Some("Sphere") => json!({"radius": 1.0}),
+                Some("Cone") => json!({"radius": 1.0, "height": 2.0}),
+                Some("Cylinder") => json!({"radius_bottom": 1.0, "radius_top": 1.0, "height": 2.0}),
+                Some("Capsule") => json!({"radius_bottom": 0.5, "radius_top": 0.5, "height": 1.0}),
+                Some("Plane") => json!({"width": 2.0, "length": 2.0}),
+                _ => json!({}),
+            };
+            for (k, v) in defaults.as_object().unwrap() {
+                if s[k].is_null() {
+                    s[k] = v.clone();
+                }
+            }
+            let shape: Shape = serde_json::from_value(s).map_err(|e| perr(format!("shape {prim}: {e}")))?;
+            shapes::tessellate(prim.clone(), &shape).map_err(|source| BridgeError::Shape { stage: stage.into(), prim, source })
+        })
+        .collect()
+}
+
+fn decode_placements(m: &Message, nf: usize, mesh_count: usize) -> Result<Vec<Placement>, BridgeError> {
+    let labels: Vec<String> = m.get("labels").as_array().ok_or_else(|| perr("placements without labels"))?.iter().map(|v| v.as_str().unwrap_or("").to_string()).collect();
+    let n = labels.len();
+    let (mesh, _) = m.u32s(m.get("mesh"))?;
+    let statics = matrices(m, m.get("static_to_world"), n)?;
+    if mesh.len() != n || mesh.iter().any(|&i| i as usize >= mesh_count) {
+        return Err(perr("placement mesh ids out of range"));
+    }
+    let mut out: Vec<Placement> = (0..n)
+        .map(|j| Placement { label: labels[j].clone(), mesh: mesh[j], local_to_world: Track::Static(statics[j]), visibility: None })
+        .collect();
+    for a in m.get("animated").as_array().into_iter().flatten() {
+        let j = a["placement"].as_u64().filter(|&j| (j as usize) < n).ok_or_else(|| perr("animated placement index"))? as usize;
+        out[j].local_to_world = Track::PerFrame(matrices(m, &a["to_world"], nf)?);
+    }
+    for a in m.get("visibility").as_array().into_iter().flatten() {
+        let j = a["placement"].as_u64().filter(|&j| (j as usize) < n).ok_or_else(|| perr("visibility placement index"))? as usize;
+        let (v, shape) = m.u8s(&a["visible"])?;
+        if shape != [nf] {
+            return Err(perr("visibility of the wrong length"));
+        }
+        out[j].visibility = Some(v.iter().map(|&b| b != 0).collect());
+    }
+    Ok(out)
+}

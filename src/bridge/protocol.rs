@@ -1,0 +1,244 @@
+//! The bridge protocol's framing and typed blob access (version 1; the format
+//! is defined in `python_bridge/PROTOCOL.md`).
+//!
+//! The decoder treats its input as hostile: every length is checked against
+//! the limits below and against the bytes that actually arrive before
+//! anything is allocated for it.
+
+use std::io::{self, Read, Write};
+
+use serde_json::Value as Json;
+
+pub const MAGIC: &[u8; 4] = b"USTB";
+pub const VERSION: u32 = 1;
+pub const MAX_HEADER_BYTES: u32 = 64 << 20;
+pub const MAX_BLOBS: u32 = 1_000_000;
+pub const MAX_BLOB_BYTES: u64 = 16 << 30;
+
+/// One frame: a JSON header and its binary blobs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Message {
+    pub header: Json,
+    pub blobs: Vec<Vec<u8>>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProtocolError {
+    #[error("the bridge closed its output")]
+    Closed,
+    #[error("reading from the bridge failed: {0}")]
+    Io(#[from] io::Error),
+    #[error("bad frame: {0}")]
+    Frame(String),
+    #[error("the bridge speaks protocol {0}, this tool speaks {VERSION}")]
+    Version(u32),
+    #[error("bad message: {0}")]
+    Message(String),
+}
+
+fn bad(msg: impl Into<String>) -> ProtocolError {
+    ProtocolError::Frame(msg.into())
+}
+
+fn pad8(n: usize) -> usize {
+    (8 - n % 8) % 8
+}
+
+/// Writes `msg` as one frame.
+pub fn write_message<W: Write>(w: &mut W, msg: &Message) -> io::Result<()> {
+    let header = serde_json::to_vec(&msg.header)?;
+    let mut head = Vec::with_capacity(16 + header.len() + 8);
+    head.extend_from_slice(MAGIC);
+    head.extend_from_slice(&VERSION.to_le_bytes());
+    head.extend_from_slice(&(header.len() as u32).to_le_bytes());
+    head.extend_from_slice(&(msg.blobs.len() as u32).to_le_bytes());
+    head.extend_from_slice(&header);
+    head.resize(head.len() + pad8(head.len()), 0);
+    w.write_all(&head)?;
+    for blob in &msg.blobs {
+        w.write_all(&(blob.len() as u64).to_le_bytes())?;
+        w.write_all(blob)?;
+        w.write_all(&[0u8; 8][..pad8(blob.len())])?;
+    }
+    w.flush()
+}
+
+/// Reads exactly `n` bytes, allocating only as they arrive.
+fn read_exact_vec<R: Read>(r: &mut R, n: u64) -> Result<Vec<u8>, ProtocolError> {
+    let mut out = Vec::with_capacity(n.min(1 << 20) as usize);
+    let got = r.by_ref().take(n).read_to_end(&mut out)?;
+    if (got as u64) < n {
+        return Err(bad(format!("truncated: expected {n} bytes, got {got}")));
+    }
+    Ok(out)
+}
+
+fn read_u32<R: Read>(r: &mut R) -> Result<u32, ProtocolError> {
+    let mut b = [0u8; 4];
+    r.read_exact(&mut b).map_err(|e| if e.kind() == io::ErrorKind::UnexpectedEof { bad("truncated") } else { e.into() })?;
+    Ok(u32::from_le_bytes(b))
+}
+
+/// Reads one frame. `Err(Closed)` on a clean end of stream before a frame.
+pub fn read_message<R: Read>(r: &mut R) -> Result<Message, ProtocolError> {
+    let mut magic = [0u8; 4];
+    let mut got = 0;
+    while got < 4 {
+        let n = r.read(&mut magic[got..])?;
+        if n == 0 {
+            return Err(if got == 0 { ProtocolError::Closed } else { bad("truncated magic") });
+        }
+        got += n;
+    }
+    if &magic != MAGIC {
+        return Err(bad(format!("bad magic {magic:?}")));
+    }
+    let version = read_u32(r)?;
+    if version != VERSION {
+        return Err(ProtocolError::Version(version));
+    }
+    let header_len = read_u32(r)?;
+    let blob_count = read_u32(r)?;
+    if header_len > MAX_HEADER_BYTES {
+        return Err(bad(format!("header of {header_len} bytes")));
+    }
+    if blob_count > MAX_BLOBS {
+        return Err(bad(format!("{blob_count} blobs")));
+    }
+    let header_bytes = read_exact_vec(r, header_len as u64)?;
+    read_exact_vec(r, pad8(16 + header_len as usize) as u64)?;
+    let header: Json = serde_json::from_slice(&header_bytes).map_err(|e| bad(format!("header is not JSON: {e}")))?;
+    if !header.is_object() || !header.get("type").is_some_and(Json::is_string) {
+        return Err(bad("header is not an object with a string \"type\""));
+    }
+    let mut blobs = Vec::with_capacity(blob_count.min(1024) as usize);
+    for _ in 0..blob_count {
+        let mut b = [0u8; 8];
+        r.read_exact(&mut b).map_err(|_| bad("truncated blob length"))?;
+        let len = u64::from_le_bytes(b);
+        if len > MAX_BLOB_BYTES {
+            return Err(bad(format!("blob of {len} bytes")));
+        }
+        let blob = read_exact_vec(r, len)?;
+        read_exact_vec(r, pad8(len as usize) as u64)?;
+        blobs.push(blob);
+    }
+    Ok(Message { header, blobs })
+}
+
+/// Decodes one frame from a byte slice (the fuzzing entry point).
+pub fn decode(bytes: &[u8]) -> Result<Message, ProtocolError> {
+    let mut cursor = bytes;
+    read_message(&mut cursor)
+}
+
+impl Message {
+    pub fn new(header: Json) -> Message {
+        Message { header, blobs: vec![] }
+    }
+
+    pub fn kind(&self) -> &str {
+        self.header["type"].as_str().unwrap_or("")
+    }
+
+    /// The field `key` of the header (`Json::Null` when absent).
+    pub fn get(&self, key: &str) -> &Json {
+        &self.header[key]
+    }
+
+    /// The blob a reference `{"blob", "dtype", "shape"}` points at, checked
+    /// against its declared dtype and shape.
+    fn blob_bytes<'a>(&'a self, r: &Json, dtype: &str) -> Result<(&'a [u8], Vec<usize>), ProtocolError> {
+        let err = |m: String| ProtocolError::Message(m);
+        let index = r["blob"].as_u64().ok_or_else(|| err(format!("not a blob reference: {r}")))? as usize;
+        let got = r["dtype"].as_str().unwrap_or("");
+        if got != dtype {
+            return Err(err(format!("blob {index} has dtype {got}, expected {dtype}")));
+        }
+        let shape: Vec<usize> = r["shape"]
+            .as_array()
+            .ok_or_else(|| err(format!("blob {index} has no shape")))?
+            .iter()
+            .map(|d| d.as_u64().map(|d| d as usize))
+            .collect::<Option<_>>()
+            .ok_or_else(|| err(format!("blob {index} has a bad shape")))?;
+        let bytes = self.blobs.get(index).ok_or_else(|| err(format!("blob {index} is missing")))?;
+        let size = match dtype {
+            "f64" => 8,
+            "f32" | "i32" | "u32" => 4,
+            _ => 1,
+        };
+        let count = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or_else(|| err("shape overflows".into()))?;
+        if count.checked_mul(size) != Some(bytes.len()) {
+            return Err(err(format!("blob {index} holds {} bytes, its shape {shape:?} needs {}", bytes.len(), count * size)));
+        }
+        Ok((bytes, shape))
+    }
+
+    pub fn f64s(&self, r: &Json) -> Result<(Vec<f64>, Vec<usize>), ProtocolError> {
+        let (b, s) = self.blob_bytes(r, "f64")?;
+        Ok((b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect(), s))
+    }
+
+    pub fn f32s(&self, r: &Json) -> Result<(Vec<f32>, Vec<usize>), ProtocolError> {
+        let (b, s) = self.blob_bytes(r, "f32")?;
+        Ok((b.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect(), s))
+    }
+
+    pub fn i32s(&self, r: &Json) -> Result<(Vec<i32>, Vec<usize>), ProtocolError> {
+        let (b, s) = self.blob_bytes(r, "i32")?;
+        Ok((b.chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().unwrap())).collect(), s))
+    }
+
+    pub fn u32s(&self, r: &Json) -> Result<(Vec<u32>, Vec<usize>), ProtocolError> {
+        let (b, s) = self.blob_bytes(r, "u32")?;
+        Ok((b.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect(), s))
+    }
+
+    pub fn u8s(&self, r: &Json) -> Result<(Vec<u8>, Vec<usize>), ProtocolError> {
+        let (b, s) = self.blob_bytes(r, "u8")?;
+        Ok((b.to_vec(), s))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn round_trip_with_blobs() {
+        let msg = Message {
+            header: json!({"type": "x", "a": {"blob": 1, "dtype": "f32", "shape": [1, 3]}}),
+            blobs: vec![vec![1, 2, 3], [1.0f32, 2.0, 3.0].iter().flat_map(|v| v.to_le_bytes()).collect()],
+        };
+        let mut buf = Vec::new();
+        write_message(&mut buf, &msg).unwrap();
+        assert_eq!(buf.len() % 8, 0);
+        let back = decode(&buf).unwrap();
+        assert_eq!(back, msg);
+        assert_eq!(back.f32s(&back.header["a"]).unwrap(), (vec![1.0, 2.0, 3.0], vec![1, 3]));
+        assert!(back.f64s(&back.header["a"]).is_err());
+    }
+
+    #[test]
+    fn hostile_frames_are_errors_not_allocations() {
+        assert!(matches!(decode(b""), Err(ProtocolError::Closed)));
+        assert!(decode(b"USTX\x01\0\0\0").is_err());
+        let mut huge = b"USTB\x01\0\0\0".to_vec();
+        huge.extend_from_slice(&u32::MAX.to_le_bytes());
+        huge.extend_from_slice(&0u32.to_le_bytes());
+        assert!(decode(&huge).is_err());
+        // A claimed 1 GiB blob with 3 bytes behind it.
+        let mut msg = Vec::new();
+        write_message(&mut msg, &Message::new(json!({"type": "x"}))).unwrap();
+        msg[12..16].copy_from_slice(&1u32.to_le_bytes());
+        msg.extend_from_slice(&(1u64 << 30).to_le_bytes());
+        msg.extend_from_slice(&[1, 2, 3]);
+        assert!(decode(&msg).is_err());
+        let mut v2 = Vec::new();
+        write_message(&mut v2, &Message::new(json!({"type": "x"}))).unwrap();
+        v2[4] = 2;
+        assert!(matches!(decode(&v2), Err(ProtocolError::Version(2))));
+    }
+}

@@ -1,0 +1,285 @@
+//! Window-violation detection (paper eq. 2): for every frame and side,
+//! `m_wv = m ∩ RF−` for every placed mesh, and `d_min`, the smallest depth of
+//! any point of any non-empty `m_wv`.
+//!
+//! The intersection is exact: each triangle is clipped against every plane of
+//! the convex `RF−` ([`crate::clip`]), and since depth is linear, the nearest
+//! point of the clipped polygon is one of its vertices (new or original).
+//!
+//! Work is done in each placement's *local* space: the planes of `RF−` and
+//! the depth function are pulled back through the placement's transform, so
+//! a mesh shared by thousands of instances is never transformed or copied.
+//! Culling (a placement whose bounds are outside `RF−`, a triangle whose
+//! corners are all outside one plane) only skips work whose answer is known
+//! to be empty; it never changes the result. [`Culling::Off`] disables it for
+//! tests that prove exactly that.
+
+use glam::{DAffine3, DVec3};
+use rayon::prelude::*;
+
+use crate::clip::{Clipper, HalfSpace, Tolerances};
+use crate::frustum::{ConvexVolume, Side};
+use crate::rig::StereoRig;
+use crate::scene::Scene;
+
+/// Whether bounding-volume culling is used (it never changes the answer).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Culling {
+    On,
+    Off,
+}
+
+/// A placement that intersects a rivalry frustum on one frame.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Violation {
+    /// Index into [`Scene::placements`].
+    pub placement: u32,
+    /// The smallest depth of the placement's part inside `RF−`.
+    pub d_min: f64,
+}
+
+/// One side of one frame.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SideResult {
+    /// `None` when nothing is inside `RF−`.
+    pub d_min: Option<f64>,
+    /// Sorted by placement index.
+    pub violations: Vec<Violation>,
+}
+
+/// Both sides of one frame.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrameResult {
+    pub time: f64,
+    pub left: SideResult,
+    pub right: SideResult,
+}
+
+impl FrameResult {
+    pub fn side(&self, side: Side) -> &SideResult {
+        match side {
+            Side::Left => &self.left,
+            Side::Right => &self.right,
+        }
+    }
+}
+
+/// The depth `d = -z` in rig space as an affine function of local points:
+/// `d(q) = g·q + g0`.
+#[derive(Clone, Copy, Debug)]
+struct LinearDepth {
+    g: DVec3,
+    g0: f64,
+}
+
+impl LinearDepth {
+    fn through(local_to_rig: &DAffine3) -> LinearDepth {
+        // z_rig = row2(A)·q + b.z
+        let row = local_to_rig.matrix3.row(2);
+        LinearDepth { g: -row, g0: -local_to_rig.translation.z }
+    }
+
+    #[inline]
+    fn at(&self, q: DVec3) -> f64 {
+        self.g.dot(q) + self.g0
+    }
+}
+
+/// The smallest depth of `mesh ∩ volume` for one placement on one frame, or
+/// `None` when the intersection is empty.
+pub fn placement_d_min(
+    scene: &Scene,
+    placement: usize,
+    frame: usize,
+    world_to_rig: &DAffine3,
+    volume: &ConvexVolume,
+    culling: Culling,
+    tol: &Tolerances,
+    clipper: &mut Clipper,
+) -> Option<f64> {
+    let p = &scene.placements[placement];
+    if !p.visible(frame) {
+        return None;
+    }
+    let mesh = &scene.meshes[p.mesh as usize];
+    let local_to_rig = *world_to_rig * *p.local_to_world.at(frame);
+    let planes: Vec<HalfSpace> = volume.planes.iter().map(|h| h.pulled_back(&local_to_rig)).collect();
+    if culling == Culling::On && mesh.bounds.at(frame).culled_by(&planes) {
+        return None;
+    }
+    let depth = LinearDepth::through(&local_to_rig);
+    let mut best = f64::INFINITY;
+    for t in 0..mesh.triangles.len() {
+        let tri = mesh.triangle(frame, t, None);
+        if let Some(piece) = clipper.clip_triangle(tri, &planes, tol) {
+            for &q in piece {
+                best = best.min(depth.at(q));
+            }
+        }
+    }
+    best.is_finite().then_some(best)
+}
+
+/// Detection on one frame and side.
+pub fn detect_side(
+    scene: &Scene,
+    frame: usize,
+    rig: &StereoRig,
+    volume: &ConvexVolume,
+    culling: Culling,
+    tol: &Tolerances,
+) -> SideResult {
+    let world_to_rig = rig.world_to_rig();
+    let mut clipper = Clipper::default();
+    let mut violations = Vec::new();
+    for i in 0..scene.placements.len() {
+        if let Some(d) = placement_d_min(scene, i, frame, &world_to_rig, volume, culling, tol, &mut clipper) {
+            violations.push(Violation { placement: i as u32, d_min: d });
+        }
+    }
+    let d_min = violations.iter().map(|v| v.d_min).reduce(f64::min);
+    SideResult { d_min, violations }
+}
+
+/// Detection on every frame (in parallel over frames).
+pub fn detect(scene: &Scene, rigs: &[StereoRig], culling: Culling, tol: &Tolerances) -> Vec<FrameResult> {
+    rigs.par_iter()
+        .enumerate()
+        .map(|(frame, rig)| {
+            let frusta = rig.frusta();
+            FrameResult {
+                time: rig.time,
+                left: detect_side(scene, frame, rig, &frusta.negative_left, culling, tol),
+                right: detect_side(scene, frame, rig, &frusta.negative_right, culling, tol),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frustum::PinholeCamera;
+    use crate::rig::{synthesize_eyes, ConvergenceMode};
+    use crate::scene::*;
+    use glam::Vec3;
+
+    fn rig() -> StereoRig {
+        // 36 mm aperture, 18 mm focal: half-width slope 1. t = 0.2, C = 10.
+        let center = PinholeCamera {
+            focal_length: 18.0,
+            horizontal_aperture: 36.0,
+            vertical_aperture: 24.0,
+            horizontal_aperture_offset: 0.0,
+            vertical_aperture_offset: 0.0,
+            near: 0.5,
+            far: 1000.0,
+        };
+        let (left, right) = synthesize_eyes(&center, ConvergenceMode::OffAxis, 0.2, 10.0);
+        StereoRig {
+            time: 1.0,
+            rig_to_world: DAffine3::IDENTITY,
+            anchor_to_world: DAffine3::IDENTITY,
+            mode: ConvergenceMode::OffAxis,
+            interaxial: 0.2,
+            convergence: 10.0,
+            k: 0.5,
+            screen_width: 10.0,
+            max_positive_parallax: 0.065,
+            max_negative_parallax: None,
+            near: 0.5,
+            far: 1000.0,
+            left,
+            right,
+            eyes_from_shot: false,
+        }
+    }
+
+    fn scene_with(triangles: Vec<[Vec3; 3]>, placements: Vec<DAffine3>) -> Scene {
+        let points: Vec<Vec3> = triangles.iter().flatten().copied().collect();
+        let tris = (0..triangles.len() as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
+        let mesh = Mesh::from_triangles("/m".into(), Track::Static(points), tris).unwrap();
+        Scene {
+            stage: StageInfo {
+                path: "t.usda".into(),
+                up_axis: UpAxis::Y,
+                meters_per_unit: 1.0,
+                start_time_code: 1.0,
+                end_time_code: 1.0,
+                time_codes_per_second: 24.0,
+                frames_per_second: 24.0,
+            },
+            frames: vec![1.0],
+            rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },
+            meshes: vec![mesh],
+            placements: placements
+                .into_iter()
+                .enumerate()
+                .map(|(i, m)| Placement {
+                    label: format!("/p{i}"),
+                    mesh: 0,
+                    local_to_world: Track::Static(m),
+                    visibility: None,
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn d_min_from_a_new_vertex_on_the_wedge_boundary() {
+        // The left wedge at depth d spans x in [-0.1 - 0.99 d, 0.1 - 1.01 d]
+        // (eyes at ∓0.1, slopes -1 ± 0.01). A horizontal triangle at y = 0
+        // from depth 2 to 8 whose near corner is far to the left (outside the
+        // left eye's view) and whose other corners are inside F_R: the
+        // nearest point in the wedge is where its near edge crosses the left
+        // eye's left plane, a new vertex.
+        let a = Vec3::new(-10.0, 0.0, -2.0); // outside F_L (x < -0.1 - 1.98)
+        let b = Vec3::new(0.0, 0.0, -2.0); // inside both eyes
+        let c = Vec3::new(0.0, 0.0, -8.0);
+        let scene = scene_with(vec![[a, b, c]], vec![DAffine3::IDENTITY]);
+        let r = rig();
+        let frusta = r.frusta();
+        let left = detect_side(&scene, 0, &r, &frusta.negative_left, Culling::On, &Tolerances::default());
+        // The near edge y=0, z=-2 from x=-10 to 0 lies entirely at depth 2 and
+        // crosses the wedge (x in [-2.08, -1.92]): d_min = 2 exactly, and no
+        // original vertex is inside.
+        assert_eq!(left.violations.len(), 1);
+        assert!((left.d_min.unwrap() - 2.0).abs() < 1e-12);
+        let right = detect_side(&scene, 0, &r, &frusta.negative_right, Culling::On, &Tolerances::default());
+        assert_eq!(right.d_min, None);
+    }
+
+    #[test]
+    fn d_min_on_a_slanted_edge_is_interpolated() {
+        // A triangle whose edge a-c runs from depth 1 (x = -5, outside) to
+        // depth 9 (x = -5, inside the wedge at d = 9? the wedge at 9 spans
+        // [-9.01, -8.99]: no). Build it so the edge crosses the wedge's outer
+        // plane x = -0.1 - 0.99 d at a depth we can compute: the edge
+        // x = -3 (constant), z from -1 to -9: it enters F_L where
+        // -3 >= -0.1 - 0.99 d, i.e. d >= 2.9/0.99, and leaves the wedge where
+        // -3 > 0.1 - 1.01 d, i.e. d > 3.1/1.01.
+        let a = Vec3::new(-3.0, -0.01, -1.0);
+        let b = Vec3::new(-3.0, 0.01, -1.0);
+        let c = Vec3::new(-3.0, 0.0, -9.0);
+        let scene = scene_with(vec![[a, b, c]], vec![DAffine3::IDENTITY]);
+        let r = rig();
+        let frusta = r.frusta();
+        let left = detect_side(&scene, 0, &r, &frusta.negative_left, Culling::On, &Tolerances::default());
+        assert!((left.d_min.unwrap() - 2.9 / 0.99).abs() < 1e-9, "{:?}", left.d_min);
+    }
+
+    #[test]
+    fn instances_are_tested_in_their_own_space_and_culling_changes_nothing() {
+        let tri = [Vec3::new(-0.5, -0.5, 0.0), Vec3::new(0.5, -0.5, 0.0), Vec3::new(0.0, 0.5, 0.0)];
+        let placements: Vec<DAffine3> = (0..40)
+            .map(|i| DAffine3::from_scale_rotation_translation(DVec3::splat(0.3), glam::DQuat::from_rotation_y(i as f64), DVec3::new(-4.0 + 0.2 * i as f64, 0.0, -1.0 - 0.25 * i as f64)))
+            .collect();
+        let scene = scene_with(vec![tri], placements);
+        let r = rig();
+        let tol = Tolerances::default();
+        let on = detect(&scene, std::slice::from_ref(&r), Culling::On, &tol);
+        let off = detect(&scene, std::slice::from_ref(&r), Culling::Off, &tol);
+        assert_eq!(on, off);
+        assert!(!on[0].left.violations.is_empty());
+    }
+}

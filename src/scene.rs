@@ -1,0 +1,325 @@
+//! The scene as the tool sees it: what the bridge reads from a composed stage.
+//!
+//! # Mesh data contract
+//!
+//! * A [`Mesh`] is geometry in its **own local space**: `f32` points as USD
+//!   stores them and triangles as `u32` index triples into those points. Every
+//!   index is `< points.len()` (checked once, when the mesh is built from USD
+//!   topology by [`Mesh::from_polygons`]; nothing downstream checks again).
+//!   Polygons are fan-triangulated; `leftHanded` meshes are re-wound so every
+//!   triangle is counter-clockwise seen from its front. Hole faces are dropped.
+//! * Topology never changes over the frame range; points may
+//!   ([`PointsTrack::PerFrame`], one array per frame, all the same length).
+//! * A mesh is drawn by one or more [`Placement`]s: a label (the prim path a
+//!   person recognises, `"/World/Trees[17]"` for a point-instancer instance), a
+//!   local-to-world transform per frame and a visibility per frame. Instancing
+//!   is placements sharing a mesh; geometry is never copied per instance.
+//! * Only geometry the tool must consider is here: visible at least on one
+//!   frame, purpose `default` or `render`, and not the tool's own output.
+
+use glam::{DAffine3, DVec3, Vec3};
+
+use crate::clip::Aabb;
+
+/// The up axis of a stage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum UpAxis {
+    Y,
+    Z,
+}
+
+impl UpAxis {
+    pub fn token(self) -> &'static str {
+        match self {
+            UpAxis::Y => "Y",
+            UpAxis::Z => "Z",
+        }
+    }
+
+    /// The world up vector.
+    pub fn vector(self) -> DVec3 {
+        match self {
+            UpAxis::Y => DVec3::Y,
+            UpAxis::Z => DVec3::Z,
+        }
+    }
+}
+
+/// Stage-level metadata that the output layers carry over.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageInfo {
+    /// The stage file as the user named it.
+    pub path: std::path::PathBuf,
+    pub up_axis: UpAxis,
+    pub meters_per_unit: f64,
+    pub start_time_code: f64,
+    pub end_time_code: f64,
+    pub time_codes_per_second: f64,
+    pub frames_per_second: f64,
+}
+
+/// A value that is either the same on every frame or given per frame.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Track<T> {
+    Static(T),
+    PerFrame(Vec<T>),
+}
+
+impl<T> Track<T> {
+    /// The value on frame index `i`.
+    #[inline]
+    pub fn at(&self, i: usize) -> &T {
+        match self {
+            Track::Static(v) => v,
+            Track::PerFrame(v) => &v[i],
+        }
+    }
+
+    pub fn is_static(&self) -> bool {
+        matches!(self, Track::Static(_))
+    }
+}
+
+/// Points of a mesh over the frame range.
+pub type PointsTrack = Track<Vec<Vec3>>;
+
+/// Geometry in its own local space (see the module docs for the contract).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mesh {
+    /// The prim that authored this geometry (inside a prototype for instances).
+    pub source: String,
+    pub points: PointsTrack,
+    pub triangles: Vec<[u32; 3]>,
+    /// Local bounds per frame of `points` (static when the points are).
+    pub bounds: Track<Aabb>,
+}
+
+/// Why USD topology could not be turned into a [`Mesh`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TopologyError {
+    #[error("faceVertexCounts sum to {sum} but faceVertexIndices has {len} entries")]
+    CountMismatch { sum: i64, len: usize },
+    #[error("face {face} has {count} vertices (a face needs at least 3)")]
+    ShortFace { face: usize, count: i32 },
+    #[error("faceVertexIndices[{at}] = {index} is outside the {points} points")]
+    IndexOutOfRange { at: usize, index: i64, points: usize },
+    #[error("points has {got} entries on frame {frame} but {expected} on the first frame (animated topology is not supported)")]
+    PointCountChanged { frame: f64, got: usize, expected: usize },
+    #[error("points contain a NaN or infinite coordinate")]
+    NonFinitePoint,
+}
+
+impl Mesh {
+    /// Builds a mesh from USD polygon topology, validating it.
+    ///
+    /// `holes` are face indices to drop (`holeIndices`). `left_handed` flips
+    /// the winding of every triangle.
+    pub fn from_polygons(
+        source: String,
+        points: PointsTrack,
+        counts: &[i32],
+        indices: &[i32],
+        holes: &[i32],
+        left_handed: bool,
+    ) -> Result<Mesh, TopologyError> {
+        let n_points = points.at(0).len();
+        let sum: i64 = counts.iter().map(|&c| c as i64).sum();
+        if sum != indices.len() as i64 {
+            return Err(TopologyError::CountMismatch { sum, len: indices.len() });
+        }
+        for (at, &index) in indices.iter().enumerate() {
+            if index < 0 || index as usize >= n_points {
+                return Err(TopologyError::IndexOutOfRange { at, index: index as i64, points: n_points });
+            }
+        }
+        let mut is_hole = vec![false; counts.len()];
+        for &h in holes {
+            if h >= 0 && (h as usize) < counts.len() {
+                is_hole[h as usize] = true;
+            }
+        }
+        let mut triangles = Vec::with_capacity(indices.len());
+        let mut start = 0usize;
+        for (face, &count) in counts.iter().enumerate() {
+            if count < 3 {
+                return Err(TopologyError::ShortFace { face, count });
+            }
+            let c = count as usize;
+            if !is_hole[face] {
+                let f = &indices[start..start + c];
+                for j in 1..c - 1 {
+                    let (a, b, d) = (f[0] as u32, f[j] as u32, f[j + 1] as u32);
+                    triangles.push(if left_handed { [a, d, b] } else { [a, b, d] });
+                }
+            }
+            start += c;
+        }
+        Mesh::from_triangles(source, points, triangles)
+    }
+
+    /// Builds a mesh from triangles whose indices the caller guarantees.
+    pub fn from_triangles(source: String, points: PointsTrack, triangles: Vec<[u32; 3]>) -> Result<Mesh, TopologyError> {
+        let bound = |pts: &[Vec3]| -> Result<Aabb, TopologyError> {
+            if pts.iter().any(|p| !p.is_finite()) {
+                return Err(TopologyError::NonFinitePoint);
+            }
+            Ok(Aabb::from_points(pts.iter().map(|p| p.as_dvec3())))
+        };
+        let bounds = match &points {
+            Track::Static(p) => Track::Static(bound(p)?),
+            Track::PerFrame(frames) => {
+                let expected = frames[0].len();
+                for (i, f) in frames.iter().enumerate() {
+                    if f.len() != expected {
+                        return Err(TopologyError::PointCountChanged { frame: i as f64, got: f.len(), expected });
+                    }
+                }
+                Track::PerFrame(frames.iter().map(|p| bound(p)).collect::<Result<_, _>>()?)
+            }
+        };
+        Ok(Mesh { source, points, triangles, bounds })
+    }
+
+    /// The triangle `t` on frame `frame`, widened to f64 and mapped by `map`.
+    #[inline]
+    pub fn triangle(&self, frame: usize, t: usize, map: Option<&DAffine3>) -> [DVec3; 3] {
+        let pts = self.points.at(frame);
+        let [a, b, c] = self.triangles[t];
+        let f = |i: u32| {
+            let p = pts[i as usize].as_dvec3();
+            match map {
+                Some(m) => m.transform_point3(p),
+                None => p,
+            }
+        };
+        [f(a), f(b), f(c)]
+    }
+}
+
+/// One drawn copy of a mesh.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Placement {
+    /// The prim path a person recognises (instance proxy path, or
+    /// `"<pointInstancer>[<index>]"`).
+    pub label: String,
+    pub mesh: u32,
+    pub local_to_world: Track<DAffine3>,
+    /// `None`: visible on every frame.
+    pub visibility: Option<Vec<bool>>,
+}
+
+impl Placement {
+    #[inline]
+    pub fn visible(&self, frame: usize) -> bool {
+        self.visibility.as_ref().is_none_or(|v| v[frame])
+    }
+}
+
+/// The per-frame samples of one USD camera, as read.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct CameraSamples {
+    pub path: String,
+    /// `projection` token per frame (`perspective` or `orthographic`).
+    pub projection: Vec<String>,
+    pub local_to_world: Vec<DAffine3>,
+    pub focal_length: Vec<f64>,
+    pub horizontal_aperture: Vec<f64>,
+    pub vertical_aperture: Vec<f64>,
+    pub horizontal_aperture_offset: Vec<f64>,
+    pub vertical_aperture_offset: Vec<f64>,
+    pub near: Vec<f64>,
+    pub far: Vec<f64>,
+}
+
+/// The `stereo:*` attributes of a prim, read by name. `None` = not authored
+/// (and no schema fallback known to the stage).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct StereoAttributes {
+    /// The prim they were read from.
+    pub path: String,
+    pub interaxial: Option<Vec<f64>>,
+    pub convergence_distance: Option<Vec<f64>>,
+    pub convergence_mode: Option<String>,
+    pub screen_width: Option<Vec<f64>>,
+    pub max_positive_parallax: Option<Vec<f64>>,
+    pub max_negative_parallax: Option<Vec<f64>>,
+    pub pivot: Option<String>,
+}
+
+/// How the shot gives its stereo camera.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RigInput {
+    /// A camera with the `stereo:*` attributes (StereoCameraAPI).
+    Api { camera: CameraSamples, attributes: StereoAttributes },
+    /// Two cameras with `stereoRole` left and right under a common parent,
+    /// whose screen attributes (if authored) are in `attributes`.
+    Pair {
+        parent: String,
+        parent_to_world: Vec<DAffine3>,
+        left: CameraSamples,
+        right: CameraSamples,
+        attributes: StereoAttributes,
+    },
+}
+
+impl RigInput {
+    /// The prim the output lives under (the rig camera, or the pair's parent).
+    pub fn anchor_path(&self) -> &str {
+        match self {
+            RigInput::Api { camera, .. } => &camera.path,
+            RigInput::Pair { parent, .. } => parent,
+        }
+    }
+}
+
+/// Everything read from a stage for one run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    pub stage: StageInfo,
+    /// The time codes of the frames, in order.
+    pub frames: Vec<f64>,
+    pub rig: RigInput,
+    pub meshes: Vec<Mesh>,
+    pub placements: Vec<Placement>,
+}
+
+impl Scene {
+    pub fn triangle_count(&self) -> usize {
+        self.meshes.iter().map(|m| m.triangles.len()).sum()
+    }
+
+    /// Triangles drawn, counting every placement (what an expanded copy of
+    /// the instancing would hold).
+    pub fn placed_triangle_count(&self) -> usize {
+        self.placements.iter().map(|p| self.meshes[p.mesh as usize].triangles.len()).sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quad_points() -> PointsTrack {
+        Track::Static(vec![Vec3::ZERO, Vec3::X, Vec3::new(1.0, 1.0, 0.0), Vec3::Y, Vec3::splat(2.0)])
+    }
+
+    #[test]
+    fn fan_triangulation_and_holes() {
+        let m = Mesh::from_polygons("/m".into(), quad_points(), &[4, 3], &[0, 1, 2, 3, 0, 2, 4], &[1], false).unwrap();
+        assert_eq!(m.triangles, vec![[0, 1, 2], [0, 2, 3]]);
+        let m = Mesh::from_polygons("/m".into(), quad_points(), &[4], &[0, 1, 2, 3], &[], true).unwrap();
+        assert_eq!(m.triangles, vec![[0, 2, 1], [0, 3, 2]]);
+    }
+
+    #[test]
+    fn bad_topology_is_refused() {
+        let e = Mesh::from_polygons("/m".into(), quad_points(), &[4], &[0, 1, 2, 7], &[], false).unwrap_err();
+        assert_eq!(e, TopologyError::IndexOutOfRange { at: 3, index: 7, points: 5 });
+        let e = Mesh::from_polygons("/m".into(), quad_points(), &[3], &[0, -1, 2], &[], false).unwrap_err();
+        assert!(matches!(e, TopologyError::IndexOutOfRange { index: -1, .. }));
+        let e = Mesh::from_polygons("/m".into(), quad_points(), &[4], &[0, 1, 2], &[], false).unwrap_err();
+        assert_eq!(e, TopologyError::CountMismatch { sum: 4, len: 3 });
+        let e = Mesh::from_polygons("/m".into(), quad_points(), &[2, 2], &[0, 1, 2, 3], &[], false).unwrap_err();
+        assert_eq!(e, TopologyError::ShortFace { face: 0, count: 2 });
+    }
+}

@@ -1,0 +1,266 @@
+//! The floating window: where each side's mask goes on every frame, and its
+//! shape (paper eq. 3: `fw = patch ∩ RF−`).
+//!
+//! * [`MaskMode::Exact`]: a mask on exactly the frames where its side
+//!   violates, at `d_min − ε` ([`MaskTolerances`]), the cross-section of `RF−`
+//!   there. This is the raw, per-frame answer.
+//! * [`MaskMode::Smooth`]: the mask may move toward the camera at once (it
+//!   must cover a new violation on the frame it appears) but moves back by at
+//!   most [`SmoothParams::ease_rate`] of the screen width in parallax per
+//!   frame, until it reaches the screen plane, where `RF−` (and so the mask)
+//!   has no width left. It never stands behind that frame's exact depth, so it
+//!   never uncovers a violation; it shows on every frame where it has width.
+//!
+//! A mask at depth `D` covers everything of `RF−` behind it from its own eye:
+//! `RF−` narrows with depth in that eye's image (`u ∈ [a, a' + t/D]`), so the
+//! section at `D` hides every deeper point of `RF−`, and it lies outside the
+//! other eye's frustum, which never sees it.
+
+use glam::DVec3;
+
+use crate::detect::FrameResult;
+use crate::frustum::Side;
+use crate::rig::StereoRig;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MaskMode {
+    Exact,
+    Smooth,
+}
+
+impl MaskMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            MaskMode::Exact => "exact",
+            MaskMode::Smooth => "smooth",
+        }
+    }
+}
+
+/// How far in front of the nearest violating point a mask stands.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MaskTolerances {
+    /// ε as a fraction of `d_min` (0.01 % by default: far below what anyone
+    /// sees, far above float noise at production depths).
+    pub depth_gap_fraction: f64,
+}
+
+impl Default for MaskTolerances {
+    fn default() -> Self {
+        MaskTolerances { depth_gap_fraction: 1e-4 }
+    }
+}
+
+/// Parameters of [`MaskMode::Smooth`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SmoothParams {
+    /// The largest change of the mask's screen parallax from one frame to the
+    /// next while it eases back, as a fraction of the screen width.
+    pub ease_rate: f64,
+}
+
+impl Default for SmoothParams {
+    fn default() -> Self {
+        // 0.1 % of the screen width per frame: 2.4 %/s at 24 fps, a slow drift
+        // that a viewer reads as the window moving, not a jump.
+        SmoothParams { ease_rate: 0.001 }
+    }
+}
+
+/// The mask depth of one side on every frame (`None`: no mask that frame).
+pub fn mask_depths(
+    results: &[FrameResult],
+    rigs: &[StereoRig],
+    side: Side,
+    mode: MaskMode,
+    tol: &MaskTolerances,
+    smooth: &SmoothParams,
+) -> Vec<Option<f64>> {
+    let exact: Vec<Option<f64>> = results
+        .iter()
+        .zip(rigs)
+        .map(|(r, rig)| r.side(side).d_min.map(|d| exact_mask_depth(d, rig.near, tol)))
+        .collect();
+    match mode {
+        MaskMode::Exact => exact,
+        MaskMode::Smooth => smooth_depths(&exact, rigs, smooth),
+    }
+}
+
+/// `d_min − ε`, kept in front of the near plane is impossible (the violation
+/// itself is inside the frustum), so it is only kept *behind* it.
+pub fn exact_mask_depth(d_min: f64, near: f64, tol: &MaskTolerances) -> f64 {
+    let d = d_min * (1.0 - tol.depth_gap_fraction);
+    if d > near {
+        d
+    } else {
+        // The violation starts right at the near plane: halfway is the best
+        // that is both in front of it and visible.
+        near + 0.5 * (d_min - near)
+    }
+}
+
+/// The smooth series in inverse depth `w = 1/D`, where parallax is linear:
+/// `P/Ws = k t (1/C − w)`.
+fn smooth_depths(exact: &[Option<f64>], rigs: &[StereoRig], params: &SmoothParams) -> Vec<Option<f64>> {
+    let mut out = Vec::with_capacity(exact.len());
+    let mut w_prev: Option<f64> = None;
+    for (e, rig) in exact.iter().zip(rigs) {
+        let rest = 1.0 / rig.convergence; // the screen plane; 0 for parallel rigs
+        let eased = w_prev.map(|w| w - params.ease_rate / (rig.k * rig.interaxial));
+        // The exact depth itself wins whenever it is nearer than the eased
+        // one, so a covering mask is bit-for-bit the exact mask.
+        let depth = match (*e, eased) {
+            (Some(d), Some(w)) if w > 1.0 / d => Some(1.0 / w),
+            (Some(d), _) => Some(d),
+            (None, Some(w)) if w > rest => Some(1.0 / w),
+            _ => None,
+        };
+        w_prev = depth.map(|d| 1.0 / d);
+        out.push(depth);
+    }
+    out
+}
+
+/// The mask quad of `side` at `depth`: the cross-section of `RF−` there, in
+/// rig space, wound counter-clockwise seen from the camera, starting at the
+/// bottom corner on the frame edge. `None` when `RF−` has no width there.
+pub fn mask_quad(rig: &StereoRig, side: Side, depth: f64) -> Option<[DVec3; 4]> {
+    let frusta = rig.frusta();
+    let section = frusta.negative(side).cross_section(depth, section_extent(rig, depth));
+    quad_of(&section)
+}
+
+/// Half-size of the square the cross-section is cut from: far larger than
+/// the frame at that depth.
+pub fn section_extent(rig: &StereoRig, depth: f64) -> f64 {
+    let slopes = rig.left.camera.slopes().iter().chain(rig.right.camera.slopes().iter()).fold(1.0_f64, |m, s| m.max(s.abs()));
+    4.0 * (depth * slopes + rig.interaxial).max(1.0)
+}
+
+/// Reduces a convex cross-section to the 4 points of the contract. An
+/// off-axis or parallel section is exactly a rectangle; a toe-in one a
+/// trapezoid. Should the near plane cut a corner (more than 4 points), the
+/// quad is the bounding rectangle in the section's plane, which covers it.
+fn quad_of(section: &[DVec3]) -> Option<[DVec3; 4]> {
+    if section.len() < 3 || crate::clip::polygon_area(section) <= 0.0 {
+        return None;
+    }
+    let bounds = |f: fn(&DVec3) -> f64| {
+        section.iter().map(f).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+    };
+    let z = section[0].z;
+    if section.len() == 4 {
+        // Rotate so the quad starts at its bottom-left corner.
+        let start = (0..4)
+            .min_by(|&a, &b| {
+                let ka = section[a].x + section[a].y;
+                let kb = section[b].x + section[b].y;
+                ka.partial_cmp(&kb).unwrap()
+            })
+            .unwrap();
+        return Some(std::array::from_fn(|i| section[(start + i) % 4]));
+    }
+    let (x0, x1) = bounds(|p| p.x);
+    let (y0, y1) = bounds(|p| p.y);
+    Some([DVec3::new(x0, y0, z), DVec3::new(x1, y0, z), DVec3::new(x1, y1, z), DVec3::new(x0, y1, z)])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::detect::SideResult;
+    use crate::frustum::PinholeCamera;
+    use crate::rig::{synthesize_eyes, ConvergenceMode};
+    use glam::DAffine3;
+
+    fn rig() -> StereoRig {
+        let center = PinholeCamera {
+            focal_length: 18.0,
+            horizontal_aperture: 36.0,
+            vertical_aperture: 24.0,
+            horizontal_aperture_offset: 0.0,
+            vertical_aperture_offset: 0.0,
+            near: 0.5,
+            far: 1000.0,
+        };
+        let (left, right) = synthesize_eyes(&center, ConvergenceMode::OffAxis, 0.2, 10.0);
+        StereoRig {
+            time: 1.0,
+            rig_to_world: DAffine3::IDENTITY,
+            anchor_to_world: DAffine3::IDENTITY,
+            mode: ConvergenceMode::OffAxis,
+            interaxial: 0.2,
+            convergence: 10.0,
+            k: 0.5,
+            screen_width: 10.0,
+            max_positive_parallax: 0.065,
+            max_negative_parallax: None,
+            near: 0.5,
+            far: 1000.0,
+            left,
+            right,
+            eyes_from_shot: false,
+        }
+    }
+
+    fn results(left: &[Option<f64>]) -> Vec<FrameResult> {
+        left.iter()
+            .enumerate()
+            .map(|(i, d)| FrameResult {
+                time: i as f64,
+                left: SideResult { d_min: *d, violations: vec![] },
+                right: SideResult::default(),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn exact_mask_is_the_wedge_section_just_in_front() {
+        let r = rig();
+        let d = exact_mask_depth(4.0, r.near, &MaskTolerances::default());
+        assert!((d - 4.0 * (1.0 - 1e-4)).abs() < 1e-15);
+        let q = mask_quad(&r, Side::Left, 4.0).unwrap();
+        // Section of the left wedge at depth 4: x in [-0.1 - 3.96, 0.1 - 4.04]
+        // (width t(1 - d/C) = 0.12), y in ±(2/3)·4 (slope 12/18).
+        let xs: Vec<f64> = q.iter().map(|p| p.x).collect();
+        let min = xs.iter().cloned().fold(f64::INFINITY, f64::min);
+        let max = xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        assert!((min + 4.06).abs() < 1e-12 && (max + 3.94).abs() < 1e-12);
+        assert!(q.iter().all(|p| (p.z + 4.0).abs() < 1e-12));
+        assert!(q.iter().any(|p| (p.y - 8.0 / 3.0).abs() < 1e-12));
+        assert!(q[0].distance(DVec3::new(-4.06, -8.0 / 3.0, -4.0)) < 1e-12);
+        // At convergence the wedge has no width: no mask.
+        assert!(mask_quad(&r, Side::Left, 10.0).is_none());
+        // The mask near the near plane stays behind it.
+        assert!(exact_mask_depth(0.50001, 0.5, &MaskTolerances::default()) > 0.5);
+    }
+
+    #[test]
+    fn smooth_mask_jumps_forward_and_eases_back_without_uncovering() {
+        let r = rig();
+        let rigs = vec![r.clone(); 8];
+        let input = [None, Some(5.0), Some(4.0), Some(8.0), None, None, None, Some(9.0)];
+        let tol = MaskTolerances::default();
+        let exact = mask_depths(&results(&input), &rigs, Side::Left, MaskMode::Exact, &tol, &SmoothParams::default());
+        let smooth = mask_depths(&results(&input), &rigs, Side::Left, MaskMode::Smooth, &tol, &SmoothParams { ease_rate: 0.005 });
+        assert_eq!(smooth[0], None);
+        for (e, s) in exact.iter().zip(&smooth) {
+            if let Some(e) = e {
+                assert!(s.unwrap() <= *e + 1e-12, "uncovers: {s:?} behind {e}");
+            }
+        }
+        // It jumps forward at once ...
+        assert_eq!(smooth[1], exact[1]);
+        assert_eq!(smooth[2], exact[2]);
+        // ... and eases back by exactly the rate in inverse depth (k t = 0.1,
+        // so Δw = 0.005 / 0.1 = 0.05).
+        let w = |d: Option<f64>| 1.0 / d.unwrap();
+        assert!((w(smooth[2]) - w(smooth[3]) - 0.05).abs() < 1e-12);
+        assert!((w(smooth[3]) - w(smooth[4]) - 0.05).abs() < 1e-12);
+        // Until it reaches the screen (w = 1/C = 0.1), where it is gone.
+        assert!(smooth.iter().flatten().all(|d| *d < 10.0));
+        assert_eq!(smooth[6], None);
+    }
+}

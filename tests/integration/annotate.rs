@@ -1,0 +1,187 @@
+//! `usdstereo annotate` on every sample shot, against the exact reference.
+
+use std::path::Path;
+
+use serde_json::Value;
+
+use crate::util::*;
+
+/// Relative tolerance of mask depths against the reference's d_min: the
+/// issue asks for 0.1 %; the tool's own gap ε is 0.01 %.
+const DEPTH_TOLERANCE: f64 = 1e-3;
+
+struct Annotated {
+    _dir: tempfile::TempDir,
+    layer: std::path::PathBuf,
+    report: Value,
+    readback: Value,
+}
+
+fn annotate(stage: &Path, extra: &[&str]) -> Annotated {
+    let dir = tempdir();
+    let layer = dir.path().join("out.stereo.usda");
+    let report = dir.path().join("report.json");
+    let mut args: Vec<String> = vec!["annotate".into(), stage.to_string_lossy().into(), "-o".into(), layer.to_string_lossy().into(), "--report".into(), report.to_string_lossy().into()];
+    args.extend(extra.iter().map(|s| s.to_string()));
+    usdstereo(&args).ok();
+    let report = read_json(&report);
+    let anchor = report["camera"].as_str().unwrap().to_string();
+    let readback = py_json("tests/support/readback.py", [stage.to_str().unwrap(), layer.to_str().unwrap(), anchor.as_str()]);
+    Annotated { _dir: dir, layer, report, readback }
+}
+
+/// Masks exactly on the frames and sides the reference says violate, at the
+/// reference's depth, with the same violating prims.
+fn matches_reference(shot: &str) {
+    let stage = sample(shot);
+    let reference = reference(&stage, &[]);
+    let a = annotate(&stage, &["--mask-mode", "exact"]);
+    assert_eq!(a.report["camera"], reference["camera"]);
+    let (ours, theirs, back) = (a.report["frames"].as_array().unwrap(), reference["frames"].as_array().unwrap(), a.readback["frames"].as_array().unwrap());
+    assert_eq!(ours.len(), theirs.len());
+    let mut violating = 0;
+    for ((o, r), b) in ours.iter().zip(theirs).zip(back) {
+        let frame = r["frame"].as_f64().unwrap();
+        for side in ["left", "right"] {
+            let d_ref = opt_f64(&r[side]["d_min"]);
+            let mask = opt_f64(&b[format!("{side}_depth")]);
+            let visible = b[side]["visible"].as_bool().unwrap();
+            assert_eq!(mask.is_some(), d_ref.is_some(), "{shot} frame {frame} {side}: mask {mask:?}, reference d_min {d_ref:?}");
+            assert_eq!(visible, d_ref.is_some(), "{shot} frame {frame} {side}: visibility");
+            if let (Some(m), Some(d)) = (mask, d_ref) {
+                violating += 1;
+                assert!(m < d, "{shot} frame {frame} {side}: mask at {m} is not in front of {d}");
+                assert!((d - m) / d < DEPTH_TOLERANCE, "{shot} frame {frame} {side}: mask {m} vs reference {d}");
+                let tool = o[side]["d_min"].as_f64().unwrap();
+                assert!((tool - d).abs() / d < 1e-5, "{shot} frame {frame} {side}: d_min {tool} vs {d}");
+            }
+            assert_eq!(o[side]["prims"], r[side]["prims"], "{shot} frame {frame} {side}: violating prims");
+        }
+        let (z, zr) = (opt_f64(&b["z_mpp"]), opt_f64(&r["z_mpp"]));
+        match (z, zr) {
+            (Some(z), Some(zr)) => assert!((z - zr).abs() / zr < 1e-5, "{shot} frame {frame}: z_MPP {z} vs {zr}"),
+            (None, None) => {}
+            _ => panic!("{shot} frame {frame}: z_MPP {z:?} vs {zr:?}"),
+        }
+    }
+    assert!(violating > 0, "{shot}: the shot should violate somewhere");
+}
+
+#[test]
+fn street_offaxis_matches_the_reference() {
+    matches_reference("street_offaxis.usda");
+}
+
+#[test]
+fn stereo_role_pair_matches_the_reference() {
+    matches_reference("pair_zup.usda");
+}
+
+#[test]
+fn toe_in_rig_matches_the_reference() {
+    matches_reference("toein_rig.usda");
+}
+
+#[test]
+fn instancing_matches_the_reference() {
+    matches_reference("instancing.usda");
+}
+
+#[test]
+fn layer_follows_the_output_contract() {
+    let stage = sample("street_offaxis.usda");
+    let a = annotate(&stage, &[]);
+    let rb = &a.readback;
+    // Shot metadata carried over; parameters recorded.
+    assert_eq!(rb["layer_up_axis"], "Y");
+    assert_eq!(rb["layer_meters_per_unit"].as_f64(), Some(0.01));
+    assert_eq!(rb["custom"]["usdstereo"]["maskMode"], "exact");
+    assert_eq!(rb["custom"]["usdstereo"]["camera"], "/World/StereoCam");
+    assert_eq!(rb["guides_purpose"], "guide");
+    // overs for existing prims only; defs only below the rig camera.
+    for (path, spec) in rb["specifiers"].as_object().unwrap() {
+        if spec.as_str().unwrap().contains("Def") {
+            assert!(path.starts_with("/World/StereoCam/"), "{path} is a def outside the rig camera");
+        } else {
+            assert!(!path.starts_with("/World/StereoCam/"), "{path} is an over of a prim the shot does not have");
+        }
+    }
+    // Every frame has samples; each mask quad lies at its depth in the rig
+    // camera's space (a centre-pivot rig: P's space is the rig's).
+    let frames = rb["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 48);
+    for f in frames {
+        for side in ["left", "right"] {
+            let pts = f[side]["points_local"].as_array().unwrap();
+            assert_eq!(pts.len(), 4);
+            if let Some(d) = f[format!("{side}_depth")].as_f64() {
+                for p in pts {
+                    let z = p[2].as_f64().unwrap();
+                    assert!((z + d).abs() < 1e-3 * d, "mask point z {z} vs depth {d}");
+                }
+                // The left mask hugs the left frame edge, the right the right.
+                let xs: Vec<f64> = pts.iter().map(|p| p[0].as_f64().unwrap()).collect();
+                let mid = xs.iter().sum::<f64>() / 4.0;
+                assert!(if side == "left" { mid < 0.0 } else { mid > 0.0 }, "{side} mask on the wrong side");
+            }
+        }
+    }
+    let text = std::fs::read_to_string(&a.layer).unwrap();
+    assert!(!text.contains("subLayers"), "the override layer must not sublayer the shot");
+    assert!(text.contains("def Mesh \"Left\"") && text.contains("def Mesh \"Right\""));
+    assert!(text.contains("rel material:binding = </World/StereoCam/FloatingWindow/Looks/MaskBlack>"));
+    assert!(text.contains("def Camera \"LeftEye\"") && text.contains("uniform token stereoRole = \"left\""));
+}
+
+#[test]
+fn output_is_deterministic_and_usdc_by_extension() {
+    let stage = sample("toein_rig.usda");
+    let dir = tempdir();
+    let (a, b, c) = (dir.path().join("a.usda"), dir.path().join("b.usda"), dir.path().join("c.usdc"));
+    for out in [&a, &b, &c] {
+        usdstereo(["annotate", stage.to_str().unwrap(), "-q", "-o", out.to_str().unwrap()]).ok();
+    }
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "two runs differ");
+    assert!(std::fs::read(&c).unwrap().starts_with(b"PXR-USDC"), "-o x.usdc is not a crate file");
+}
+
+#[test]
+fn default_output_goes_next_to_the_stage() {
+    let dir = tempdir();
+    let stage = dir.path().join("shot.usda");
+    std::fs::copy(bad_stage("good_rig.usda"), &stage).unwrap();
+    let r = usdstereo(["annotate", stage.to_str().unwrap()]);
+    r.ok();
+    assert!(dir.path().join("shot.stereo.usda").is_file());
+    assert!(r.stdout.contains("shot.stereo.usda"), "the tool says where the layer is: {}", r.stdout);
+}
+
+#[test]
+fn smooth_masks_cover_every_violation_and_ease_back() {
+    let stage = sample("street_offaxis.usda");
+    let exact = annotate(&stage, &["--mask-mode", "exact"]);
+    let smooth = annotate(&stage, &["--mask-mode", "smooth", "--ease-rate", "0.002"]);
+    let e = exact.report["frames"].as_array().unwrap();
+    let s = smooth.report["frames"].as_array().unwrap();
+    let mut eased = 0;
+    for side in ["left", "right"] {
+        let mut prev: Option<f64> = None;
+        for (fe, fs) in e.iter().zip(s) {
+            let (de, ds) = (fe[side]["mask_depth"].as_f64(), fs[side]["mask_depth"].as_f64());
+            if let Some(de) = de {
+                let ds = ds.expect("smooth mode dropped a needed mask");
+                assert!(ds <= de, "smooth mask behind the exact one: {ds} > {de}");
+            }
+            if let (Some(p), Some(d)) = (prev, ds) {
+                if d > p {
+                    eased += 1;
+                    // Eases back: parallax changes by at most the rate.
+                    let k_t = 35.0 / 36.0 * fs["interaxial"].as_f64().unwrap();
+                    assert!(k_t * (1.0 / p - 1.0 / d) <= 0.002 * (1.0 + 1e-6) || de == ds, "jump back {p} -> {d}");
+                }
+            }
+            prev = ds;
+        }
+    }
+    assert!(eased > 0, "the smooth masks never eased back");
+}
