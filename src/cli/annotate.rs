@@ -1,0 +1,195 @@
+//! `usdstereo annotate`: floating windows and stereo guides as an override
+//! layer, plus the optional review stage and detection report.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::Args;
+use serde_json::json;
+
+use super::{check_output, default_output, load_shot, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, fmt_frame};
+use crate::clip::Tolerances;
+use crate::detect::{self, Culling, FrameResult};
+use crate::frustum::Side;
+use crate::layer::{annotate, Layer};
+use crate::rig::StereoRig;
+use crate::scene::Scene;
+use crate::window::{MaskMode, MaskTolerances, SmoothParams};
+
+#[derive(Args, Debug)]
+pub struct AnnotateArgs {
+    #[command(flatten)]
+    shot: ShotArgs,
+    /// Output layer (default: <stage stem>.stereo.usda next to the stage);
+    /// .usda or .usdc by extension.
+    #[arg(long, short)]
+    output: Option<PathBuf>,
+    /// exact: each frame's mask at that frame's d_min − ε; smooth: masks jump
+    /// forward at once and ease back, never uncovering a violation.
+    #[arg(long, value_enum, default_value_t = MaskMode::Exact)]
+    mask_mode: MaskMode,
+    /// Smooth mode: the most a mask's parallax changes per frame while it
+    /// eases back, as a fraction of the screen width.
+    #[arg(long, default_value_t = SmoothParams::default().ease_rate, allow_negative_numbers = true)]
+    ease_rate: f64,
+    /// Do not write the StereoGuides prims.
+    #[arg(long)]
+    no_guides: bool,
+    /// Also write a review stage whose subLayers are [output, stage], for usdview.
+    #[arg(long)]
+    review: Option<PathBuf>,
+    /// Also write the detection as JSON: per frame and side, d_min, the mask
+    /// depth and the violating prims.
+    #[arg(long)]
+    report: Option<PathBuf>,
+}
+
+pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
+    if !(a.ease_rate.is_finite() && a.ease_rate > 0.0) {
+        return Err(CliError::Usage(format!("--ease-rate {} must be a finite number > 0", a.ease_rate)));
+    }
+    let output = a.output.clone().unwrap_or_else(|| default_output(&a.shot.stage, "stereo"));
+    check_output(&a.shot.stage, &output)?;
+    let t0 = Instant::now();
+    let LoadedShot { mut bridge, scene, rigs, read_seconds } = load_shot(&a.shot)?;
+    let t_detect = Instant::now();
+    let results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
+    let detect_seconds = t_detect.elapsed().as_secs_f64();
+    let (left, right) = mask_series(&results, &rigs, a.mask_mode, a.ease_rate);
+    let parameters = json!({
+        "version": env!("CARGO_PKG_VERSION"),
+        "command": "annotate",
+        "stage": a.shot.stage.to_string_lossy(),
+        "camera": scene.rig.anchor_path(),
+        "frames": [scene.frames.first(), scene.frames.last()],
+        "maskMode": a.mask_mode.name(),
+        "easeRate": a.ease_rate,
+        "maskDepthGap": MaskTolerances::default().depth_gap_fraction,
+        "screenWidth": a.shot.screen_width,
+        "maxParallax": a.shot.max_parallax,
+        "guides": !a.no_guides,
+    });
+    let layer = annotate::build(&annotate::AnnotateInput {
+        scene: &scene,
+        rigs: &rigs,
+        left_depths: &left,
+        right_depths: &right,
+        guides: !a.no_guides,
+        parameters,
+    });
+    let t_write = Instant::now();
+    bridge.write_layer(&output, &layer)?;
+    if let Some(path) = &a.report {
+        write_json(path, &detection_report(&scene, &rigs, &results, &left, &right))?;
+    }
+    if let Some(review) = &a.review {
+        check_output(&a.shot.stage, review)?;
+        bridge.write_layer(review, &review_layer(&scene, review, &[&output, &a.shot.stage]))?;
+    }
+    let write_seconds = t_write.elapsed().as_secs_f64();
+    if a.shot.verbose {
+        eprintln!(
+            "usdstereo: read {read_seconds:.3} s, detect {detect_seconds:.3} s, write {write_seconds:.3} s, total {:.3} s",
+            t0.elapsed().as_secs_f64()
+        );
+        eprint!("{}", bridge.diagnostics());
+    }
+    if !a.shot.quiet {
+        print_summary(&output, &scene, &results, &left, &right);
+    }
+    Ok(EXIT_OK)
+}
+
+/// The detection of a run as JSON (see `--report`).
+pub fn detection_report(scene: &Scene, rigs: &[StereoRig], results: &[FrameResult], left: &[Option<f64>], right: &[Option<f64>]) -> serde_json::Value {
+    let side = |r: &detect::SideResult, mask: Option<f64>| {
+        let mut prims: Vec<&str> = r.violations.iter().map(|v| scene.placements[v.placement as usize].label.as_str()).collect();
+        prims.sort_unstable();
+        prims.dedup();
+        json!({"d_min": r.d_min, "mask_depth": mask, "prims": prims})
+    };
+    let frames: Vec<_> = results
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let rig = &rigs[i];
+            let zmpp = rig.max_parallax_distance();
+            json!({
+                "frame": r.time,
+                "z_mpp": zmpp.is_finite().then_some(zmpp),
+                "convergence": rig.convergence.is_finite().then_some(rig.convergence),
+                "interaxial": rig.interaxial,
+                "left": side(&r.left, left[i]),
+                "right": side(&r.right, right[i]),
+            })
+        })
+        .collect();
+    json!({"stage": scene.stage.path.to_string_lossy(), "camera": scene.rig.anchor_path(), "frames": frames})
+}
+
+/// A review stage: nothing but subLayers (strongest first), paths relative to it.
+fn review_layer(scene: &Scene, review: &Path, layers: &[&Path]) -> Layer {
+    let base = review.parent().map(|p| p.to_path_buf()).unwrap_or_default();
+    let subs = layers.iter().map(|l| relative_to(l, &base)).collect();
+    let mut metadata = annotate::shot_metadata(scene, "Review stage written by usdstereo annotate --review.", json!({}));
+    metadata.sub_layers = subs;
+    Layer { metadata, prims: vec![] }
+}
+
+/// `path` as seen from folder `base` (absolute when they share nothing).
+fn relative_to(path: &Path, base: &Path) -> String {
+    let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let (p, b) = (abs(path), abs(base));
+    let pc: Vec<_> = p.components().collect();
+    let bc: Vec<_> = b.components().collect();
+    let common = pc.iter().zip(&bc).take_while(|(a, b)| a == b).count();
+    if common <= 1 {
+        return p.to_string_lossy().into_owned();
+    }
+    let mut out = PathBuf::new();
+    for _ in common..bc.len() {
+        out.push("..");
+    }
+    for c in &pc[common..] {
+        out.push(c);
+    }
+    let s = out.to_string_lossy().into_owned();
+    if s.starts_with("..") { s } else { format!("./{s}") }
+}
+
+fn print_summary(output: &Path, scene: &Scene, results: &[FrameResult], left: &[Option<f64>], right: &[Option<f64>]) {
+    let frames = &scene.frames;
+    let span = |d: &[Option<f64>]| {
+        let v: Vec<f64> = d.iter().flatten().copied().collect();
+        if v.is_empty() {
+            "no masks".to_string()
+        } else {
+            let lo = v.iter().cloned().fold(f64::INFINITY, f64::min);
+            let hi = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            format!("mask on {} frames at depth {lo:.4}..{hi:.4}", v.len())
+        }
+    };
+    let violating = |s: Side| results.iter().filter(|r| r.side(s).d_min.is_some()).count();
+    println!(
+        "usdstereo: wrote {} ({} frames {}..{}, camera {})",
+        output.display(),
+        frames.len(),
+        fmt_frame(frames.first().copied().unwrap_or(0.0)),
+        fmt_frame(frames.last().copied().unwrap_or(0.0)),
+        scene.rig.anchor_path()
+    );
+    println!("  left:  {} violating frames, {}", violating(Side::Left), span(left));
+    println!("  right: {} violating frames, {}", violating(Side::Right), span(right));
+}
+
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn relative_sublayer_paths() {
+        assert_eq!(relative_to(Path::new("/a/b/shot.usda"), Path::new("/a/b")), "./shot.usda");
+        assert_eq!(relative_to(Path::new("/a/b/shot.usda"), Path::new("/a/c")), "../b/shot.usda");
+    }
+}
