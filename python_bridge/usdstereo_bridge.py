@@ -21,7 +21,7 @@ import numpy as np  # noqa: E402
 
 import protocol  # noqa: E402
 
-from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, Vt  # noqa: E402
+from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdRender, UsdShade, Vt  # noqa: E402
 
 GENERATED_KEY = "usdstereo:generated"
 STEREO_ATTRS = {
@@ -318,7 +318,12 @@ class SceneReader:
         self.shapes = []
         self.placements = []
         self.stats = {"meshes": 0, "shapes": 0, "placements": 0, "prototypes": 0}
+        self.include_generated = False
         self._new_batch()
+
+    def _in_excluded(self, prim):
+        path = prim.GetPath()
+        return any(path.HasPrefix(Sdf.Path(e)) for e in self.exclude)
 
     # -- variability (prim and ancestors), cached per path
 
@@ -386,7 +391,14 @@ class SceneReader:
             return self.prototype_items(root.GetPrototype())
         it = iter(Usd.PrimRange(root, Usd.PrimDefaultPredicate))
         for prim in it:
-            if is_generated(prim) or str(prim.GetPath()) in self.exclude:
+            if self.include_generated:
+                # Review renders: the tool's own geometry (floating windows)
+                # counts, even below the rig prim; nothing else there does.
+                if str(prim.GetPath()) in self.exclude:
+                    continue
+                if not is_generated(prim) and self._in_excluded(prim):
+                    continue
+            elif is_generated(prim) or str(prim.GetPath()) in self.exclude:
                 it.PruneChildren()
                 continue
             if not prim.IsA(UsdGeom.Imageable):
@@ -489,6 +501,7 @@ class SceneReader:
         if shape is None:
             return None  # curves, points, volumes: not surfaces
         shape["path"] = path
+        shape["display_color"] = display_color(prim)
         self.flush_batch()
         self.shapes.append(shape)
         self.stats["shapes"] += 1
@@ -546,6 +559,7 @@ class SceneReader:
         holes = mesh.GetHoleIndicesAttr().Get(t0)
         b = self.batch
         b["paths"].append(path)
+        b["colors"].append(display_color(prim))
         b["left_handed"].append(mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded)
         p = np.asarray(pts, dtype=np.float32).reshape(-1, 3)
         b["points"].append(p)
@@ -572,7 +586,7 @@ class SceneReader:
 
     def _new_batch(self):
         self.batch = {"paths": [], "left_handed": [], "points": [], "counts": [], "indices": [],
-                      "holes": [], "animated": [], "bytes": 0}
+                      "holes": [], "animated": [], "colors": [], "bytes": 0}
 
     def flush_batch(self):
         """Sends pending meshes (and shapes), keeping mesh ids in order."""
@@ -592,6 +606,7 @@ class SceneReader:
                 "holes_len": w.blob([len(c) for c in b["holes"]], "u32"),
                 "holes": w.blob(np.concatenate(b["holes"]) if b["holes"] else np.zeros(0), "i32"),
                 "animated": [{"mesh": i, "points": w.blob(a, "f32")} for i, a in b["animated"]],
+                "display_colors": w.blob(np.asarray(b["colors"], dtype=np.float32).reshape(-1, 3), "f32"),
             }
             w.send(self.out, header)
             self._new_batch()
@@ -626,10 +641,104 @@ class SceneReader:
         self.send_placements(items)
 
 
+# ---------------------------------------------------------------- review
+
+
+GREY = [0.6, 0.6, 0.6]
+
+
+def display_color(prim):
+    """The colour a simple review render gives a gprim: its displayColor
+    primvar (inherited too; the mean when it is not constant), else the
+    diffuseColor of its bound UsdPreviewSurface, else grey."""
+    try:
+        pv = UsdGeom.PrimvarsAPI(prim).FindPrimvarWithInheritance("displayColor")
+        if pv and pv.HasAuthoredValue():
+            v = pv.Get(Usd.TimeCode.EarliestTime())
+            if v is not None and len(v):
+                a = np.asarray(v, dtype=np.float64).reshape(-1, 3)
+                if np.all(np.isfinite(a)):
+                    return [float(x) for x in np.clip(a.mean(axis=0), 0.0, 1.0)]
+        material, _ = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()
+        if material:
+            source = material.ComputeSurfaceSource()
+            shader = source[0] if source else None
+            if shader:
+                inp = shader.GetInput("diffuseColor")
+                if inp:
+                    v = inp.Get()
+                    if v is None and shader.GetIdAttr().Get() == "UsdPreviewSurface" and not inp.HasConnectedSource():
+                        v = (0.18, 0.18, 0.18)  # the schema's fallback
+                    if v is not None and len(v) == 3 and all(np.isfinite(list(v))):
+                        return [float(min(max(x, 0.0), 1.0)) for x in v]
+    except Tf.ErrorException:
+        pass
+    return list(GREY)
+
+
+def compose_with_layers(base, path, layers):
+    """The shot with extra layers over it (strongest first), through an
+    anonymous root layer that carries the shot's own stage metadata."""
+    for l in layers:
+        if not os.path.isfile(l):
+            raise BridgeError("stage", f"{l}: no such layer file")
+    shot = base.GetRootLayer()
+    root = Sdf.Layer.CreateAnonymous("review.usda")
+    root.subLayerPaths = [os.path.abspath(l) for l in layers] + [shot.realPath or os.path.abspath(path)]
+    for key in ("upAxis", "metersPerUnit"):
+        if shot.pseudoRoot.HasInfo(key):
+            root.pseudoRoot.SetInfo(key, shot.pseudoRoot.GetInfo(key))
+    if shot.HasStartTimeCode():
+        root.startTimeCode = shot.startTimeCode
+    if shot.HasEndTimeCode():
+        root.endTimeCode = shot.endTimeCode
+    if shot.HasTimeCodesPerSecond():
+        root.timeCodesPerSecond = shot.timeCodesPerSecond
+    if shot.HasFramesPerSecond():
+        root.framesPerSecond = shot.framesPerSecond
+    try:
+        stage = Usd.Stage.Open(root, Usd.Stage.LoadAll)
+    except Tf.ErrorException as e:
+        raise BridgeError("stage", f"{layers[0]}: cannot be composed over {path} ({_first_line(e)})")
+    missing = _unresolved_layers(stage)
+    if missing:
+        raise BridgeError("stage", f"{path} with {', '.join(layers)}: {missing}")
+    return stage
+
+
+def render_settings(out, request):
+    """The stage's render resolution: the RenderSettings prim named by the
+    stage's renderSettingsPrimPath, else the first one found."""
+    path = request["stage"]
+    stage = open_stage(path)
+    settings = UsdRender.Settings.GetStageRenderSettings(stage)
+    if not settings:
+        for prim in stage.Traverse():
+            if prim.IsA(UsdRender.Settings):
+                settings = UsdRender.Settings(prim)
+                break
+    msg = {"type": "render_settings", "path": None, "resolution": None, "pixel_aspect_ratio": 1.0}
+    if settings:
+        res = settings.GetResolutionAttr().Get()
+        par = settings.GetPixelAspectRatioAttr().Get()
+        msg["path"] = str(settings.GetPrim().GetPath())
+        if res is not None:
+            w, h = int(res[0]), int(res[1])
+            if w <= 0 or h <= 0:
+                raise BridgeError("stage", f"{settings.GetPrim().GetPath()}: resolution ({w}, {h}) must be positive")
+            msg["resolution"] = [w, h]
+        if par is not None and np.isfinite(par) and par > 0:
+            msg["pixel_aspect_ratio"] = float(par)
+    protocol.send(out, msg)
+    protocol.send(out, {"type": "done"})
+
+
 def read_scene(out, request):
     t_start = time.perf_counter()
     path = request["stage"]
     stage = open_stage(path)
+    if request.get("layers"):
+        stage = compose_with_layers(stage, path, request["layers"])
     times = frame_list(stage, path, request.get("frames"))
     info = {
         "type": "stage_info",
@@ -646,7 +755,12 @@ def read_scene(out, request):
     rig, rig_prims = read_rig(w, stage, path, request.get("camera"), times)
     protocol.send(out, info)
     w.send(out, rig)
+    if request.get("geometry", True) is False:
+        # Stage info and rig only (usdstereo finalize).
+        protocol.send(out, {"type": "done", "stats": {"geometry": False, "seconds": time.perf_counter() - t_start}})
+        return
     reader = SceneReader(stage, times, out, rig_prims)
+    reader.include_generated = bool(request.get("include_generated"))
     reader.run()
     reader.stats["seconds"] = time.perf_counter() - t_start
     protocol.send(out, {"type": "done", "stats": reader.stats})
@@ -832,6 +946,8 @@ def main():
                 read_scene(out, header)
             elif kind == "write_layer":
                 write_layer(out, header, blobs)
+            elif kind == "render_settings":
+                render_settings(out, header)
             elif kind == "validate":
                 validate(out, header)
             else:

@@ -238,9 +238,12 @@ def shot_street(out):
         "usdstereo sample: off-axis stereo dolly down a street (cm). See sample_stages/README.md.")
 
     # ---- camera: dolly down -Z, slight pan left
-    cam = stereo_rig_camera(st, "/World/StereoCam", 35.0, 36.0, 20.25, (10.0, 100000.0),
-                            {F0: 6.5, F1: 5.0}, {F0: 600.0, F1: 800.0}, mode="offAxis",
-                            ws=10.0, mpp=0.065)
+    # Interaxial follows convergence (t/C constant, as on a push-in), so the
+    # depth budget stays steady: on a 6.21 m screen z_MPP grows smoothly from
+    # 965 m to 1287 m, room for a frustum-filling city (usdstereo city).
+    cam = stereo_rig_camera(st, "/World/StereoCam", 35.0, 36.0, 20.25, (10.0, 200000.0),
+                            {F0: 6.5, F1: 6.5 * 800.0 / 600.0}, {F0: 600.0, F1: 800.0}, mode="offAxis",
+                            ws=6.21, mpp=0.065)
     tr = cam.AddTranslateOp()
     set_keys(tr, {F0: (0.0, 260.0, 0.0), F1: (0.0, 260.0, -1410.0)}, Gf.Vec3d)
     ry = cam.AddRotateYOp()

@@ -23,7 +23,8 @@
 
 use glam::{DAffine3, DVec3};
 
-use crate::clip::{Clipper, HalfSpace};
+use crate::clip::HalfSpace;
+pub use crate::polytope::ConvexVolume;
 
 /// A pinhole camera as USD describes it. Lens quantities share one unit; the
 /// clipping range is in scene units.
@@ -113,91 +114,6 @@ pub fn nearer_than(depth: f64) -> HalfSpace {
 /// The half-space `{d >= depth}` (behind a depth), in rig space.
 pub fn farther_than(depth: f64) -> HalfSpace {
     HalfSpace { normal: DVec3::Z, offset: -depth }
-}
-
-/// A convex volume: the intersection of its half-spaces.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ConvexVolume {
-    pub planes: Vec<HalfSpace>,
-}
-
-impl ConvexVolume {
-    pub fn contains(&self, p: DVec3, slack: f64) -> bool {
-        self.planes.iter().all(|h| h.signed_distance(p) <= slack)
-    }
-
-    /// The cross-section with the plane of depth `d` (a plane parallel to the
-    /// convergence plane), as a convex polygon wound counter-clockwise seen
-    /// from the camera; empty when the volume does not reach that depth.
-    pub fn cross_section(&self, depth: f64, extent: f64) -> Vec<DVec3> {
-        let z = -depth;
-        let e = extent;
-        let square = [
-            DVec3::new(-e, -e, z),
-            DVec3::new(e, -e, z),
-            DVec3::new(e, e, z),
-            DVec3::new(-e, e, z),
-        ];
-        let mut clipper = Clipper::default();
-        let kept = clipper.clip(&square, &self.planes);
-        dedup_polygon(kept, 1e-12 * e.max(1.0))
-    }
-
-    /// The boundary of the volume as convex faces (outward-wound), cut to the
-    /// box `|x|,|y|,|z| <= extent` so unbounded volumes still draw.
-    pub fn boundary_faces(&self, extent: f64) -> Vec<Vec<DVec3>> {
-        let e = extent;
-        let mut planes = self.planes.clone();
-        for axis in [DVec3::X, DVec3::Y, DVec3::Z] {
-            planes.push(HalfSpace { normal: axis, offset: e });
-            planes.push(HalfSpace { normal: -axis, offset: e });
-        }
-        let mut faces = Vec::new();
-        let mut clipper = Clipper::default();
-        for (i, plane) in planes.iter().enumerate() {
-            let plane = plane.normalized();
-            let Some(square) = square_on_plane(&plane, 4.0 * e) else { continue };
-            let others: Vec<HalfSpace> =
-                planes.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, h)| *h).collect();
-            let face = dedup_polygon(clipper.clip(&square, &others), 1e-9 * e.max(1.0));
-            if face.len() >= 3 && crate::clip::polygon_area(&face) > 1e-12 * e * e {
-                faces.push(face);
-            }
-        }
-        faces
-    }
-}
-
-/// A large square lying in the plane of `h`, wound so that its normal is the
-/// half-space's outward normal.
-fn square_on_plane(h: &HalfSpace, size: f64) -> Option<[DVec3; 4]> {
-    let n = h.normal;
-    if n.length_squared() == 0.0 {
-        return None;
-    }
-    let origin = n * h.offset; // n is unit
-    let u = n.any_orthonormal_vector();
-    let v = n.cross(u);
-    Some([
-        origin + (-u - v) * size,
-        origin + (u - v) * size,
-        origin + (u + v) * size,
-        origin + (-u + v) * size,
-    ])
-}
-
-/// Removes consecutive (and wrap-around) duplicate vertices.
-fn dedup_polygon(poly: &[DVec3], tol: f64) -> Vec<DVec3> {
-    let mut out: Vec<DVec3> = Vec::with_capacity(poly.len());
-    for &p in poly {
-        if out.last().is_none_or(|q| q.distance(p) > tol) {
-            out.push(p);
-        }
-    }
-    while out.len() > 1 && out[0].distance(*out.last().unwrap()) <= tol {
-        out.pop();
-    }
-    out
 }
 
 /// The four rivalry volumes of one frame, plus the eye frusta they come from.

@@ -27,11 +27,15 @@
 //! places the masks; `layer` describes the USD layer that `bridge` authors.
 
 pub mod bridge;
+pub mod city;
 pub mod clip;
 pub mod cli;
 pub mod detect;
+pub mod farm;
 pub mod frustum;
 pub mod layer;
+pub mod polytope;
+pub mod review;
 pub mod rig;
 pub mod scene;
 pub mod shapes;

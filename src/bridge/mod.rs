@@ -151,6 +151,30 @@ pub struct SceneRequest {
     pub frames: Option<(f64, f64)>,
 }
 
+/// Optional parts of a `read_scene` request (review renders; PROTOCOL.md).
+#[derive(Clone, Debug, Default)]
+pub struct SceneOptions {
+    /// Layers composed over the stage, strongest first.
+    pub layers: Vec<PathBuf>,
+    /// Also read the tool's own prims (the floating-window meshes).
+    pub include_generated: bool,
+}
+
+/// What a read brings beside the [`Scene`]: one review colour per mesh.
+#[derive(Clone, Debug, Default)]
+pub struct SceneExtras {
+    /// Linear RGB in [0, 1], indexed like [`Scene::meshes`].
+    pub mesh_colors: Vec<[f32; 3]>,
+}
+
+/// The stage's RenderSettings, if it has one.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RenderSettings {
+    pub path: Option<String>,
+    pub resolution: Option<(u32, u32)>,
+    pub pixel_aspect_ratio: f64,
+}
+
 /// Statistics the bridge reports with a scene (for `--verbose`).
 #[derive(Clone, Debug, Default)]
 pub struct ReadStats {
@@ -239,24 +263,24 @@ impl Bridge {
 
     /// Reads the composed stage: stage info, rig samples, geometry.
     pub fn read_scene(&mut self, req: &SceneRequest) -> Result<(Scene, ReadStats), BridgeError> {
+        self.read_scene_with(req, &SceneOptions::default()).map(|(scene, _, stats)| (scene, stats))
+    }
+
+    /// [`Bridge::read_scene`] with the optional review fields, returning the
+    /// per-mesh colours too.
+    pub fn read_scene_with(&mut self, req: &SceneRequest, opts: &SceneOptions) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
+        let layers: Vec<String> = opts.layers.iter().map(|p| p.to_string_lossy().into_owned()).collect();
         self.send(&Message::new(json!({
             "type": "read_scene",
             "stage": req.stage.to_string_lossy(),
             "camera": req.camera,
             "frames": req.frames.map(|(a, b)| vec![a, b]),
+            "layers": layers,
+            "include_generated": opts.include_generated,
         })))?;
+        let mut colors: Vec<[f32; 3]> = Vec::new();
         let stage_name = req.stage.display().to_string();
-        let info = self.receive()?;
-        let frames: Vec<f64> = info.get("frames").as_array().map(|a| a.iter().filter_map(Json::as_f64).collect()).unwrap_or_default();
-        let stage = StageInfo {
-            path: req.stage.clone(),
-            up_axis: if info.get("up_axis").as_str() == Some("Z") { UpAxis::Z } else { UpAxis::Y },
-            meters_per_unit: info.get("meters_per_unit").as_f64().unwrap_or(0.01),
-            start_time_code: info.get("start_time_code").as_f64().unwrap_or(0.0),
-            end_time_code: info.get("end_time_code").as_f64().unwrap_or(0.0),
-            time_codes_per_second: info.get("time_codes_per_second").as_f64().unwrap_or(24.0),
-            frames_per_second: info.get("frames_per_second").as_f64().unwrap_or(24.0),
-        };
+        let (stage, frames) = decode_stage_info(&self.receive()?, &req.stage);
         let nf = frames.len();
         let rig_msg = self.receive()?;
         let rig = decode_rig(&rig_msg, nf)?;
@@ -266,8 +290,15 @@ impl Bridge {
         loop {
             let m = self.receive()?;
             match m.kind() {
-                "meshes" => meshes.extend(decode_meshes(&m, nf, &stage_name)?),
-                "shapes" => meshes.extend(decode_shapes(&m, &stage_name)?),
+                "meshes" => {
+                    meshes.extend(decode_meshes(&m, nf, &stage_name)?);
+                    colors.extend(decode_colors(&m, meshes.len() - colors.len())?);
+                }
+                "shapes" => {
+                    meshes.extend(decode_shapes(&m, &stage_name)?);
+                    let list = m.get("shapes").as_array().cloned().unwrap_or_default();
+                    colors.extend(list.iter().map(|s| color_json(&s["display_color"])));
+                }
                 "placements" => placements.extend(decode_placements(&m, nf, meshes.len())?),
                 "done" => {
                     stats = ReadStats { bridge: m.get("stats").clone() };
@@ -276,7 +307,44 @@ impl Bridge {
                 other => return Err(BridgeError::Protocol(format!("unexpected message {other}"))),
             }
         }
-        Ok((Scene { stage, frames, rig, meshes, placements }, stats))
+        colors.resize(meshes.len(), GREY);
+        Ok((Scene { stage, frames, rig, meshes, placements }, SceneExtras { mesh_colors: colors }, stats))
+    }
+
+    /// The stage's render resolution (its RenderSettings prim), if any.
+    pub fn render_settings(&mut self, stage: &Path) -> Result<RenderSettings, BridgeError> {
+        self.send(&Message::new(json!({"type": "render_settings", "stage": stage.to_string_lossy()})))?;
+        let m = self.receive()?;
+        if m.kind() != "render_settings" {
+            return Err(perr(format!("expected render_settings, got {}", m.kind())));
+        }
+        let resolution = m.get("resolution").as_array().and_then(|a| match a.as_slice() {
+            [w, h] => Some((w.as_u64()? as u32, h.as_u64()? as u32)),
+            _ => None,
+        });
+        let out = RenderSettings {
+            path: m.get("path").as_str().map(String::from),
+            resolution,
+            pixel_aspect_ratio: m.get("pixel_aspect_ratio").as_f64().filter(|v| v.is_finite() && *v > 0.0).unwrap_or(1.0),
+        };
+        self.expect_done()?;
+        Ok(out)
+    }
+
+    /// Reads the stage info and the rig only, no geometry (`"geometry":
+    /// false`): what `usdstereo finalize` needs. The scene has no meshes.
+    pub fn read_rig_only(&mut self, req: &SceneRequest) -> Result<Scene, BridgeError> {
+        self.send(&Message::new(json!({
+            "type": "read_scene",
+            "stage": req.stage.to_string_lossy(),
+            "camera": req.camera,
+            "frames": req.frames.map(|(a, b)| vec![a, b]),
+            "geometry": false,
+        })))?;
+        let (stage, frames) = decode_stage_info(&self.receive()?, &req.stage);
+        let rig = decode_rig(&self.receive()?, frames.len())?;
+        self.expect_done()?;
+        Ok(Scene { stage, frames, rig, meshes: vec![], placements: vec![] })
     }
 
     /// Authors `layer` at `path` (atomically: written aside, then renamed).
@@ -314,6 +382,43 @@ impl Drop for Bridge {
         let _ = write_message(&mut self.stdin, &Message::new(json!({"type": "quit"})));
         let _ = self.child.wait();
     }
+}
+
+/// The review colour of a gprim with none (PROTOCOL.md).
+const GREY: [f32; 3] = [0.6, 0.6, 0.6];
+
+fn color_json(v: &Json) -> [f32; 3] {
+    match v.as_array().map(|a| a.iter().filter_map(Json::as_f64).collect::<Vec<_>>()) {
+        Some(c) if c.len() == 3 && c.iter().all(|x| x.is_finite()) => [c[0] as f32, c[1] as f32, c[2] as f32].map(|x| x.clamp(0.0, 1.0)),
+        _ => GREY,
+    }
+}
+
+/// The `display_colors` of a `meshes` batch of `n` meshes (grey if absent).
+fn decode_colors(m: &Message, n: usize) -> Result<Vec<[f32; 3]>, BridgeError> {
+    if m.get("display_colors").is_null() {
+        return Ok(vec![GREY; n]);
+    }
+    let (v, shape) = m.f32s(m.get("display_colors"))?;
+    if shape != [n, 3] {
+        return Err(perr(format!("display_colors of shape {shape:?}, expected [{n}, 3]")));
+    }
+    Ok(v.chunks_exact(3).map(|c| [c[0], c[1], c[2]].map(|x| if x.is_finite() { x.clamp(0.0, 1.0) } else { 0.6 })).collect())
+}
+
+/// The `stage_info` message: the stage's metadata and the frames read.
+fn decode_stage_info(info: &Message, path: &Path) -> (StageInfo, Vec<f64>) {
+    let frames: Vec<f64> = info.get("frames").as_array().map(|a| a.iter().filter_map(Json::as_f64).collect()).unwrap_or_default();
+    let stage = StageInfo {
+        path: path.to_path_buf(),
+        up_axis: if info.get("up_axis").as_str() == Some("Z") { UpAxis::Z } else { UpAxis::Y },
+        meters_per_unit: info.get("meters_per_unit").as_f64().unwrap_or(0.01),
+        start_time_code: info.get("start_time_code").as_f64().unwrap_or(0.0),
+        end_time_code: info.get("end_time_code").as_f64().unwrap_or(0.0),
+        time_codes_per_second: info.get("time_codes_per_second").as_f64().unwrap_or(24.0),
+        frames_per_second: info.get("frames_per_second").as_f64().unwrap_or(24.0),
+    };
+    (stage, frames)
 }
 
 fn perr(m: impl Into<String>) -> BridgeError {

@@ -42,33 +42,41 @@ pub struct AnnotateArgs {
     /// depth and the violating prims.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Also write the masks as 2D edges for post: per frame, the left image's
+    /// masked width at its left edge and the right image's at its right
+    /// edge, in pixels and as a fraction of the width (.csv or .json by
+    /// extension; both without an extension).
+    #[arg(long = "export-2d")]
+    export_2d: Option<PathBuf>,
+    /// Image width in pixels for --export-2d (default: the stage's
+    /// RenderSettings resolution, else 1920).
+    #[arg(long)]
+    width: Option<u32>,
+    /// Farm pass 1: detect on --frames only and write this partial result
+    /// instead of a layer; `usdstereo finalize` merges the partials.
+    #[arg(long, conflicts_with_all = ["output", "review", "report"])]
+    partial: Option<PathBuf>,
 }
 
 pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
+    if let Some(partial) = &a.partial {
+        return super::farm::annotate_partial(&a.shot, partial);
+    }
     if !(a.ease_rate.is_finite() && a.ease_rate > 0.0) {
         return Err(CliError::Usage(format!("--ease-rate {} must be a finite number > 0", a.ease_rate)));
     }
     let output = a.output.clone().unwrap_or_else(|| default_output(&a.shot.stage, "stereo"));
     check_output(&a.shot.stage, &output)?;
+    if let Some(p) = &a.export_2d {
+        crate::review::export::export_paths(p).map_err(CliError::Usage)?;
+    }
     let t0 = Instant::now();
     let LoadedShot { mut bridge, scene, rigs, read_seconds } = load_shot(&a.shot)?;
     let t_detect = Instant::now();
     let results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
     let detect_seconds = t_detect.elapsed().as_secs_f64();
     let (left, right) = mask_series(&results, &rigs, a.mask_mode, a.ease_rate);
-    let parameters = json!({
-        "version": env!("CARGO_PKG_VERSION"),
-        "command": "annotate",
-        "stage": a.shot.stage.to_string_lossy(),
-        "camera": scene.rig.anchor_path(),
-        "frames": [scene.frames.first(), scene.frames.last()],
-        "maskMode": a.mask_mode.name(),
-        "easeRate": a.ease_rate,
-        "maskDepthGap": MaskTolerances::default().depth_gap_fraction,
-        "screenWidth": a.shot.screen_width,
-        "maxParallax": a.shot.max_parallax,
-        "guides": !a.no_guides,
-    });
+    let parameters = layer_parameters(&a.shot, &scene, a.mask_mode, a.ease_rate, !a.no_guides);
     let layer = annotate::build(&annotate::AnnotateInput {
         scene: &scene,
         rigs: &rigs,
@@ -81,6 +89,9 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     bridge.write_layer(&output, &layer)?;
     if let Some(path) = &a.report {
         write_json(path, &detection_report(&scene, &rigs, &results, &left, &right))?;
+    }
+    if let Some(path) = &a.export_2d {
+        super::review::export_2d(&mut bridge, path, &a.shot.stage, a.width, &scene, &rigs, &left, &right)?;
     }
     if let Some(review) = &a.review {
         check_output(&a.shot.stage, review)?;
@@ -98,6 +109,24 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
         print_summary(&output, &scene, &results, &left, &right);
     }
     Ok(EXIT_OK)
+}
+
+/// The run's parameters as the layer records them in `customLayerData`
+/// (shared with `usdstereo finalize`, whose layer must be the same).
+pub fn layer_parameters(shot: &ShotArgs, scene: &Scene, mask_mode: MaskMode, ease_rate: f64, guides: bool) -> serde_json::Value {
+    json!({
+        "version": env!("CARGO_PKG_VERSION"),
+        "command": "annotate",
+        "stage": shot.stage.to_string_lossy(),
+        "camera": scene.rig.anchor_path(),
+        "frames": [scene.frames.first(), scene.frames.last()],
+        "maskMode": mask_mode.name(),
+        "easeRate": ease_rate,
+        "maskDepthGap": MaskTolerances::default().depth_gap_fraction,
+        "screenWidth": shot.screen_width,
+        "maxParallax": shot.max_parallax,
+        "guides": guides,
+    })
 }
 
 /// The detection of a run as JSON (see `--report`).
@@ -157,7 +186,7 @@ fn relative_to(path: &Path, base: &Path) -> String {
     if s.starts_with("..") { s } else { format!("./{s}") }
 }
 
-fn print_summary(output: &Path, scene: &Scene, results: &[FrameResult], left: &[Option<f64>], right: &[Option<f64>]) {
+pub fn print_summary(output: &Path, scene: &Scene, results: &[FrameResult], left: &[Option<f64>], right: &[Option<f64>]) {
     let frames = &scene.frames;
     let span = |d: &[Option<f64>]| {
         let v: Vec<f64> = d.iter().flatten().copied().collect();

@@ -8,6 +8,9 @@
 //! wrong (bad input, bad arguments, unwritable output).
 
 pub mod annotate;
+pub mod city;
+pub mod farm;
+pub mod review;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -36,6 +39,19 @@ struct Cli {
 enum Command {
     /// Write floating-window masks and stereo guides as an override layer.
     Annotate(annotate::AnnotateArgs),
+    /// Generate a procedural city that fills the stereo frustum to sff.
+    City(city::CityArgs),
+    /// Farm pass 2: merge the partial results of `annotate --partial` into
+    /// the layer a single `annotate` run writes.
+    Finalize(farm::FinalizeArgs),
+    /// Split a shot by frame range across a Dask cluster, then finalize.
+    Farm(farm::FarmArgs),
+    /// Render each eye, the anaglyph and a side-by-side of frames (a PNG
+    /// sequence or a contact sheet for a range).
+    Preview(review::PreviewArgs),
+    /// Write a review folder: depth chart, per-frame table, before/after
+    /// anaglyphs of the violating frames (open its index.html).
+    Report(review::ReportArgs),
 }
 
 /// The shot and rig options every command shares.
@@ -113,6 +129,11 @@ pub fn run() -> u8 {
     };
     let result = match cli.command {
         Command::Annotate(a) => annotate::run(a),
+        Command::City(a) => city::run(a),
+        Command::Finalize(a) => farm::run_finalize(a),
+        Command::Farm(a) => farm::run_farm(a),
+        Command::Preview(a) => review::run_preview(a),
+        Command::Report(a) => review::run_report(a),
     };
     match result {
         Ok(code) => code,
@@ -199,6 +220,12 @@ pub fn fmt_frame(f: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_command_line_definition_is_consistent() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
+    }
 
     #[test]
     fn frame_ranges_parse() {

@@ -4,12 +4,13 @@
 //! nothing but this description (see `python_bridge/PROTOCOL.md`).
 //!
 //! The builders that fill it for each command live beside it:
-//! [`annotate`] (floating windows and guides).
+//! [`annotate`] (floating windows and guides), [`city`] (the generated city).
 //!
 //! Values are small JSON values (tokens, scalars, short tuples) or typed
 //! binary arrays ([`Data`]); big arrays never become JSON numbers.
 
 pub mod annotate;
+pub mod city;
 
 use glam::{DAffine3, DMat4, DVec3};
 use serde_json::{json, Value as Json};

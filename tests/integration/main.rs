@@ -6,5 +6,6 @@
 
 mod annotate;
 mod bad_input;
+mod farm;
 mod schema;
 mod util;

@@ -1,0 +1,204 @@
+//! `usdstereo city`: a procedural city that fills the stereo frustum to
+//! `sff`, as a layer (and optionally a top view).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+use serde_json::json;
+
+use super::{check_output, default_output, load_shot, CliError, LoadedShot, ShotArgs, EXIT_OK};
+use crate::city::limits::{self, LimitSource, ZMin};
+use crate::city::{self, CityParams};
+use crate::layer::{annotate::shot_metadata, city as city_layer};
+
+#[derive(Args, Debug)]
+pub struct CityArgs {
+    #[command(flatten)]
+    shot: ShotArgs,
+    /// Output layer (default: <stage stem>.city.usda next to the stage).
+    #[arg(long, short)]
+    output: Option<PathBuf>,
+    /// Stereoscopic frustum filling: geometry stays within sff · z_MPP.
+    #[arg(long, default_value_t = 0.95, allow_negative_numbers = true)]
+    sff: f64,
+    /// The near end of the depth range: near (clipping plane), convergence
+    /// (nothing in front of the screen), budget (stereo:maxNegativeParallax)
+    /// or a distance in scene units.
+    #[arg(long, default_value = "near", value_parser = parse_zmin, allow_negative_numbers = true)]
+    zmin: ZMin,
+    /// Where the city ends on frames whose z_MPP is infinite (scene units;
+    /// default: the far clipping plane).
+    #[arg(long, allow_negative_numbers = true)]
+    max_depth: Option<f64>,
+    /// Random seed: the same seed and parameters give the same layer, byte for byte.
+    #[arg(long, default_value_t = CityParams::default().seed)]
+    seed: u64,
+    /// Buildings per area, as a multiple of the default (lots shrink by its square root).
+    #[arg(long, default_value_t = CityParams::default().density, allow_negative_numbers = true)]
+    density: f64,
+    /// Street grid pitch in metres (a block and its street).
+    #[arg(long, default_value_t = CityParams::default().block_size_m, allow_negative_numbers = true)]
+    block_size: f64,
+    /// Street width in metres.
+    #[arg(long, default_value_t = CityParams::default().street_width_m, allow_negative_numbers = true)]
+    street_width: f64,
+    /// Lot frontage range in metres.
+    #[arg(long, default_value_t = CityParams::default().lot_width_min_m, allow_negative_numbers = true)]
+    lot_width_min: f64,
+    #[arg(long, default_value_t = CityParams::default().lot_width_max_m, allow_negative_numbers = true)]
+    lot_width_max: f64,
+    /// Building heights at the edge and downtown, in metres.
+    #[arg(long, default_value_t = CityParams::default().height_min_m, allow_negative_numbers = true)]
+    height_min: f64,
+    #[arg(long, default_value_t = CityParams::default().height_max_m, allow_negative_numbers = true)]
+    height_max: f64,
+    /// Multiplies every length of the city: auto (full size for a depth
+    /// range of 900 m or more, smaller for shallower shots) or a number.
+    #[arg(long, default_value = "auto", value_parser = parse_scale)]
+    scale: Scale,
+    /// Height of the ground plane along the stage's up axis, in scene units.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    ground_height: f64,
+    /// Also draw the city from above, with the eye frusta and the limit (PNG).
+    #[arg(long)]
+    top_view: Option<PathBuf>,
+}
+
+/// `--scale`: automatic, or a factor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Scale {
+    Auto,
+    Fixed(f64),
+}
+
+fn parse_scale(s: &str) -> Result<Scale, String> {
+    if s == "auto" {
+        return Ok(Scale::Auto);
+    }
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(Scale::Fixed(v)),
+        _ => Err(format!("'{s}' is not auto or a number > 0")),
+    }
+}
+
+fn parse_zmin(s: &str) -> Result<ZMin, String> {
+    match s {
+        "near" => Ok(ZMin::Near),
+        "convergence" => Ok(ZMin::Convergence),
+        "budget" => Ok(ZMin::Budget),
+        other => other
+            .parse::<f64>()
+            .map(ZMin::Distance)
+            .map_err(|_| format!("'{other}' is not near, convergence, budget or a distance")),
+    }
+}
+
+pub fn run(a: CityArgs) -> Result<u8, CliError> {
+    let output = a.output.clone().unwrap_or_else(|| default_output(&a.shot.stage, "city"));
+    check_output(&a.shot.stage, &output)?;
+    let mut params = CityParams {
+        seed: a.seed,
+        density: a.density,
+        block_size_m: a.block_size,
+        street_width_m: a.street_width,
+        lot_width_min_m: a.lot_width_min,
+        lot_width_max_m: a.lot_width_max,
+        height_min_m: a.height_min,
+        height_max_m: a.height_max,
+        ground_height: a.ground_height,
+        ..CityParams::default()
+    };
+    // Parameters are checked before the (slower) shot is read.
+    let bad = |e: limits::LimitError| CliError::Usage(e.to_string());
+    if !(0.0..=1.0).contains(&a.sff) {
+        return Err(bad(limits::LimitError::BadSff(a.sff)));
+    }
+    let t0 = Instant::now();
+    let LoadedShot { mut bridge, scene, rigs, .. } = load_shot(&a.shot)?;
+    let camera = scene.rig.anchor_path().to_string();
+    let frame_limits = limits::frame_limits(&rigs, a.sff, a.zmin, a.max_depth, &camera).map_err(bad)?;
+    params.scale = match a.scale {
+        Scale::Fixed(v) => v,
+        Scale::Auto => city::auto_scale(&frame_limits, scene.stage.meters_per_unit),
+    };
+    let t_gen = Instant::now();
+    let city = city::generate(&rigs, frame_limits, scene.stage.up_axis, scene.stage.meters_per_unit, &params)
+        .map_err(|e| CliError::Usage(format!("{}: {e}", a.shot.stage.display())))?;
+    let gen_seconds = t_gen.elapsed().as_secs_f64();
+    let far_frames: Vec<f64> = city.limits.iter().filter(|l| l.source != LimitSource::Parallax).map(|l| l.time).collect();
+    let parameters = json!({
+        "version": env!("CARGO_PKG_VERSION"),
+        "command": "city",
+        "stage": a.shot.stage.to_string_lossy(),
+        "camera": camera,
+        "frames": [scene.frames.first(), scene.frames.last()],
+        "sff": a.sff,
+        "zMin": a.zmin.name(),
+        "zMinRange": [city.limits.iter().map(|l| l.z_min).fold(f64::INFINITY, f64::min), city.limits.iter().map(|l| l.z_min).fold(f64::NEG_INFINITY, f64::max)],
+        "limitRange": [city.limits.iter().map(|l| l.limit).fold(f64::INFINITY, f64::min), city.limits.iter().map(|l| l.limit).fold(f64::NEG_INFINITY, f64::max)],
+        "maxDepth": a.max_depth,
+        "seed": a.seed,
+        "parameters": params,
+        "screenWidth": a.shot.screen_width,
+        "maxParallax": a.shot.max_parallax,
+    });
+    let metadata = shot_metadata(&scene, "A procedural city that fills the stereo frustum, by usdstereo city.", json!({}));
+    let layer = city_layer::build(&city, metadata, parameters);
+    bridge.write_layer(&output, &layer)?;
+    if let Some(png) = &a.top_view {
+        city::topview::write(&city, &rigs, png).map_err(|e| CliError::Usage(e.to_string()))?;
+    }
+    if !a.shot.quiet {
+        let (mut points, mut tris) = (0usize, 0usize);
+        for b in &city.blocks {
+            for bd in &b.buildings {
+                points += 8 * bd.boxes.len();
+                tris += 12 * bd.boxes.len();
+            }
+            for s in b.streets.iter().chain(&b.sidewalks) {
+                for f in &s.faces {
+                    points += f.points.len();
+                    tris += f.points.len() - 2;
+                }
+            }
+        }
+        println!(
+            "usdstereo: wrote {} ({} blocks, {} buildings, ~{} points, ~{} triangles; camera {})",
+            output.display(),
+            city.blocks.len(),
+            city.building_count(),
+            points,
+            tris,
+            camera
+        );
+        let lim = &city.limits;
+        println!(
+            "  sff {}: limit {:.1}..{:.1} scene units ({} lots: {} left out, {} shortened by the rule)",
+            a.sff,
+            lim.iter().map(|l| l.limit).fold(f64::INFINITY, f64::min),
+            lim.iter().map(|l| l.limit).fold(f64::NEG_INFINITY, f64::max),
+            city.lots,
+            city.left_out,
+            city.shortened
+        );
+        if params.scale != 1.0 {
+            println!("  city scale {:.3}{}", params.scale, if a.scale == Scale::Auto { " (auto: the depth range is shallow; --scale 1 for full-size blocks)" } else { "" });
+        }
+        if !far_frames.is_empty() {
+            println!(
+                "  z_MPP is infinite (or past the far plane) on {} of {} frames: there the limit is {}",
+                far_frames.len(),
+                lim.len(),
+                if a.max_depth.is_some() { "--max-depth" } else { "the far clipping plane (use --max-depth to choose)" }
+            );
+        }
+        if let Some(png) = &a.top_view {
+            println!("  top view: {}", png.display());
+        }
+    }
+    if a.shot.verbose {
+        eprintln!("usdstereo: city generated in {gen_seconds:.3} s, total {:.3} s", t0.elapsed().as_secs_f64());
+    }
+    Ok(EXIT_OK)
+}

@@ -1,0 +1,237 @@
+//! Review in pictures: what a stereographer looks at before signing off a
+//! shot.
+//!
+//! * [`render`]: a z-buffered render of each eye (the eye cameras, their film
+//!   offsets and clipping) of the composed stage, shaded simply; the floating
+//!   windows are rendered as the geometry they are.
+//! * [`anaglyph`]: red-cyan anaglyphs, side-by-side pairs, thumbnails and
+//!   contact sheets.
+//! * [`chart`]: the depth chart of a shot (PNG and SVG).
+//! * [`export`]: the masks as 2D edges in pixels for post (`--export-2d`).
+//! * [`report`]: the report page a reviewer opens in a browser.
+//!
+//! Like the math modules, nothing here starts processes; it turns a
+//! [`crate::scene::Scene`], its rigs and the detection into pictures and
+//! files. Every file is written atomically (aside, then renamed).
+
+pub mod anaglyph;
+pub mod chart;
+pub mod export;
+pub mod render;
+pub mod report;
+
+use std::io::Write;
+use std::path::Path;
+
+use crate::bridge::RenderSettings;
+use crate::frustum::PinholeCamera;
+
+/// The default render width when neither the stage nor a flag gives one.
+pub const DEFAULT_WIDTH: u32 = 1920;
+/// Renders larger than this on either side are refused (a typo guard).
+pub const MAX_SIDE: u32 = 16384;
+
+/// An 8-bit sRGB image, row-major, top row first.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+}
+
+impl Image {
+    pub fn new(width: u32, height: u32, color: [u8; 3]) -> Image {
+        let n = width as usize * height as usize;
+        let mut rgb = Vec::with_capacity(3 * n);
+        for _ in 0..n {
+            rgb.extend_from_slice(&color);
+        }
+        Image { width, height, rgb }
+    }
+
+    #[inline]
+    pub fn get(&self, x: u32, y: u32) -> [u8; 3] {
+        let i = 3 * (y as usize * self.width as usize + x as usize);
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
+
+    #[inline]
+    pub fn set(&mut self, x: u32, y: u32, c: [u8; 3]) {
+        let i = 3 * (y as usize * self.width as usize + x as usize);
+        self.rgb[i..i + 3].copy_from_slice(&c);
+    }
+
+    /// Copies `src` with its top-left corner at (x, y), cut to this image.
+    pub fn blit(&mut self, src: &Image, x: i64, y: i64) {
+        for sy in 0..src.height {
+            let ty = y + sy as i64;
+            if ty < 0 || ty >= self.height as i64 {
+                continue;
+            }
+            for sx in 0..src.width {
+                let tx = x + sx as i64;
+                if tx >= 0 && tx < self.width as i64 {
+                    self.set(tx as u32, ty as u32, src.get(sx, sy));
+                }
+            }
+        }
+    }
+
+    pub fn fill_rect(&mut self, x: i64, y: i64, w: u32, h: u32, c: [u8; 3]) {
+        for yy in y.max(0)..(y + h as i64).min(self.height as i64) {
+            for xx in x.max(0)..(x + w as i64).min(self.width as i64) {
+                self.set(xx as u32, yy as u32, c);
+            }
+        }
+    }
+
+    /// Text in the 8x8 bitmap font, `scale` pixels per font pixel, top-left
+    /// at (x, y).
+    pub fn text(&mut self, x: i64, y: i64, s: &str, scale: u32, c: [u8; 3]) {
+        let mut cx = x;
+        for ch in s.chars() {
+            let glyph = glyph(ch);
+            for (row, bits) in glyph.iter().enumerate() {
+                for col in 0..8 {
+                    if bits & (1 << col) != 0 {
+                        self.fill_rect(cx + (col * scale) as i64, y + (row as u32 * scale) as i64, scale, scale, c);
+                    }
+                }
+            }
+            cx += (8 * scale) as i64;
+        }
+    }
+
+    /// A box-filtered copy `factor` times smaller on each side.
+    pub fn downsample(&self, factor: u32) -> Image {
+        if factor <= 1 {
+            return self.clone();
+        }
+        let (w, h) = (self.width / factor, self.height / factor);
+        let mut out = Image::new(w, h, [0; 3]);
+        let n = (factor * factor) as u32;
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = [0u32; 3];
+                for dy in 0..factor {
+                    for dx in 0..factor {
+                        let p = self.get(x * factor + dx, y * factor + dy);
+                        for k in 0..3 {
+                            acc[k] += p[k] as u32;
+                        }
+                    }
+                }
+                out.set(x, y, acc.map(|a| ((a + n / 2) / n) as u8));
+            }
+        }
+        out
+    }
+
+    /// A copy of width `width` (height in proportion), box-filtered.
+    pub fn resized_to_width(&self, width: u32) -> Image {
+        let width = width.max(1).min(self.width);
+        let height = ((self.height as u64 * width as u64 + self.width as u64 / 2) / self.width as u64).max(1) as u32;
+        let mut out = Image::new(width, height, [0; 3]);
+        let (sx, sy) = (self.width as f64 / width as f64, self.height as f64 / height as f64);
+        for y in 0..height {
+            let (y0, y1) = ((y as f64 * sy) as u32, (((y + 1) as f64 * sy).ceil() as u32).min(self.height).max((y as f64 * sy) as u32 + 1));
+            for x in 0..width {
+                let (x0, x1) = ((x as f64 * sx) as u32, (((x + 1) as f64 * sx).ceil() as u32).min(self.width).max((x as f64 * sx) as u32 + 1));
+                let mut acc = [0u32; 3];
+                for yy in y0..y1 {
+                    for xx in x0..x1 {
+                        let p = self.get(xx, yy);
+                        for k in 0..3 {
+                            acc[k] += p[k] as u32;
+                        }
+                    }
+                }
+                let n = (y1 - y0) * (x1 - x0);
+                out.set(x, y, acc.map(|a| ((a + n / 2) / n) as u8));
+            }
+        }
+        out
+    }
+
+    /// PNG bytes (8-bit RGB).
+    pub fn encode_png(&self) -> Result<Vec<u8>, String> {
+        encode_png(self.width, self.height, png::ColorType::Rgb, &self.rgb)
+    }
+}
+
+/// PNG bytes of raw 8-bit pixels.
+pub fn encode_png(width: u32, height: u32, color: png::ColorType, data: &[u8]) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, width, height);
+        enc.set_color(color);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_compression(png::Compression::Fast);
+        let mut w = enc.write_header().map_err(|e| e.to_string())?;
+        w.write_image_data(data).map_err(|e| e.to_string())?;
+    }
+    Ok(out)
+}
+
+/// The 8x8 glyph of a character (a box for anything the font lacks).
+fn glyph(c: char) -> [u8; 8] {
+    use font8x8::UnicodeFonts;
+    font8x8::BASIC_FONTS.get(c).or_else(|| font8x8::LATIN_FONTS.get(c)).or_else(|| font8x8::GREEK_FONTS.get(c)).unwrap_or(match c {
+        '∞' => [0x00, 0x00, 0x36, 0x49, 0x49, 0x36, 0x00, 0x00],
+        _ => [0x7e, 0x42, 0x42, 0x42, 0x42, 0x42, 0x7e, 0x00],
+    })
+}
+
+/// Writes bytes atomically: to a temporary file in the same folder, then
+/// renamed over `path` (an old file survives any failure).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let err = |e: std::io::Error| format!("{}: cannot write: {e}", path.display());
+    let mut tmp = tempfile::Builder::new().prefix(".usdstereo-").tempfile_in(dir).map_err(err)?;
+    tmp.write_all(bytes).map_err(err)?;
+    tmp.as_file().sync_all().map_err(err)?;
+    tmp.persist(path).map_err(|e| err(e.error))?;
+    Ok(())
+}
+
+/// Writes an image as PNG, atomically.
+pub fn write_png(path: &Path, image: &Image) -> Result<(), String> {
+    let bytes = image.encode_png().map_err(|e| format!("{}: cannot encode PNG: {e}", path.display()))?;
+    write_atomic(path, &bytes)
+}
+
+/// The pixel grid a shot is rendered at.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Resolution {
+    pub width: u32,
+    pub height: u32,
+    /// Pixel width / pixel height (RenderSettings `pixelAspectRatio`).
+    pub pixel_aspect: f64,
+}
+
+impl Resolution {
+    /// The render resolution (issue 5): the stage's RenderSettings
+    /// `resolution`, else `--width` (default 1920) and the height from the
+    /// aperture ratio. A `--width` given with RenderSettings keeps the
+    /// settings' aspect.
+    pub fn choose(settings: &RenderSettings, width: Option<u32>, camera: &PinholeCamera) -> Result<Resolution, String> {
+        let par = if settings.pixel_aspect_ratio.is_finite() && settings.pixel_aspect_ratio > 0.0 { settings.pixel_aspect_ratio } else { 1.0 };
+        let (w, h) = match (settings.resolution, width) {
+            (Some((sw, sh)), None) => (sw, sh),
+            (Some((sw, sh)), Some(w)) => (w, ((w as f64 * sh as f64 / sw as f64).round() as u32).max(1)),
+            (None, w) => {
+                let w = w.unwrap_or(DEFAULT_WIDTH);
+                let h = (w as f64 * camera.vertical_aperture / camera.horizontal_aperture).round().max(1.0) as u32;
+                (w, h)
+            }
+        };
+        if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
+            return Err(format!("render resolution {w} x {h} is not between 1 and {MAX_SIDE} pixels on each side"));
+        }
+        Ok(Resolution { width: w, height: h, pixel_aspect: if settings.resolution.is_some() { par } else { 1.0 } })
+    }
+
+    pub fn scaled(&self, factor: u32) -> Resolution {
+        Resolution { width: self.width * factor, height: self.height * factor, pixel_aspect: self.pixel_aspect }
+    }
+}

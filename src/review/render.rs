@@ -1,0 +1,454 @@
+//! A small z-buffer renderer for eye previews.
+//!
+//! Each eye is rendered through its own pinhole camera exactly as the rest of
+//! the tool sees it ([`crate::rig::EyeCamera`]): eye space looks down -Z, at
+//! depth `s` the image window spans `x ∈ [(o − hAp/2) s/f, (o + hAp/2) s/f]`
+//! ([`PinholeCamera::slopes`]), and geometry is clipped to the eye's
+//! clipping range. Pixel `(i, j)` samples the ray through its centre
+//! `(i + ½, j + ½)`; a triangle covers a pixel when that centre is inside it
+//! (top-left fill rule, so shared edges are drawn once). Depth is tested on
+//! `1/s`, which is affine in screen space, so it is exact per pixel.
+//!
+//! Shading is deliberately simple: each mesh's review colour (displayColor,
+//! else its material's diffuse, else grey) times a headlight term
+//! `ambient + (1 − ambient)·|n·v|`, flat per triangle. The floating-window
+//! masks are black geometry and so render black wherever they are in front.
+//!
+//! When the image aspect differs from the aperture's (a RenderSettings
+//! resolution), the aperture is expanded to fit, as USD's default
+//! `expandAperture` conform policy does.
+
+use glam::{DAffine3, DVec3};
+use rayon::prelude::*;
+
+use super::{Image, Resolution};
+use crate::frustum::Side;
+use crate::rig::{EyeCamera, StereoRig};
+use crate::scene::Scene;
+
+/// The headlight's ambient share.
+pub const AMBIENT: f64 = 0.28;
+/// The sky behind everything: top and horizon colours (sRGB).
+pub const SKY_TOP: [u8; 3] = [152, 176, 204];
+pub const SKY_BOTTOM: [u8; 3] = [214, 222, 230];
+
+/// One eye as a projection onto a pixel grid.
+#[derive(Clone, Copy, Debug)]
+pub struct EyeView {
+    /// World → eye space.
+    pub world_to_eye: DAffine3,
+    /// Rig space → eye space.
+    pub rig_to_eye: DAffine3,
+    /// Eye space → rig space.
+    pub eye_to_rig: DAffine3,
+    /// Window slopes `x/s` (left, right) and `y/s` (bottom, top), after the
+    /// aspect conform.
+    pub slopes: [f64; 4],
+    pub near: f64,
+    pub far: f64,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl EyeView {
+    pub fn new(rig: &StereoRig, side: Side, res: &Resolution) -> EyeView {
+        let eye: &EyeCamera = match side {
+            Side::Left => &rig.left,
+            Side::Right => &rig.right,
+        };
+        let [mut l, mut r, mut b, mut t] = eye.camera.slopes();
+        let image_aspect = res.width as f64 * res.pixel_aspect / res.height as f64;
+        let window_aspect = (r - l) / (t - b);
+        if image_aspect > window_aspect * (1.0 + 1e-9) {
+            let (c, half) = (0.5 * (l + r), 0.5 * (t - b) * image_aspect);
+            l = c - half;
+            r = c + half;
+        } else if image_aspect < window_aspect * (1.0 - 1e-9) {
+            let (c, half) = (0.5 * (b + t), 0.5 * (r - l) / image_aspect);
+            b = c - half;
+            t = c + half;
+        }
+        let eye_to_world = rig.rig_to_world * eye.eye_to_rig;
+        EyeView {
+            world_to_eye: eye_to_world.inverse(),
+            rig_to_eye: eye.eye_to_rig.inverse(),
+            eye_to_rig: eye.eye_to_rig,
+            slopes: [l, r, b, t],
+            near: eye.camera.near,
+            far: eye.camera.far,
+            width: res.width,
+            height: res.height,
+        }
+    }
+
+    /// Pixel coordinates (x right, y down; pixel centres at half-integers)
+    /// and depth `s` of an eye-space point in front of the eye.
+    #[inline]
+    pub fn project_eye(&self, p: DVec3) -> (f64, f64, f64) {
+        let s = -p.z;
+        let [l, r, b, t] = self.slopes;
+        let x = (p.x / s - l) / (r - l) * self.width as f64;
+        let y = (t - p.y / s) / (t - b) * self.height as f64;
+        (x, y, s)
+    }
+
+    /// [`EyeView::project_eye`] of a rig-space point.
+    pub fn project_rig(&self, p: DVec3) -> (f64, f64, f64) {
+        self.project_eye(self.rig_to_eye.transform_point3(p))
+    }
+
+    /// [`EyeView::project_eye`] of a world-space point.
+    pub fn project_world(&self, p: DVec3) -> (f64, f64, f64) {
+        self.project_eye(self.world_to_eye.transform_point3(p))
+    }
+
+    /// The rig depth of the point seen at pixel centre `(i, j)` at eye depth `s`.
+    pub fn rig_depth_at(&self, i: u32, j: u32, s: f64) -> f64 {
+        let [l, r, b, t] = self.slopes;
+        let xs = l + (i as f64 + 0.5) / self.width as f64 * (r - l);
+        let ys = t - (j as f64 + 0.5) / self.height as f64 * (t - b);
+        -self.eye_to_rig.transform_point3(DVec3::new(xs * s, ys * s, -s)).z
+    }
+}
+
+/// What to draw.
+pub struct RenderInput<'a> {
+    pub scene: &'a Scene,
+    /// Review colour per mesh (linear RGB).
+    pub colors: &'a [[f32; 3]],
+    /// Placements not drawn (e.g. the masks, for a "before" picture).
+    pub hidden: &'a [bool],
+}
+
+/// A rendered eye: the picture and, per pixel, the rig depth of what is seen
+/// there (`f32::INFINITY` where only sky is).
+pub struct Rendered {
+    pub image: Image,
+    pub depth: Vec<f32>,
+}
+
+impl Rendered {
+    /// The nearest and farthest rig depth of any geometry seen.
+    pub fn depth_range(&self) -> Option<(f64, f64)> {
+        let mut lo = f32::INFINITY;
+        let mut hi = f32::NEG_INFINITY;
+        for &d in &self.depth {
+            if d.is_finite() {
+                lo = lo.min(d);
+                hi = hi.max(d);
+            }
+        }
+        lo.is_finite().then_some((lo as f64, hi as f64))
+    }
+}
+
+fn srgb(v: f64) -> u8 {
+    let v = v.clamp(0.0, 1.0);
+    let s = if v <= 0.0031308 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
+    (s * 255.0 + 0.5) as u8
+}
+
+/// Clips a polygon in eye space to `near <= s <= far`.
+fn clip_depth(poly: &[DVec3], near: f64, far: f64, out: &mut Vec<DVec3>, tmp: &mut Vec<DVec3>) {
+    // s = -z; inside(near): s >= near; inside(far): s <= far.
+    tmp.clear();
+    clip_one(poly, |p| -p.z - near, tmp);
+    out.clear();
+    clip_one(tmp, |p| far + p.z, out);
+}
+
+fn clip_one(poly: &[DVec3], f: impl Fn(DVec3) -> f64, out: &mut Vec<DVec3>) {
+    let n = poly.len();
+    for i in 0..n {
+        let (a, b) = (poly[i], poly[(i + 1) % n]);
+        let (fa, fb) = (f(a), f(b));
+        if fa >= 0.0 {
+            out.push(a);
+        }
+        if (fa >= 0.0) != (fb >= 0.0) {
+            out.push(a + (b - a) * (fa / (fa - fb)));
+        }
+    }
+}
+
+/// The z-buffer: inverse eye depth and the shaded colour per pixel.
+struct Target {
+    width: u32,
+    height: u32,
+    inv_depth: Vec<f64>,
+    color: Vec<[f32; 3]>,
+}
+
+impl Target {
+    /// Rasterises one screen-space triangle (x, y, 1/s) with a flat colour.
+    fn triangle(&mut self, v: [(f64, f64, f64); 3], color: [f32; 3]) {
+        let area = (v[1].0 - v[0].0) * (v[2].1 - v[0].1) - (v[1].1 - v[0].1) * (v[2].0 - v[0].0);
+        if !(area.abs() > 1e-12) || !area.is_finite() {
+            return;
+        }
+        // Orient counter-clockwise in (x right, y down) terms: area > 0.
+        let v = if area < 0.0 { [v[0], v[2], v[1]] } else { v };
+        let area = area.abs();
+        let min_x = v.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+        let max_x = v.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+        let min_y = v.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+        let max_y = v.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+        let x0 = ((min_x - 0.5).ceil().max(0.0)) as i64;
+        let x1 = ((max_x - 0.5).floor().min(self.width as f64 - 1.0)) as i64;
+        let y0 = ((min_y - 0.5).ceil().max(0.0)) as i64;
+        let y1 = ((max_y - 0.5).floor().min(self.height as f64 - 1.0)) as i64;
+        if x0 > x1 || y0 > y1 {
+            return;
+        }
+        // Edge k is the one opposite vertex k: e_k(p) = cross(b − a, p − a)
+        // for the edge a → b, written a·x + b·y + c; with this winding it is
+        // positive inside and e_0 + e_1 + e_2 = area.
+        let edge = |a: (f64, f64, f64), b: (f64, f64, f64)| {
+            let (ea, eb) = (-(b.1 - a.1), b.0 - a.0);
+            let ec = -(ea * a.0 + eb * a.1);
+            // Top-left rule (y down, this winding): a top edge is horizontal
+            // running in +x, a left edge runs upward (dy < 0); a pixel centre
+            // exactly on an edge belongs to the triangle only for those.
+            let top_left = (b.1 - a.1) < 0.0 || ((b.1 - a.1) == 0.0 && (b.0 - a.0) > 0.0);
+            (ea, eb, ec, top_left)
+        };
+        let edges = [edge(v[1], v[2]), edge(v[2], v[0]), edge(v[0], v[1])];
+        let w = [v[0].2, v[1].2, v[2].2];
+        for y in y0..=y1 {
+            let py = y as f64 + 0.5;
+            for x in x0..=x1 {
+                let px = x as f64 + 0.5;
+                let mut bary = [0.0; 3];
+                let mut inside = true;
+                for (k, &(a, b, c, tl)) in edges.iter().enumerate() {
+                    let e = a * px + b * py + c;
+                    if e < 0.0 || (e == 0.0 && !tl) {
+                        inside = false;
+                        break;
+                    }
+                    bary[k] = e;
+                }
+                if !inside {
+                    continue;
+                }
+                let inv = (bary[0] * w[0] + bary[1] * w[1] + bary[2] * w[2]) / area;
+                let i = y as usize * self.width as usize + x as usize;
+                if inv > self.inv_depth[i] {
+                    self.inv_depth[i] = inv;
+                    self.color[i] = color;
+                }
+            }
+        }
+    }
+}
+
+/// Renders one eye on one frame.
+pub fn render_eye(input: &RenderInput, frame: usize, view: &EyeView) -> Rendered {
+    let scene = input.scene;
+    let (w, h) = (view.width, view.height);
+    let n = w as usize * h as usize;
+    let mut target = Target { width: w, height: h, inv_depth: vec![0.0; n], color: vec![[0.0; 3]; n] };
+    let [l, r, b, t] = view.slopes;
+    // Side planes of the eye frustum in eye space, for a quick reject.
+    let outside = |p: &DVec3| -> u8 {
+        let s = -p.z;
+        ((p.x < l * s) as u8) | (((p.x > r * s) as u8) << 1) | (((p.y < b * s) as u8) << 2) | (((p.y > t * s) as u8) << 3)
+    };
+    let mut eye_pts: Vec<DVec3> = Vec::new();
+    let (mut poly, mut tmp) = (Vec::with_capacity(8), Vec::with_capacity(8));
+    for (pi, p) in scene.placements.iter().enumerate() {
+        if input.hidden.get(pi).copied().unwrap_or(false) || !p.visible(frame) {
+            continue;
+        }
+        let mesh = &scene.meshes[p.mesh as usize];
+        let to_eye = view.world_to_eye * *p.local_to_world.at(frame);
+        let base = input.colors.get(p.mesh as usize).copied().unwrap_or([0.6; 3]);
+        eye_pts.clear();
+        eye_pts.extend(mesh.points.at(frame).iter().map(|q| to_eye.transform_point3(q.as_dvec3())));
+        for tri in &mesh.triangles {
+            let [a, bb, c] = tri.map(|i| eye_pts[i as usize]);
+            let sa = -a.z;
+            let (sb, sc) = (-bb.z, -c.z);
+            if (sa < view.near && sb < view.near && sc < view.near) || (sa > view.far && sb > view.far && sc > view.far) {
+                continue;
+            }
+            if sa > 0.0 && sb > 0.0 && sc > 0.0 && (outside(&a) & outside(&bb) & outside(&c)) != 0 {
+                continue;
+            }
+            let normal = (bb - a).cross(c - a);
+            let len = normal.length();
+            if !(len > 0.0) {
+                continue;
+            }
+            let centroid = (a + bb + c) / 3.0;
+            let facing = (normal / len).dot(-centroid.normalize_or_zero()).abs();
+            let shade = (AMBIENT + (1.0 - AMBIENT) * facing) as f32;
+            let color = base.map(|k| k * shade);
+            clip_depth(&[a, bb, c], view.near, view.far, &mut poly, &mut tmp);
+            if poly.len() < 3 {
+                continue;
+            }
+            let proj: Vec<(f64, f64, f64)> = poly
+                .iter()
+                .map(|q| {
+                    let (x, y, s) = view.project_eye(*q);
+                    (x, y, 1.0 / s)
+                })
+                .collect();
+            for k in 1..proj.len() - 1 {
+                target.triangle([proj[0], proj[k], proj[k + 1]], color);
+            }
+        }
+    }
+    let mut image = Image::new(w, h, [0; 3]);
+    let mut depth = vec![f32::INFINITY; n];
+    for y in 0..h {
+        let f = y as f64 / (h.max(2) - 1) as f64;
+        let sky: [u8; 3] = [0, 1, 2].map(|k| (SKY_TOP[k] as f64 * (1.0 - f) + SKY_BOTTOM[k] as f64 * f).round() as u8);
+        for x in 0..w {
+            let i = y as usize * w as usize + x as usize;
+            if target.inv_depth[i] > 0.0 {
+                let c = target.color[i];
+                image.set(x, y, [srgb(c[0] as f64), srgb(c[1] as f64), srgb(c[2] as f64)]);
+                depth[i] = view.rig_depth_at(x, y, 1.0 / target.inv_depth[i]) as f32;
+            } else {
+                image.set(x, y, sky);
+            }
+        }
+    }
+    Rendered { image, depth }
+}
+
+/// Both eyes of one frame, rendered in parallel, with `supersample`² samples
+/// per pixel (1: one sample at each pixel centre, exact).
+pub fn render_pair(input: &RenderInput, frame: usize, rig: &StereoRig, res: &Resolution, supersample: u32) -> (Rendered, Rendered) {
+    let big = res.scaled(supersample.max(1));
+    let one = |side: Side| {
+        let r = render_eye(input, frame, &EyeView::new(rig, side, &big));
+        if supersample <= 1 {
+            r
+        } else {
+            // Depth stays at pixel centres of the fine grid's first sample.
+            let f = supersample as usize;
+            let (w, h) = (res.width as usize, res.height as usize);
+            let mut depth = vec![f32::INFINITY; w * h];
+            for y in 0..h {
+                for x in 0..w {
+                    let mut d = f32::INFINITY;
+                    for dy in 0..f {
+                        for dx in 0..f {
+                            d = d.min(r.depth[(y * f + dy) * big.width as usize + x * f + dx]);
+                        }
+                    }
+                    depth[y * w + x] = d;
+                }
+            }
+            Rendered { image: r.image.downsample(supersample), depth }
+        }
+    };
+    let mut out: Vec<Rendered> = [Side::Left, Side::Right].par_iter().map(|&s| one(s)).collect();
+    let right = out.pop().unwrap();
+    let left = out.pop().unwrap();
+    (left, right)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frustum::PinholeCamera;
+    use crate::rig::{synthesize_eyes, ConvergenceMode};
+    use crate::scene::*;
+    use glam::Vec3;
+
+    fn rig() -> StereoRig {
+        let center = PinholeCamera {
+            focal_length: 36.0,
+            horizontal_aperture: 36.0,
+            vertical_aperture: 18.0,
+            horizontal_aperture_offset: 0.0,
+            vertical_aperture_offset: 0.0,
+            near: 0.1,
+            far: 100.0,
+        };
+        let (left, right) = synthesize_eyes(&center, ConvergenceMode::OffAxis, 0.2, 10.0);
+        StereoRig {
+            time: 1.0,
+            rig_to_world: DAffine3::IDENTITY,
+            anchor_to_world: DAffine3::IDENTITY,
+            mode: ConvergenceMode::OffAxis,
+            interaxial: 0.2,
+            convergence: 10.0,
+            k: 1.0,
+            screen_width: 10.0,
+            max_positive_parallax: 0.065,
+            max_negative_parallax: None,
+            near: 0.1,
+            far: 100.0,
+            left,
+            right,
+            eyes_from_shot: false,
+        }
+    }
+
+    fn quad_scene(corners: [Vec3; 4]) -> Scene {
+        let mesh = Mesh::from_polygons("/q".into(), Track::Static(corners.to_vec()), &[4], &[0, 1, 2, 3], &[], false).unwrap();
+        Scene {
+            stage: StageInfo {
+                path: "t.usda".into(),
+                up_axis: UpAxis::Y,
+                meters_per_unit: 1.0,
+                start_time_code: 1.0,
+                end_time_code: 1.0,
+                time_codes_per_second: 24.0,
+                frames_per_second: 24.0,
+            },
+            frames: vec![1.0],
+            rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },
+            meshes: vec![mesh],
+            placements: vec![Placement { label: "/q".into(), mesh: 0, local_to_world: Track::Static(DAffine3::IDENTITY), visibility: None }],
+        }
+    }
+
+    #[test]
+    fn a_quad_covers_exactly_the_pixel_centres_inside_it() {
+        // At depth 10 (the screen plane) the left eye's window spans x in
+        // [-5, 5] around the rig centre, y in [-2.5, 2.5]; 100 x 50 pixels
+        // of 0.1. A quad x in [-5, -2.02] covers columns whose centres
+        // -5 + 0.1 (i + 0.5) < -2.02: i <= 29.
+        let res = Resolution { width: 100, height: 50, pixel_aspect: 1.0 };
+        let z = -10.0;
+        let scene = quad_scene([Vec3::new(-6.0, -3.0, z), Vec3::new(-2.02, -3.0, z), Vec3::new(-2.02, 3.0, z), Vec3::new(-6.0, 3.0, z)]);
+        let colors = [[0.0f32; 3]];
+        let input = RenderInput { scene: &scene, colors: &colors, hidden: &[] };
+        let r = rig();
+        for side in Side::BOTH {
+            let out = render_eye(&input, 0, &EyeView::new(&r, side, &res));
+            for y in 0..50 {
+                for x in 0..100 {
+                    assert_eq!(out.image.get(x, y) == [0, 0, 0], x <= 29, "{side:?} pixel {x},{y}");
+                }
+            }
+            assert!((out.depth[0] - 10.0).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn nearer_geometry_wins() {
+        let res = Resolution { width: 40, height: 20, pixel_aspect: 1.0 };
+        let far = [Vec3::new(-50.0, -50.0, -20.0), Vec3::new(50.0, -50.0, -20.0), Vec3::new(50.0, 50.0, -20.0), Vec3::new(-50.0, 50.0, -20.0)];
+        let mut scene = quad_scene(far);
+        let near = Mesh::from_polygons("/n".into(), Track::Static(far.iter().map(|p| Vec3::new(p.x * 0.01, p.y * 0.01, -5.0)).collect()), &[4], &[0, 1, 2, 3], &[], false).unwrap();
+        scene.meshes.push(near);
+        scene.placements.push(Placement { label: "/n".into(), mesh: 1, local_to_world: Track::Static(DAffine3::IDENTITY), visibility: None });
+        let colors = [[1.0f32, 0.0, 0.0], [0.0, 0.0, 1.0]];
+        let input = RenderInput { scene: &scene, colors: &colors, hidden: &[] };
+        let out = render_eye(&input, 0, &EyeView::new(&rig(), Side::Left, &res));
+        let c = out.image.get(20, 10);
+        assert!(c[2] > 0 && c[0] == 0, "{c:?}");
+        assert!((out.depth_range().unwrap().0 - 5.0).abs() < 1e-4);
+        let hidden = [false, true];
+        let input = RenderInput { scene: &scene, colors: &colors, hidden: &hidden };
+        let out = render_eye(&input, 0, &EyeView::new(&rig(), Side::Left, &res));
+        assert!(out.image.get(20, 10)[0] > 0);
+    }
+}
