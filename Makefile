@@ -11,7 +11,7 @@ STAMP  := $(VENV)/.requirements.stamp
 BIN    := target/release/usdstereo
 OUT    := out
 
-.PHONY: setup venv build demo test bench clean
+.PHONY: setup venv build demo test browser bench clean
 
 setup: venv build
 
@@ -33,8 +33,12 @@ demo: setup
 	@echo
 	@echo "Open the shot with its floating windows:  usdview $(OUT)/street_offaxis.review.usda"
 
-test: setup
+test: setup browser
 	cargo test --release --locked
+
+# The report test loads the page in a real headless browser (Debian's).
+browser:
+	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
 
 clean:
 	cargo clean

@@ -58,7 +58,8 @@ def run_chunk(argv, partial, env_extra):
         raise RuntimeError(f"cannot run {argv[0]} on {_socket.gethostname()}: {e.strerror or e}")
     if p.returncode != 0:
         lines = [l.strip() for l in (p.stderr or "").splitlines() if l.strip()]
-        why = lines[-1] if lines else f"exit code {p.returncode}"
+        why = lines[-1] if lines else "no message"
+        why = why[len("usdstereo: error: "):] if why.startswith("usdstereo: error: ") else why
         raise RuntimeError(f"{why} (on {_socket.gethostname()}, exit code {p.returncode})")
     if not _os.path.isfile(partial):
         raise RuntimeError(f"{argv[0]} exited 0 but wrote no {partial}")
@@ -71,31 +72,51 @@ def run_chunk(argv, partial, env_extra):
 
 
 class Progress:
-    """One line on stderr, rewritten in place (only on a terminal)."""
+    """One line on stderr, rewritten in place twice a second (only when
+    enabled: on a terminal and without --quiet)."""
 
     def __init__(self, total, enabled):
+        import threading
         self.total, self.enabled = total, enabled
         self.t0 = time.time()
+        self.done = self.failed = self.workers = 0
         self.last = ""
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        if enabled:
+            threading.Thread(target=self._tick, daemon=True).start()
+
+    def _tick(self):
+        while not self.stop.wait(0.5):
+            self._render()
+
+    def _render(self):
+        with self.lock:
+            if not self.enabled or self.stop.is_set() and self.last.endswith("\n"):
+                return
+            width = 24
+            filled = int(width * self.done / max(self.total, 1))
+            bar = "#" * filled + "-" * (width - filled)
+            workers = f"{self.workers} worker{'' if self.workers == 1 else 's'}"
+            text = f"usdstereo farm: [{bar}] {self.done}/{self.total} chunks, {workers}, {time.time() - self.t0:.0f} s"
+            if self.failed:
+                text += f", {self.failed} failed"
+            if text != self.last:
+                sys.stderr.write("\r" + text)
+                sys.stderr.flush()
+                self.last = text
 
     def show(self, done, workers, failed=0):
-        if not self.enabled:
-            return
-        width = 24
-        filled = int(width * done / max(self.total, 1))
-        bar = "#" * filled + "-" * (width - filled)
-        text = f"usdstereo farm: [{bar}] {done}/{self.total} chunks, {workers} workers, {time.time() - self.t0:.1f} s"
-        if failed:
-            text += f", {failed} failed"
-        if text != self.last:
-            sys.stderr.write("\r" + text)
-            sys.stderr.flush()
-            self.last = text
+        self.done, self.workers, self.failed = done, workers, failed
+        self._render()
 
     def close(self):
-        if self.enabled and self.last:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        self.stop.set()
+        with self.lock:
+            if self.enabled and self.last and not self.last.endswith("\n"):
+                sys.stderr.write("\n")
+                sys.stderr.flush()
+                self.last += "\n"
 
 
 def quiet_dask():

@@ -114,7 +114,9 @@ def _fmt(v):
 
 
 def is_generated(prim):
-    return bool(prim.GetCustomDataByKey(GENERATED_KEY))
+    # The key holds a ':' and GetCustomDataByKey reads ':' as a key path
+    # (a nested dictionary), so look the flat key up in the whole dictionary.
+    return bool(prim.GetCustomData().get(GENERATED_KEY))
 
 
 def _has_stereo_attrs(prim):

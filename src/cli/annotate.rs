@@ -42,6 +42,10 @@ pub struct AnnotateArgs {
     /// depth and the violating prims.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// After writing, referee the detection and the masks with manifold3d
+    /// (as `usdstereo check` does); exit 1 on a disagreement.
+    #[arg(long)]
+    verify: bool,
     /// Also write the masks as 2D edges for post: per frame, the left image's
     /// masked width at its left edge and the right image's at its right
     /// edge, in pixels and as a fraction of the width (.csv or .json by
@@ -107,6 +111,9 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     }
     if !a.shot.quiet {
         print_summary(&output, &scene, &results, &left, &right);
+    }
+    if a.verify {
+        return super::check::referee_and_report(&scene, &rigs, &results, (&left, &right), None, a.shot.quiet);
     }
     Ok(EXIT_OK)
 }

@@ -309,6 +309,9 @@ pub fn run_farm(a: FarmArgs) -> Result<u8, CliError> {
     std::fs::create_dir_all(&parts).map_err(|e| CliError::Usage(format!("{}: cannot create the partials folder: {e}", parts.display())))?;
     let parts = parts.canonicalize().unwrap_or(parts);
     let tool = match &a.tool {
+        // A path is made absolute (workers run elsewhere); a bare name is
+        // looked up on each worker's PATH.
+        Some(t) if t.components().count() > 1 => std::path::absolute(t).unwrap_or_else(|_| t.clone()),
         Some(t) => t.clone(),
         None => std::env::current_exe().map_err(|e| CliError::Usage(format!("cannot find the usdstereo executable: {e}; give --tool")))?,
     };

@@ -8,6 +8,7 @@
 //! wrong (bad input, bad arguments, unwritable output).
 
 pub mod annotate;
+pub mod check;
 pub mod city;
 pub mod farm;
 pub mod review;
@@ -41,6 +42,8 @@ enum Command {
     Annotate(annotate::AnnotateArgs),
     /// Generate a procedural city that fills the stereo frustum to sff.
     City(city::CityArgs),
+    /// Referee the tool's booleans with manifold3d (exit 1 on a disagreement).
+    Check(check::CheckArgs),
     /// Farm pass 2: merge the partial results of `annotate --partial` into
     /// the layer a single `annotate` run writes.
     Finalize(farm::FinalizeArgs),
@@ -130,6 +133,7 @@ pub fn run() -> u8 {
     let result = match cli.command {
         Command::Annotate(a) => annotate::run(a),
         Command::City(a) => city::run(a),
+        Command::Check(a) => check::run(a),
         Command::Finalize(a) => farm::run_finalize(a),
         Command::Farm(a) => farm::run_farm(a),
         Command::Preview(a) => review::run_preview(a),

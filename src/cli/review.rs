@@ -184,7 +184,10 @@ fn prepare(shot: &ShotArgs, r: &RenderArgs, write_masks: bool) -> Result<Reviewe
         return Err(usage(format!("{}: the layers change the shot's frame range", shot.stage.display())));
     }
     let prefix = format!("{}/FloatingWindow/", scene.rig.anchor_path());
-    let is_mask = view.placements.iter().map(|p| p.label.starts_with(&prefix)).collect();
+    let is_mask: Vec<bool> = view.placements.iter().map(|p| p.label.starts_with(&prefix)).collect();
+    if shot.verbose {
+        eprintln!("usdstereo: rendering {} placements ({} floating-window meshes), {} x {} px", view.placements.len(), is_mask.iter().filter(|m| **m).count(), res.width, res.height);
+    }
     Ok(Reviewed { scene, rigs, results, left, right, view, colors: extras.mesh_colors, is_mask, res, annotate_layer, bridge })
 }
 
@@ -421,7 +424,7 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
             ("frames".into(), format!("{}..{} ({} frames)", fmt_frame(frames[0]), fmt_frame(*frames.last().unwrap()), n)),
             ("render resolution".into(), format!("{} x {} px", rv.res.width, rv.res.height)),
             ("convergence mode".into(), rig0.mode.token().into()),
-            ("screen".into(), format!("{} m wide, positive parallax budget {} m", rig0.screen_width, rig0.max_positive_parallax)),
+            ("screen".into(), format!("{} m wide, positive parallax budget {} m", crate::rig::Num(rig0.screen_width), crate::rig::Num(rig0.max_positive_parallax))),
             ("mask mode".into(), a.render.mask_mode.name().into()),
             ("sff".into(), format!("{}", a.sff)),
             ("left window".into(), format!("{} violating frames", count(Side::Left))),

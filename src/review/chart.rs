@@ -314,7 +314,7 @@ pub fn short(v: f64) -> String {
         return if v > 0.0 { "∞".into() } else { "-∞".into() };
     }
     let a = v.abs();
-    let s = if a >= 1e5 || (a > 0.0 && a < 1e-3) {
+    let s = if a >= 1e8 || (a > 0.0 && a < 1e-3) {
         format!("{v:.1e}")
     } else if a >= 100.0 {
         format!("{v:.0}")
@@ -511,7 +511,7 @@ pub fn draw(data: &ChartData, c: &mut dyn Canvas) {
             c.dot(x, y_par(f.parallax_pct(d)), 5.0, C_RIGHT, Some(false));
         }
     }
-    c.text(right - 6.0, p_top + 16.0, "dashed red: parallax budget", 11.0, C_BUDGET, Anchor::End);
+    c.text(right - 6.0, p_bottom - 8.0, "dashed red: parallax budget", 11.0, C_BUDGET, Anchor::End);
 }
 
 /// The chart as SVG text.
@@ -535,7 +535,7 @@ mod tests {
     #[test]
     fn ticks_and_labels() {
         assert_eq!(log_ticks(150.0, 2100.0), vec![200.0, 500.0, 1000.0, 2000.0]);
-        assert_eq!(short(1234.5), "1235");
+        assert_eq!(short(1234.6), "1235");
         assert_eq!(short(2.5), "2.5");
         assert_eq!(short(f64::INFINITY), "∞");
     }

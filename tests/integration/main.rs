@@ -6,6 +6,8 @@
 
 mod annotate;
 mod bad_input;
+mod check;
 mod farm;
+mod review;
 mod schema;
 mod util;

@@ -1,0 +1,327 @@
+//! `usdstereo check`: every boolean of the tool refereed by manifold3d.
+//!
+//! For every frame and side, `m ∩ RF−` is recomputed by manifold3d (exact
+//! double-precision booleans, [`referee`]) for every placement the tool found
+//! in violation and for every placement whose bounds touch `RF−` by a test
+//! independent of the tool's own culling (their rig-space boxes overlap
+//! `RF−`'s box), so a wrong cull is caught. Both answers are compared: the
+//! same set of violating placements, and `d_min` equal within
+//! [`CheckTolerances`]. The floating-window masks are refereed too: the
+//! section of `RF−` at the mask's depth (paper eq. 3, `patch ∩ RF−`) by
+//! manifold3d against the tool's section (area and bounds).
+//!
+//! **Open meshes** (planes, single walls, anything not a closed 2-manifold)
+//! cannot be intersected as solids. They are refereed as a thin shell: the
+//! union of prisms of thickness [`CheckTolerances::shell_fraction`] of the
+//! mesh's size around each triangle. The shell's intersection differs from
+//! the surface's by at most half that thickness in any direction, and the
+//! tolerance grows by exactly that much; the report names these placements.
+//! Meshes with no area at all are reported as not refereed, with the reason.
+
+pub mod referee;
+
+use std::collections::{BTreeMap, HashMap};
+
+use glam::DVec3;
+use serde::Serialize;
+
+use crate::clip::{Aabb, HalfSpace};
+use crate::detect::FrameResult;
+use crate::frustum::Side;
+use crate::polytope::ConvexVolume;
+use crate::rig::StereoRig;
+use crate::scene::{Scene, Track};
+use crate::window::{mask_quad, section_extent};
+use referee::{Referee, RefereeError};
+
+/// How close the tool and the referee must agree. One place for all of them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CheckTolerances {
+    /// Relative tolerance on depths (both are exact; this covers float noise).
+    pub relative: f64,
+    /// Absolute tolerance on depths, as a fraction of the depth's magnitude
+    /// floor of one scene unit.
+    pub absolute: f64,
+    /// Shell thickness for open meshes, as a fraction of the mesh's size.
+    pub shell_fraction: f64,
+    /// Relative tolerance on mask section areas and bounds.
+    pub mask_relative: f64,
+}
+
+impl Default for CheckTolerances {
+    fn default() -> Self {
+        CheckTolerances { relative: 1e-6, absolute: 1e-9, shell_fraction: 1e-6, mask_relative: 1e-5 }
+    }
+}
+
+/// Something the referee and the tool disagree about.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Disagreement {
+    /// manifold3d finds an intersection the tool does not report.
+    MissedByTool { prim: String, referee_d_min: f64 },
+    /// The tool reports an intersection manifold3d does not find.
+    NotFoundByReferee { prim: String, tool_d_min: f64 },
+    /// Both find it, at different depths.
+    DMin { prim: String, tool: f64, referee: f64, difference: f64, allowed: f64 },
+    /// The mask's section differs from manifold3d's `patch ∩ RF−`.
+    Mask { depth: f64, tool_area: f64, referee_area: f64, detail: String },
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SideCheck {
+    pub tool_d_min: Option<f64>,
+    pub referee_d_min: Option<f64>,
+    pub difference: Option<f64>,
+    pub refereed: usize,
+    /// Placements refereed as thin shells (open meshes).
+    pub shells: usize,
+    pub not_refereed: Vec<(String, String)>,
+    pub disagreements: Vec<Disagreement>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct FrameCheck {
+    pub frame: f64,
+    pub left: SideCheck,
+    pub right: SideCheck,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct CheckReport {
+    pub frames: Vec<FrameCheck>,
+    pub tolerances: CheckTolerances,
+    pub refereed: usize,
+    pub not_refereed: usize,
+    pub shells: usize,
+    pub masks_checked: usize,
+    pub disagreements: usize,
+}
+
+/// A fault to inject into the tool's answer, to prove the check can fail.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Fault {
+    /// The first violating side's d_min made 1 % deeper.
+    Dmin,
+    /// The first violating placement dropped, as a wrong cull would.
+    Cull,
+}
+
+/// Applies `fault` to the tool's results (tests only).
+pub fn inject(results: &mut [FrameResult], fault: Fault) {
+    for r in results.iter_mut() {
+        for s in [&mut r.left, &mut r.right] {
+            if s.violations.is_empty() {
+                continue;
+            }
+            match fault {
+                Fault::Dmin => {
+                    for v in &mut s.violations {
+                        v.d_min *= 1.01;
+                    }
+                    s.d_min = s.d_min.map(|d| d * 1.01);
+                }
+                Fault::Cull => {
+                    s.violations.remove(0);
+                    s.d_min = s.violations.iter().map(|v| v.d_min).reduce(f64::min);
+                }
+            }
+            return;
+        }
+    }
+}
+
+fn allowed(tol: &CheckTolerances, depth: f64, slack: f64) -> f64 {
+    tol.relative * depth.abs() + tol.absolute * depth.abs().max(1.0) + slack
+}
+
+/// Referees detection (and, if given, the masks at `masks[side][frame]`).
+pub fn check(
+    scene: &Scene,
+    rigs: &[StereoRig],
+    results: &[FrameResult],
+    masks: Option<(&[Option<f64>], &[Option<f64>])>,
+    referee: &Referee,
+    tol: &CheckTolerances,
+) -> Result<CheckReport, RefereeError> {
+    // Register each mesh once (per frame when its points move).
+    let mut registered: HashMap<u64, String> = HashMap::new();
+    let mut frames = Vec::with_capacity(results.len());
+    let (mut masks_checked, mut shells_total) = (0, 0);
+    for (fi, (result, rig)) in results.iter().zip(rigs).enumerate() {
+        let world_to_rig = rig.world_to_rig();
+        let frusta = rig.frusta();
+        let mut sides = Vec::new();
+        for side in Side::BOTH {
+            let volume = frusta.negative(side);
+            let tool = result.side(side);
+            let tool_by_placement: BTreeMap<u32, f64> = tool.violations.iter().map(|v| (v.placement, v.d_min)).collect();
+            // RF−'s box in rig space (RF− is bounded by the near plane and
+            // the convergence or far plane).
+            let rf_box = Aabb::from_points(volume.faces_within(&Aabb { min: DVec3::splat(-4.0 * rig.far), max: DVec3::splat(4.0 * rig.far) }).into_iter().flatten());
+            let mut sc = SideCheck { tool_d_min: tool.d_min, ..Default::default() };
+            let mut referee_min: Option<f64> = None;
+            for (pi, p) in scene.placements.iter().enumerate() {
+                if !p.visible(fi) {
+                    continue;
+                }
+                let mesh = &scene.meshes[p.mesh as usize];
+                let local_to_rig = world_to_rig * *p.local_to_world.at(fi);
+                let bounds = *mesh.bounds.at(fi);
+                let touches = !rf_box.is_empty() && crate::city::limits::overlap(&bounds.transformed(&local_to_rig), &rf_box);
+                let tool_d = tool_by_placement.get(&(pi as u32)).copied();
+                if !touches && tool_d.is_none() {
+                    continue;
+                }
+                let key = match mesh.points {
+                    Track::Static(_) => p.mesh as u64,
+                    Track::PerFrame(_) => ((p.mesh as u64) << 32) | fi as u64,
+                };
+                let note = match registered.get(&key) {
+                    Some(n) => n.clone(),
+                    None => {
+                        let pts: Vec<DVec3> = mesh.points.at(fi).iter().map(|v| v.as_dvec3()).collect();
+                        let shell = tol.shell_fraction * bounds.half_extent().length().max(1e-12) * 2.0;
+                        let n = referee.add_mesh(key, &pts, &mesh.triangles, shell)?;
+                        registered.insert(key, n.clone());
+                        n
+                    }
+                };
+                if note == "degenerate" {
+                    sc.not_refereed.push((p.label.clone(), "the mesh has no area".into()));
+                    continue;
+                }
+                let planes: Vec<HalfSpace> = volume.planes.iter().map(|h| h.pulled_back(&local_to_rig)).collect();
+                let row = local_to_rig.matrix3.row(2);
+                let (g, g0) = (-row, -local_to_rig.translation.z);
+                let slack = if note == "shell" {
+                    sc.shells += 1;
+                    0.5 * tol.shell_fraction * bounds.half_extent().length() * 2.0 * g.length()
+                } else {
+                    0.0
+                };
+                let referee_d = referee.d_min(key, &planes, g, g0, &bounds)?;
+                sc.refereed += 1;
+                if let Some(d) = referee_d {
+                    referee_min = Some(referee_min.map_or(d, |m: f64| m.min(d)));
+                }
+                match (tool_d, referee_d) {
+                    (None, None) => {}
+                    (None, Some(r)) => sc.disagreements.push(Disagreement::MissedByTool { prim: p.label.clone(), referee_d_min: r }),
+                    (Some(t), None) => sc.disagreements.push(Disagreement::NotFoundByReferee { prim: p.label.clone(), tool_d_min: t }),
+                    (Some(t), Some(r)) => {
+                        let a = allowed(tol, r, slack);
+                        if (t - r).abs() > a {
+                            sc.disagreements.push(Disagreement::DMin { prim: p.label.clone(), tool: t, referee: r, difference: t - r, allowed: a });
+                        }
+                    }
+                }
+            }
+            sc.referee_d_min = referee_min;
+            sc.difference = match (sc.tool_d_min, referee_min) {
+                (Some(t), Some(r)) => Some(t - r),
+                _ => None,
+            };
+            if let Some((l, r)) = masks {
+                let depth = match side {
+                    Side::Left => l[fi],
+                    Side::Right => r[fi],
+                };
+                if let Some(depth) = depth {
+                    masks_checked += 1;
+                    if let Some(d) = check_mask(rig, side, volume, depth, referee, tol)? {
+                        sc.disagreements.push(d);
+                    }
+                }
+            }
+            shells_total += sc.shells;
+            sides.push(sc);
+        }
+        let right = sides.pop().unwrap();
+        let left = sides.pop().unwrap();
+        frames.push(FrameCheck { frame: result.time, left, right });
+    }
+    let count = |f: &dyn Fn(&SideCheck) -> usize| frames.iter().map(|c| f(&c.left) + f(&c.right)).sum::<usize>();
+    Ok(CheckReport {
+        refereed: count(&|s| s.refereed),
+        not_refereed: count(&|s| s.not_refereed.len()),
+        disagreements: count(&|s| s.disagreements.len()),
+        shells: shells_total,
+        masks_checked,
+        tolerances: *tol,
+        frames,
+    })
+}
+
+/// The mask at `depth` against manifold3d's section of `RF−` there.
+fn check_mask(rig: &StereoRig, side: Side, volume: &ConvexVolume, depth: f64, referee: &Referee, tol: &CheckTolerances) -> Result<Option<Disagreement>, RefereeError> {
+    let extent = section_extent(rig, depth);
+    let section = volume.cross_section(depth, extent);
+    let tool_area = crate::clip::polygon_area(&section);
+    let delta = 1e-6 * depth;
+    let (area, x0, x1, y0, y1) = referee.section(&volume.planes, depth, extent, delta)?;
+    let scale = extent.max(depth);
+    let mut problems = Vec::new();
+    if (area - tool_area).abs() > tol.mask_relative * area.max(tool_area) + 1e-12 * scale * scale {
+        problems.push(format!("area {tool_area} vs {area}"));
+    }
+    if let Some(q) = mask_quad(rig, side, depth) {
+        let (qx0, qx1) = q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.x), b.max(p.x)));
+        let (qy0, qy1) = q.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.y), b.max(p.y)));
+        let eps = tol.mask_relative * scale;
+        for (name, t, r) in [("xmin", qx0, x0), ("xmax", qx1, x1), ("ymin", qy0, y0), ("ymax", qy1, y1)] {
+            if (t - r).abs() > eps {
+                problems.push(format!("{name} {t} vs {r}"));
+            }
+        }
+    } else if area > 0.0 {
+        problems.push("the tool has no mask quad where manifold3d has a section".into());
+    }
+    Ok((!problems.is_empty()).then(|| Disagreement::Mask { depth, tool_area, referee_area: area, detail: problems.join("; ") }))
+}
+
+impl CheckReport {
+    /// The summary a person reads: one line per frame that violates or
+    /// disagrees, then the totals.
+    pub fn summary(&self) -> String {
+        let mut out = String::new();
+        let fmt = |d: Option<f64>| d.map_or("-".to_string(), |d| format!("{d:.6}"));
+        out.push_str(&format!("{:>8}  {:<5}  {:>14}  {:>14}  {:>10}  {:>8}  {}\n", "frame", "side", "tool d_min", "manifold d_min", "difference", "refereed", "verdict"));
+        for f in &self.frames {
+            for (name, s) in [("left", &f.left), ("right", &f.right)] {
+                if s.tool_d_min.is_none() && s.referee_d_min.is_none() && s.disagreements.is_empty() {
+                    continue;
+                }
+                let verdict = if s.disagreements.is_empty() { "agree".to_string() } else { format!("DISAGREE: {}", describe(&s.disagreements[0])) };
+                out.push_str(&format!(
+                    "{:>8}  {:<5}  {:>14}  {:>14}  {:>10}  {:>8}  {}\n",
+                    crate::cli::fmt_frame(f.frame),
+                    name,
+                    fmt(s.tool_d_min),
+                    fmt(s.referee_d_min),
+                    s.difference.map_or("-".into(), |d| format!("{d:.2e}")),
+                    s.refereed,
+                    verdict
+                ));
+            }
+        }
+        out.push_str(&format!(
+            "{} placement intersections refereed by manifold3d ({} as thin shells of open meshes), {} not refereed, {} masks checked: {}\n",
+            self.refereed,
+            self.shells,
+            self.not_refereed,
+            self.masks_checked,
+            if self.disagreements == 0 { "all booleans agree".to_string() } else { format!("{} disagreements", self.disagreements) }
+        ));
+        out
+    }
+}
+
+fn describe(d: &Disagreement) -> String {
+    match d {
+        Disagreement::MissedByTool { prim, referee_d_min } => format!("{prim} intersects RF− at {referee_d_min} but the tool missed it"),
+        Disagreement::NotFoundByReferee { prim, tool_d_min } => format!("the tool reports {prim} at {tool_d_min}; manifold3d finds no intersection"),
+        Disagreement::DMin { prim, tool, referee, .. } => format!("{prim}: d_min {tool} (tool) vs {referee} (manifold3d)"),
+        Disagreement::Mask { depth, detail, .. } => format!("mask at {depth}: {detail}"),
+    }
+}

@@ -1,0 +1,65 @@
+//! `usdstereo check`: manifold3d referees the tool's booleans through pyo3.
+
+use crate::util::*;
+
+#[test]
+fn check_passes_on_every_sample_stage() {
+    for shot in ["street_offaxis.usda", "pair_zup.usda", "toein_rig.usda", "instancing.usda"] {
+        let dir = tempdir();
+        let report = dir.path().join("check.json");
+        let r = usdstereo(["check", sample(shot).to_str().unwrap(), "--report", report.to_str().unwrap()]);
+        assert_eq!(r.code, 0, "{shot}: {}\n{}", r.stdout, r.stderr);
+        assert!(r.stdout.contains("all booleans agree"), "{shot}: {}", r.stdout);
+        let v = read_json(&report);
+        assert_eq!(v["disagreements"], 0);
+        assert!(v["refereed"].as_u64().unwrap() > 0, "{shot}: nothing was refereed");
+        assert!(v["masks_checked"].as_u64().unwrap() > 0, "{shot}: no mask was refereed");
+        // Per frame and side: both numbers and their difference.
+        let frame = v["frames"].as_array().unwrap().iter().find(|f| f["left"]["tool_d_min"].is_number()).unwrap();
+        assert!(frame["left"]["referee_d_min"].is_number() && frame["left"]["difference"].is_number());
+    }
+}
+
+#[test]
+fn the_check_fails_when_the_tool_is_wrong() {
+    let stage = sample("street_offaxis.usda");
+    // A d_min 1 % too deep: the frame, side, prim and both numbers are named.
+    let r = usdstereo(["check", stage.to_str().unwrap(), "--inject", "dmin"]);
+    assert_eq!(r.code, 1, "{}\n{}", r.stdout, r.stderr);
+    let line = r.stdout.lines().find(|l| l.contains("DISAGREE")).expect("a disagreement line");
+    assert!(line.contains("1009") && line.contains("right") && line.contains("/World/Props/PopUpSign") && line.contains("(tool) vs"), "{line}");
+    // A violating prim dropped, as a wrong cull would.
+    let r = usdstereo(["check", stage.to_str().unwrap(), "--inject", "cull"]);
+    assert_eq!(r.code, 1);
+    assert!(r.stdout.contains("but the tool missed it"), "{}", r.stdout);
+}
+
+#[test]
+fn annotate_verify_referees_what_it_wrote() {
+    let dir = tempdir();
+    let out = dir.path().join("t.stereo.usda");
+    let r = usdstereo(["annotate", sample("toein_rig.usda").to_str().unwrap(), "-o", out.to_str().unwrap(), "--verify"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert!(r.stdout.contains("all booleans agree"));
+    assert!(out.is_file());
+}
+
+#[test]
+fn check_refuses_bad_input_in_one_line() {
+    let r = usdstereo(["check", "/nonexistent/shot.usda"]);
+    assert_eq!(r.code, 2);
+    assert_eq!(r.stderr.lines().count(), 1, "{}", r.stderr);
+    // No virtualenv: a clear message, not a crash.
+    let mut cmd = std::process::Command::new(bin());
+    let o = cmd
+        .args(["check", sample("toein_rig.usda").to_str().unwrap()])
+        .env_clear()
+        .env("PATH", "/usr/bin:/bin")
+        .env("USDSTEREO_PYTHON", "/nonexistent/venv/bin/python")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.starts_with("usdstereo: error: ") && err.contains("make setup"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+}
