@@ -206,7 +206,8 @@ def run(request):
             progress.close()
             if failures:
                 t, e = failures[0]
-                more = f" (and {len(failures) - 1} more chunks failed)" if len(failures) > 1 else ""
+                more = len(failures) - 1
+                more = f" (and {more} more chunk{'s' if more > 1 else ''} failed)" if more else ""
                 raise FarmError(f"chunk {t['name']} failed after {retries + 1} tries: {describe(e)}{more}")
             return {"ok": True, "workers": most, "workers_used": len({c["worker"] for c in chunks}),
                     "seconds": time.time() - t0,
