@@ -94,9 +94,20 @@ impl ConvexVolume {
     /// Like [`faces_within`](Self::faces_within), with the index (into
     /// `self.planes`, then the 6 box planes) of the plane each face lies on.
     fn faces_with_planes(&self, bounds: &Aabb) -> Vec<(usize, Vec<DVec3>)> {
-        let mut planes = self.planes.clone();
-        planes.extend(ConvexVolume::from_aabb(bounds).planes);
+        // Duplicate half-spaces (a volume's own plane again as a bound) would
+        // give every face twice: keep the first of each.
         let size = bounds.half_extent().length();
+        let mut planes: Vec<HalfSpace> = Vec::with_capacity(self.planes.len() + 6);
+        for h in self.planes.iter().chain(ConvexVolume::from_aabb(bounds).planes.iter()) {
+            let u = h.normalized();
+            if !planes.iter().any(|q| {
+                let q = q.normalized();
+                q.normal.dot(u.normal) > 1.0 - 1e-12 && (q.offset - u.offset).abs() <= 1e-12 * size.max(1.0)
+            }) {
+                planes.push(*h);
+            }
+        }
+        let n_own = self.planes.len();
         let min_area = FACE_AREA_FRACTION * size * size;
         let mut faces = Vec::new();
         let mut clipper = Clipper::default();
@@ -110,6 +121,7 @@ impl ConvexVolume {
             if face.len() >= 3 && polygon_area(&face) > min_area {
                 faces.push((i, face));
             }
+            let _ = n_own;
         }
         faces
     }

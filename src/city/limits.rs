@@ -18,13 +18,18 @@
 
 use glam::DVec3;
 
-use crate::clip::Aabb;
+use crate::clip::{Aabb, HalfSpace};
 use crate::frustum::{farther_than, nearer_than, Frustum};
 use crate::polytope::ConvexVolume;
 use crate::rig::StereoRig;
 
 /// Relative inward margin on both ends of `Z_sff` (f32 has ~6e-8).
 pub const SFF_MARGIN: f64 = 1e-5;
+
+/// Forbidden volumes grow outward by this fraction of the world's size:
+/// geometry cut along a frustum's side plane (kept outside it, unseen)
+/// must not round into it.
+pub const FORBIDDEN_INFLATION: f64 = 1e-6;
 
 /// Where `z_min` comes from (paper: "different choices can be made").
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -216,6 +221,10 @@ pub fn world_volumes(rigs: &[StereoRig], limits: &[FrameLimit]) -> WorldVolumes 
     world.min -= DVec3::splat(pad);
     world.max += DVec3::splat(pad);
     let mut out = WorldVolumes { world, seen: vec![], forbidden: vec![] };
+    // Forbidden volumes are inflated by this much, so what is kept stays
+    // clearly outside them even after its points are rounded to f32.
+    let inflation = FORBIDDEN_INFLATION * (world.max - world.min).length();
+    let inflate = |v: ConvexVolume| ConvexVolume::new(v.planes.iter().map(|h| HalfSpace { normal: h.normal, offset: h.offset + inflation * h.normal.length() }).collect());
     for (rig, lim) in rigs.iter().zip(limits) {
         let far = lim.limit * (1.0 - SFF_MARGIN);
         let near = lim.z_min * (1.0 + SFF_MARGIN);
@@ -223,10 +232,10 @@ pub fn world_volumes(rigs: &[StereoRig], limits: &[FrameLimit]) -> WorldVolumes 
         let frusta = rig.frusta();
         for eye in [frusta.left_eye, frusta.right_eye] {
             let v = eye_volume(&eye, rig);
-            if let Some(b) = BoundedVolume::new(v.and(&[to_world(farther_than(far))]), &world) {
+            if let Some(b) = BoundedVolume::new(inflate(v.and(&[to_world(farther_than(far))])), &world) {
                 out.forbidden.push(b);
             }
-            if let Some(b) = BoundedVolume::new(v.and(&[to_world(nearer_than(near))]), &world) {
+            if let Some(b) = BoundedVolume::new(inflate(v.and(&[to_world(nearer_than(near))])), &world) {
                 out.forbidden.push(b);
             }
             if let Some(b) = BoundedVolume::new(v.and(&[to_world(farther_than(near)), to_world(nearer_than(far))]), &world) {

@@ -222,8 +222,10 @@ pub fn generate(rigs: &[StereoRig], limits: Vec<FrameLimit>, up_axis: UpAxis, me
 
     // The ground region the frusta see: the grid covers its bounding box.
     let mut region = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+    // The ground region under what the frusta see: the seen volumes'
+    // bounds on the ground (buildings can be seen where the ground is not).
     for s in &volumes.seen {
-        for p in s.volume.section_with(&ground.plane(), &volumes.world) {
+        for p in limits::box_corners(&s.bounds) {
             let q = ground.to_uv(p);
             region.0 = region.0.min(q);
             region.1 = region.1.max(q);

@@ -5,6 +5,7 @@
 //! One test binary, as ripgrep does; each concept has its own module.
 
 mod annotate;
+mod city;
 mod bad_input;
 mod check;
 mod farm;

@@ -25,7 +25,21 @@ among: the triangle's vertices inside the frustum, the crossings of the
 triangle's edges with the frustum planes that lie inside the frustum, and the
 crossings of the frustum's 12 edges with the triangle. All three candidate
 sets are computed (vectorised) and filtered; triangles wholly inside the
-frustum are their own clip, triangles wholly outside one plane have none.
+frustum are their own clip, triangles wholly outside one plane have none
+(outcodes), and a straddling triangle is clipped only if it can violate or
+can hold the frame's deepest/nearest point (an exact shortcut).
+
+Boundary: a point counts as seen when it lies inside the frustum by more than
+delta = 1e-6 * max(limit, largest world coordinate) (the contract's relative
+tolerance, applied across the frustum planes too). A generator may cut a face
+exactly along a frustum side plane and keep what lies outside beyond the
+limit; stored as float32, such a face lands a fraction of an ulp on either
+side of the plane. The JSON reports, per frame, how many triangles would
+violate with the closed frusta (delta = 0): "closed_frustum_violations", and
+in total "boundary_only_triangles".
+
+Selftest (--selftest): the clipper against reference.py's Sutherland-Hodgman
+on random triangles, off-axis and toe-in eyes, and an edge-on wall.
 
 Also checked: each Mesh is closed (every directed edge once, its reverse once:
 every edge used by exactly two faces in opposite directions), has an authored
@@ -86,7 +100,6 @@ def closed_check(counts, indices, npts):
         return False, "no faces"
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     pos = np.arange(len(idx))
-    face_of = np.repeat(np.arange(len(counts)), counts)
     nxt = pos + 1
     last = starts + counts - 1
     nxt[last] = starts                      # wrap around each face
@@ -101,7 +114,6 @@ def closed_check(counts, indices, npts):
     missing = int(np.sum(~np.isin(rev, u)))
     if dup or missing:
         return False, "%d directed edges used more than once, %d edges without an opposite twin" % (dup, missing)
-    del face_of
     return True, ""
 
 
@@ -705,10 +717,10 @@ def main(argv=None):
         fh.write("\n")
     fills = [fr["fill"] for fr in rep["frames"] if fr["fill"] is not None]
     print("check_city: %s: %d frames, %d meshes, %d triangles, %d buildings, deepest/limit %s..%s, "
-          "%d violating triangle-frames, %d errors (%.1f s)%s" % (
+          "%d violating triangle-frames (%d more on the frustum boundary only), %d errors (%.1f s)%s" % (
               "ok" if rep["ok"] else "FAILED", len(rep["frames"]), rep["meshes"], rep["triangles"],
               rep["buildings"], "%.4f" % min(fills) if fills else "-", "%.4f" % max(fills) if fills else "-",
-              rep["violating_triangles"], len(rep["errors"]), rep["seconds"],
+              rep["violating_triangles"], rep["boundary_only_triangles"], len(rep["errors"]), rep["seconds"],
               "" if rep["ok"] else ": " + rep["errors"][0]))
     return 0 if rep["ok"] else 1
 
