@@ -204,6 +204,11 @@ impl Aabb {
         Aabb { min: self.min.min(o.min), max: self.max.max(o.max) }
     }
 
+    /// True when the boxes share at least a point.
+    pub fn overlaps(&self, o: &Aabb) -> bool {
+        self.min.cmple(o.max).all() && o.min.cmple(self.max).all()
+    }
+
     pub fn center(&self) -> DVec3 {
         (self.min + self.max) * 0.5
     }

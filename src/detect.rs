@@ -160,69 +160,30 @@ pub fn detect(scene: &Scene, rigs: &[StereoRig], culling: Culling, tol: &Toleran
 mod tests {
     use super::*;
     use crate::frustum::PinholeCamera;
-    use crate::rig::{synthesize_eyes, ConvergenceMode};
     use crate::scene::*;
     use glam::Vec3;
 
     fn rig() -> StereoRig {
         // 36 mm aperture, 18 mm focal: half-width slope 1. t = 0.2, C = 10.
-        let center = PinholeCamera {
-            focal_length: 18.0,
-            horizontal_aperture: 36.0,
-            vertical_aperture: 24.0,
-            horizontal_aperture_offset: 0.0,
-            vertical_aperture_offset: 0.0,
-            near: 0.5,
-            far: 1000.0,
-        };
-        let (left, right) = synthesize_eyes(&center, ConvergenceMode::OffAxis, 0.2, 10.0);
-        StereoRig {
-            time: 1.0,
-            rig_to_world: DAffine3::IDENTITY,
-            anchor_to_world: DAffine3::IDENTITY,
-            mode: ConvergenceMode::OffAxis,
-            interaxial: 0.2,
-            convergence: 10.0,
-            k: 0.5,
-            screen_width: 10.0,
-            max_positive_parallax: 0.065,
-            max_negative_parallax: None,
-            near: 0.5,
-            far: 1000.0,
-            left,
-            right,
-            eyes_from_shot: false,
-        }
+        crate::rig::test_rig(
+            PinholeCamera {
+                focal_length: 18.0,
+                horizontal_aperture: 36.0,
+                vertical_aperture: 24.0,
+                horizontal_aperture_offset: 0.0,
+                vertical_aperture_offset: 0.0,
+                near: 0.5,
+                far: 1000.0,
+            },
+            0.2,
+            10.0,
+        )
     }
 
     fn scene_with(triangles: Vec<[Vec3; 3]>, placements: Vec<DAffine3>) -> Scene {
         let points: Vec<Vec3> = triangles.iter().flatten().copied().collect();
         let tris = (0..triangles.len() as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
-        let mesh = Mesh::from_triangles("/m".into(), Track::Static(points), tris).unwrap();
-        Scene {
-            stage: StageInfo {
-                path: "t.usda".into(),
-                up_axis: UpAxis::Y,
-                meters_per_unit: 1.0,
-                start_time_code: 1.0,
-                end_time_code: 1.0,
-                time_codes_per_second: 24.0,
-                frames_per_second: 24.0,
-            },
-            frames: vec![1.0],
-            rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },
-            meshes: vec![mesh],
-            placements: placements
-                .into_iter()
-                .enumerate()
-                .map(|(i, m)| Placement {
-                    label: format!("/p{i}"),
-                    mesh: 0,
-                    local_to_world: Track::Static(m),
-                    visibility: None,
-                })
-                .collect(),
-        }
+        test_scene(Mesh::from_triangles("/m".into(), Track::Static(points), tris).unwrap(), placements)
     }
 
     #[test]

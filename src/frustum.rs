@@ -75,9 +75,8 @@ impl Frustum {
     /// the target space by `camera_to_target`.
     pub fn new(camera: &PinholeCamera, camera_to_target: &DAffine3) -> Frustum {
         let [l, r, b, t] = camera.slopes();
-        // At depth s = -z the window spans x in [l s, r s]: x >= l s is
-        // -x - l z <= 0 ... with z = -s: inside(left) is  -x + l(-z)... written
-        // directly as outward normals:
+        // At depth s = -z the window spans x in [l·s, r·s], y in [b·s, t·s];
+        // each side plane goes through the eye, its normal pointing out.
         let own = Frustum {
             near: HalfSpace { normal: DVec3::Z, offset: -camera.near },
             far: HalfSpace { normal: -DVec3::Z, offset: camera.far },

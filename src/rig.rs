@@ -501,6 +501,30 @@ fn build_pair(
         .collect()
 }
 
+/// An off-axis rig at the world origin made from `center`, with the
+/// default screen: the fixture every math test starts from.
+#[cfg(test)]
+pub(crate) fn test_rig(center: PinholeCamera, interaxial: f64, convergence: f64) -> StereoRig {
+    let (left, right) = synthesize_eyes(&center, ConvergenceMode::OffAxis, interaxial, convergence);
+    StereoRig {
+        time: 1.0,
+        rig_to_world: DAffine3::IDENTITY,
+        anchor_to_world: DAffine3::IDENTITY,
+        mode: ConvergenceMode::OffAxis,
+        interaxial,
+        convergence,
+        k: center.k(),
+        screen_width: DEFAULT_SCREEN_WIDTH_M,
+        max_positive_parallax: DEFAULT_MAX_POSITIVE_PARALLAX_M,
+        max_negative_parallax: None,
+        near: center.near,
+        far: center.far,
+        left,
+        right,
+        eyes_from_shot: false,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -518,24 +542,8 @@ mod tests {
     }
 
     fn rig(t: f64, c: f64, width: f64, mpp: f64) -> StereoRig {
-        let (left, right) = synthesize_eyes(&center(), ConvergenceMode::OffAxis, t, c);
-        StereoRig {
-            time: 1.0,
-            rig_to_world: DAffine3::IDENTITY,
-            anchor_to_world: DAffine3::IDENTITY,
-            mode: ConvergenceMode::OffAxis,
-            interaxial: t,
-            convergence: c,
-            k: 1.0,
-            screen_width: width,
-            max_positive_parallax: mpp,
-            max_negative_parallax: Some(0.13),
-            near: 0.1,
-            far: 1e4,
-            left,
-            right,
-            eyes_from_shot: false,
-        }
+        // center() has k = 35/35 = 1.
+        StereoRig { screen_width: width, max_positive_parallax: mpp, max_negative_parallax: Some(0.13), ..test_rig(center(), t, c) }
     }
 
     #[test]

@@ -295,6 +295,31 @@ impl Scene {
     }
 }
 
+/// A one-frame scene of `mesh` drawn by `placements` (static, always
+/// visible), for tests.
+#[cfg(test)]
+pub(crate) fn test_scene(mesh: Mesh, placements: Vec<DAffine3>) -> Scene {
+    Scene {
+        stage: StageInfo {
+            path: "t.usda".into(),
+            up_axis: UpAxis::Y,
+            meters_per_unit: 1.0,
+            start_time_code: 1.0,
+            end_time_code: 1.0,
+            time_codes_per_second: 24.0,
+            frames_per_second: 24.0,
+        },
+        frames: vec![1.0],
+        rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },
+        meshes: vec![mesh],
+        placements: placements
+            .into_iter()
+            .enumerate()
+            .map(|(i, m)| Placement { label: format!("/p{i}"), mesh: 0, local_to_world: Track::Static(m), visibility: None })
+            .collect(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -172,37 +172,21 @@ mod tests {
     use super::*;
     use crate::detect::SideResult;
     use crate::frustum::PinholeCamera;
-    use crate::rig::{synthesize_eyes, ConvergenceMode};
-    use glam::DAffine3;
 
     fn rig() -> StereoRig {
-        let center = PinholeCamera {
-            focal_length: 18.0,
-            horizontal_aperture: 36.0,
-            vertical_aperture: 24.0,
-            horizontal_aperture_offset: 0.0,
-            vertical_aperture_offset: 0.0,
-            near: 0.5,
-            far: 1000.0,
-        };
-        let (left, right) = synthesize_eyes(&center, ConvergenceMode::OffAxis, 0.2, 10.0);
-        StereoRig {
-            time: 1.0,
-            rig_to_world: DAffine3::IDENTITY,
-            anchor_to_world: DAffine3::IDENTITY,
-            mode: ConvergenceMode::OffAxis,
-            interaxial: 0.2,
-            convergence: 10.0,
-            k: 0.5,
-            screen_width: 10.0,
-            max_positive_parallax: 0.065,
-            max_negative_parallax: None,
-            near: 0.5,
-            far: 1000.0,
-            left,
-            right,
-            eyes_from_shot: false,
-        }
+        crate::rig::test_rig(
+            PinholeCamera {
+                focal_length: 18.0,
+                horizontal_aperture: 36.0,
+                vertical_aperture: 24.0,
+                horizontal_aperture_offset: 0.0,
+                vertical_aperture_offset: 0.0,
+                near: 0.5,
+                far: 1000.0,
+            },
+            0.2,
+            10.0,
+        )
     }
 
     fn results(left: &[Option<f64>]) -> Vec<FrameResult> {

@@ -168,7 +168,7 @@ pub fn check(
                 let mesh = &scene.meshes[p.mesh as usize];
                 let local_to_rig = world_to_rig * *p.local_to_world.at(fi);
                 let bounds = *mesh.bounds.at(fi);
-                let touches = !rf_box.is_empty() && crate::city::limits::overlap(&bounds.transformed(&local_to_rig), &rf_box);
+                let touches = !rf_box.is_empty() && bounds.transformed(&local_to_rig).overlaps(&rf_box);
                 let tool_d = tool_by_placement.get(&(pi as u32)).copied();
                 if !touches && tool_d.is_none() {
                     continue;

@@ -162,7 +162,7 @@ impl BoundedVolume {
 
     /// True when `box_` and the volume share interior.
     pub fn meets_box(&self, box_: &Aabb) -> bool {
-        if !overlap(&self.bounds, box_) || box_.culled_by(&self.volume.planes) {
+        if !self.bounds.overlaps(box_) || box_.culled_by(&self.volume.planes) {
             return false;
         }
         if self.volume.planes.iter().all(|h| box_corners(box_).iter().all(|p| h.signed_distance(*p) <= 0.0)) {
@@ -170,10 +170,6 @@ impl BoundedVolume {
         }
         !ConvexVolume::from_aabb(box_).intersection(&self.volume).is_empty_within(box_)
     }
-}
-
-pub fn overlap(a: &Aabb, b: &Aabb) -> bool {
-    a.min.x <= b.max.x && b.min.x <= a.max.x && a.min.y <= b.max.y && b.min.y <= a.max.y && a.min.z <= b.max.z && b.min.z <= a.max.z
 }
 
 pub fn box_corners(b: &Aabb) -> [DVec3; 8] {

@@ -275,7 +275,7 @@ struct Context<'a> {
 
 impl Context<'_> {
     fn forbidden_near(&self, b: &Aabb) -> Vec<&BoundedVolume> {
-        self.volumes.forbidden.iter().filter(|v| limits::overlap(&v.bounds, b)).collect()
+        self.volumes.forbidden.iter().filter(|v| v.bounds.overlaps(b)).collect()
     }
 
     fn seen(&self, b: &Aabb) -> bool {
@@ -424,7 +424,7 @@ impl Context<'_> {
             .filter_map(|p| {
                 let faces = p.faces_within(slab);
                 let bounds = Aabb::from_points(faces.iter().flatten().copied());
-                (faces.len() >= 4 && self.volumes.seen.iter().any(|s| limits::overlap(&s.bounds, &bounds) && !p.intersection(&s.volume).is_empty_within(&bounds)))
+                (faces.len() >= 4 && self.volumes.seen.iter().any(|s| s.bounds.overlaps(&bounds) && !p.intersection(&s.volume).is_empty_within(&bounds)))
                     .then(|| self.solid_of(faces, surface))
             })
             .collect()

@@ -7,34 +7,21 @@ use std::time::Instant;
 use clap::Args;
 use serde_json::json;
 
-use super::{check_output, default_output, load_shot, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, fmt_frame};
+use super::{check_output, load_shot, LayerArgs, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, fmt_frame};
 use crate::clip::Tolerances;
 use crate::detect::{self, Culling, FrameResult};
 use crate::frustum::Side;
 use crate::layer::{annotate, Layer};
 use crate::rig::StereoRig;
 use crate::scene::Scene;
-use crate::window::{MaskMode, MaskTolerances, SmoothParams};
+use crate::window::{MaskMode, MaskTolerances};
 
 #[derive(Args, Debug)]
 pub struct AnnotateArgs {
     #[command(flatten)]
     shot: ShotArgs,
-    /// Output layer (default: <stage stem>.stereo.usda next to the stage);
-    /// .usda or .usdc by extension.
-    #[arg(long, short)]
-    output: Option<PathBuf>,
-    /// exact: each frame's mask at that frame's d_min − ε; smooth: masks jump
-    /// forward at once and ease back, never uncovering a violation.
-    #[arg(long, value_enum, default_value_t = MaskMode::Exact)]
-    mask_mode: MaskMode,
-    /// Smooth mode: the most a mask's parallax changes per frame while it
-    /// eases back, as a fraction of the screen width.
-    #[arg(long, default_value_t = SmoothParams::default().ease_rate, allow_negative_numbers = true)]
-    ease_rate: f64,
-    /// Do not write the StereoGuides prims.
-    #[arg(long)]
-    no_guides: bool,
+    #[command(flatten)]
+    layer: LayerArgs,
     /// Also write a review stage whose subLayers are [output, stage], for usdview.
     #[arg(long)]
     review: Option<PathBuf>,
@@ -66,11 +53,7 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     if let Some(partial) = &a.partial {
         return super::farm::annotate_partial(&a.shot, partial);
     }
-    if !(a.ease_rate.is_finite() && a.ease_rate > 0.0) {
-        return Err(CliError::Usage(format!("--ease-rate {} must be a finite number > 0", a.ease_rate)));
-    }
-    let output = a.output.clone().unwrap_or_else(|| default_output(&a.shot.stage, "stereo"));
-    check_output(&a.shot.stage, &output)?;
+    let output = a.layer.output(&a.shot.stage)?;
     if let Some(p) = &a.export_2d {
         crate::review::export::export_paths(p).map_err(CliError::Usage)?;
     }
@@ -79,14 +62,14 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     let t_detect = Instant::now();
     let results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
     let detect_seconds = t_detect.elapsed().as_secs_f64();
-    let (left, right) = mask_series(&results, &rigs, a.mask_mode, a.ease_rate);
-    let parameters = layer_parameters(&a.shot, &scene, a.mask_mode, a.ease_rate, !a.no_guides);
+    let (left, right) = mask_series(&results, &rigs, a.layer.mask_mode, a.layer.ease_rate);
+    let parameters = layer_parameters(&a.shot, &scene, a.layer.mask_mode, a.layer.ease_rate, !a.layer.no_guides);
     let layer = annotate::build(&annotate::AnnotateInput {
         scene: &scene,
         rigs: &rigs,
         left_depths: &left,
         right_depths: &right,
-        guides: !a.no_guides,
+        guides: !a.layer.no_guides,
         parameters,
     });
     let t_write = Instant::now();

@@ -12,7 +12,7 @@ use crate::clip::Tolerances;
 use crate::detect::{self, Culling, FrameResult};
 use crate::rig::StereoRig;
 use crate::scene::Scene;
-use crate::window::MaskMode;
+use crate::window::{MaskMode, SmoothParams};
 
 #[derive(Args, Debug)]
 pub struct CheckArgs {
@@ -60,6 +60,6 @@ pub fn run(a: CheckArgs) -> Result<u8, CliError> {
     if let Some(fault) = a.inject {
         check::inject(&mut results, fault);
     }
-    let (left, right) = mask_series(&results, &rigs, MaskMode::Exact, 0.001);
+    let (left, right) = mask_series(&results, &rigs, MaskMode::Exact, SmoothParams::default().ease_rate);
     referee_and_report(&scene, &rigs, &results, (&left, &right), a.report.as_ref(), a.shot.quiet)
 }

@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Args;
 use serde_json::json;
 
-use super::{check_output, default_output, load_shot, CliError, LoadedShot, ShotArgs, EXIT_OK};
+use super::{check_output, default_output, load_rig, CliError, LoadedShot, ShotArgs, EXIT_OK};
 use crate::city::limits::{self, LimitSource, ZMin};
 use crate::city::{self, CityParams};
 use crate::layer::{annotate::shot_metadata, city as city_layer};
@@ -115,7 +115,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         return Err(bad(limits::LimitError::BadSff(a.sff)));
     }
     let t0 = Instant::now();
-    let LoadedShot { mut bridge, scene, rigs, .. } = load_shot(&a.shot)?;
+    let LoadedShot { mut bridge, scene, rigs, .. } = load_rig(&a.shot)?;
     let camera = scene.rig.anchor_path().to_string();
     let frame_limits = limits::frame_limits(&rigs, a.sff, a.zmin, a.max_depth, &camera).map_err(bad)?;
     params.scale = match a.scale {

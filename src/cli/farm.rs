@@ -14,59 +14,12 @@ use clap::Args;
 use serde_json::{json, Value as Json};
 use sha2::{Digest, Sha256};
 
-use super::{annotate, check_output, default_output, load_shot, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK};
-use crate::bridge::{Bridge, Environment, SceneRequest};
+use super::{annotate, load_rig, load_shot, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, LayerArgs};
+use crate::bridge::Environment;
 use crate::clip::Tolerances;
 use crate::detect::{self, Culling, FrameResult};
 use crate::farm::{self, Expected, Fingerprint, Parameters, Partial, RigValues};
 use crate::layer::annotate as annotate_layer;
-use crate::rig::{self, ScreenOverrides, StereoRig};
-use crate::scene::Scene;
-use crate::window::{MaskMode, SmoothParams};
-
-/// The layer options `finalize` and `farm` share with `annotate`.
-#[derive(Args, Debug, Clone)]
-pub struct LayerArgs {
-    /// Output layer (default: <stage stem>.stereo.usda next to the stage);
-    /// .usda or .usdc by extension.
-    #[arg(long, short)]
-    output: Option<PathBuf>,
-    /// exact: each frame's mask at that frame's d_min − ε; smooth: masks jump
-    /// forward at once and ease back (applied across the whole range).
-    #[arg(long, value_enum, default_value_t = MaskMode::Exact)]
-    mask_mode: MaskMode,
-    /// Smooth mode: the most a mask's parallax changes per frame while it
-    /// eases back, as a fraction of the screen width.
-    #[arg(long, default_value_t = SmoothParams::default().ease_rate, allow_negative_numbers = true)]
-    ease_rate: f64,
-    /// Do not write the StereoGuides prims.
-    #[arg(long)]
-    no_guides: bool,
-}
-
-impl LayerArgs {
-    /// Checks the options; returns the output path.
-    fn output(&self, stage: &Path) -> Result<PathBuf, CliError> {
-        if !(self.ease_rate.is_finite() && self.ease_rate > 0.0) {
-            return Err(CliError::Usage(format!("--ease-rate {} must be a finite number > 0", self.ease_rate)));
-        }
-        let output = self.output.clone().unwrap_or_else(|| default_output(stage, "stereo"));
-        check_output(stage, &output)?;
-        Ok(output)
-    }
-
-    /// These options as command-line arguments (for the finalize hint).
-    fn to_args(&self, output: &Path) -> Vec<String> {
-        let mut v = vec!["-o".into(), output.to_string_lossy().into_owned(), "--mask-mode".into(), self.mask_mode.name().into()];
-        if self.ease_rate != SmoothParams::default().ease_rate {
-            v.extend(["--ease-rate".into(), format!("{}", self.ease_rate)]);
-        }
-        if self.no_guides {
-            v.push("--no-guides".into());
-        }
-        v
-    }
-}
 
 #[derive(Args, Debug)]
 pub struct FinalizeArgs {
@@ -174,28 +127,11 @@ fn fingerprint(stage: &Path, anchor: &str) -> Result<Fingerprint, CliError> {
 
 // ------------------------------------------------------------------ pass 2
 
-/// The shot's stage info and rig, read without geometry.
-struct RigOnly {
-    bridge: Bridge,
-    scene: Scene,
-    rigs: Vec<StereoRig>,
-}
-
-fn read_rig_only(shot: &ShotArgs) -> Result<RigOnly, CliError> {
-    let env = Environment::locate()?;
-    let mut bridge = Bridge::start(&env)?;
-    let scene = bridge.read_rig_only(&SceneRequest { stage: shot.stage.clone(), camera: shot.camera.clone(), frames: shot.frames })?;
-    let overrides = ScreenOverrides { screen_width: shot.screen_width, max_positive_parallax: shot.max_parallax };
-    let rigs = rig::build_rigs(&scene.rig, &scene.frames, &overrides)
-        .map_err(|source| CliError::Rig { stage: shot.stage.display().to_string(), source })?;
-    Ok(RigOnly { bridge, scene, rigs })
-}
-
 pub fn run_finalize(a: FinalizeArgs) -> Result<u8, CliError> {
     let output = a.layer.output(&a.shot.stage)?;
     let files = partial_files(&a.parts)?;
     let partials = read_partials(&files)?;
-    let shot = read_rig_only(&a.shot)?;
+    let shot = load_rig(&a.shot)?;
     finalize(&a.shot, &a.layer, &output, &partials, shot)?;
     Ok(EXIT_OK)
 }
@@ -239,8 +175,8 @@ fn read_partials(files: &[PathBuf]) -> Result<Vec<(String, Partial)>, CliError> 
 
 /// Merges the partials over the shot's rig and writes the layer: the same
 /// bytes a single `annotate` run with the same options writes.
-fn finalize(shot: &ShotArgs, layer: &LayerArgs, output: &Path, partials: &[(String, Partial)], rig_only: RigOnly) -> Result<Vec<FrameResult>, CliError> {
-    let RigOnly { mut bridge, scene, rigs } = rig_only;
+fn finalize(shot: &ShotArgs, layer: &LayerArgs, output: &Path, partials: &[(String, Partial)], rig_only: LoadedShot) -> Result<Vec<FrameResult>, CliError> {
+    let LoadedShot { mut bridge, scene, rigs, .. } = rig_only;
     let expected = Expected {
         shot: fingerprint(&shot.stage, scene.rig.anchor_path())?,
         parameters: parameters(shot),
@@ -305,7 +241,7 @@ pub fn run_farm(a: FarmArgs) -> Result<u8, CliError> {
         return Err(CliError::Usage(format!("{}: --parts must be a folder", parts.display())));
     }
     // Read the rig first: a bad shot fails here, before anything is submitted.
-    let rig_only = read_rig_only(&a.shot)?;
+    let rig_only = load_rig(&a.shot)?;
     std::fs::create_dir_all(&parts).map_err(|e| CliError::Usage(format!("{}: cannot create the partials folder: {e}", parts.display())))?;
     let parts = parts.canonicalize().unwrap_or(parts);
     let tool = match &a.tool {

@@ -173,6 +173,51 @@ pub fn check_output(stage: &Path, output: &Path) -> Result<(), CliError> {
     }
 }
 
+/// The layer options `annotate`, `finalize` and `farm` share.
+#[derive(Args, Debug, Clone)]
+pub struct LayerArgs {
+    /// Output layer (default: <stage stem>.stereo.usda next to the stage);
+    /// .usda or .usdc by extension.
+    #[arg(long, short)]
+    pub output: Option<PathBuf>,
+    /// exact: each frame's mask at that frame's d_min − ε; smooth: masks jump
+    /// forward at once and ease back, never uncovering a violation (applied
+    /// across the whole range, also when split across a farm).
+    #[arg(long, value_enum, default_value_t = MaskMode::Exact)]
+    pub mask_mode: MaskMode,
+    /// Smooth mode: the most a mask's parallax changes per frame while it
+    /// eases back, as a fraction of the screen width.
+    #[arg(long, default_value_t = SmoothParams::default().ease_rate, allow_negative_numbers = true)]
+    pub ease_rate: f64,
+    /// Do not write the StereoGuides prims.
+    #[arg(long)]
+    pub no_guides: bool,
+}
+
+impl LayerArgs {
+    /// Checks the options; returns the output path.
+    pub fn output(&self, stage: &Path) -> Result<PathBuf, CliError> {
+        if !(self.ease_rate.is_finite() && self.ease_rate > 0.0) {
+            return Err(CliError::Usage(format!("--ease-rate {} must be a finite number > 0", self.ease_rate)));
+        }
+        let output = self.output.clone().unwrap_or_else(|| default_output(stage, "stereo"));
+        check_output(stage, &output)?;
+        Ok(output)
+    }
+
+    /// These options as command-line arguments (for the finalize hint).
+    pub fn to_args(&self, output: &Path) -> Vec<String> {
+        let mut v = vec!["-o".into(), output.to_string_lossy().into_owned(), "--mask-mode".into(), self.mask_mode.name().into()];
+        if self.ease_rate != SmoothParams::default().ease_rate {
+            v.extend(["--ease-rate".into(), format!("{}", self.ease_rate)]);
+        }
+        if self.no_guides {
+            v.push("--no-guides".into());
+        }
+        v
+    }
+}
+
 /// A shot read and its rig built: what every command starts from.
 pub struct LoadedShot {
     pub bridge: Bridge,
@@ -182,14 +227,29 @@ pub struct LoadedShot {
 }
 
 pub fn load_shot(shot: &ShotArgs) -> Result<LoadedShot, CliError> {
+    load(shot, true)
+}
+
+/// The shot's stage info and rig only, no geometry: for commands that
+/// generate (city) or merge (finalize) rather than detect.
+pub fn load_rig(shot: &ShotArgs) -> Result<LoadedShot, CliError> {
+    load(shot, false)
+}
+
+fn load(shot: &ShotArgs, geometry: bool) -> Result<LoadedShot, CliError> {
     let t0 = Instant::now();
     let env = Environment::locate()?;
     let mut bridge = Bridge::start(&env)?;
     let request = SceneRequest { stage: shot.stage.clone(), camera: shot.camera.clone(), frames: shot.frames };
-    let (scene, stats) = bridge.read_scene(&request)?;
-    if shot.verbose {
-        eprintln!("usdstereo: read {} meshes, {} placements ({} triangles placed): {}", scene.meshes.len(), scene.placements.len(), scene.placed_triangle_count(), stats.bridge);
-    }
+    let scene = if geometry {
+        let (scene, stats) = bridge.read_scene(&request)?;
+        if shot.verbose {
+            eprintln!("usdstereo: read {} meshes, {} placements ({} triangles placed): {}", scene.meshes.len(), scene.placements.len(), scene.placed_triangle_count(), stats.bridge);
+        }
+        scene
+    } else {
+        bridge.read_rig_only(&request)?
+    };
     let overrides = ScreenOverrides { screen_width: shot.screen_width, max_positive_parallax: shot.max_parallax };
     let rigs = rig::build_rigs(&scene.rig, &scene.frames, &overrides)
         .map_err(|source| CliError::Rig { stage: shot.stage.display().to_string(), source })?;

@@ -356,57 +356,28 @@ pub fn render_pair(input: &RenderInput, frame: usize, rig: &StereoRig, res: &Res
 mod tests {
     use super::*;
     use crate::frustum::PinholeCamera;
-    use crate::rig::{synthesize_eyes, ConvergenceMode};
     use crate::scene::*;
     use glam::Vec3;
 
     fn rig() -> StereoRig {
-        let center = PinholeCamera {
-            focal_length: 36.0,
-            horizontal_aperture: 36.0,
-            vertical_aperture: 18.0,
-            horizontal_aperture_offset: 0.0,
-            vertical_aperture_offset: 0.0,
-            near: 0.1,
-            far: 100.0,
-        };
-        let (left, right) = synthesize_eyes(&center, ConvergenceMode::OffAxis, 0.2, 10.0);
-        StereoRig {
-            time: 1.0,
-            rig_to_world: DAffine3::IDENTITY,
-            anchor_to_world: DAffine3::IDENTITY,
-            mode: ConvergenceMode::OffAxis,
-            interaxial: 0.2,
-            convergence: 10.0,
-            k: 1.0,
-            screen_width: 10.0,
-            max_positive_parallax: 0.065,
-            max_negative_parallax: None,
-            near: 0.1,
-            far: 100.0,
-            left,
-            right,
-            eyes_from_shot: false,
-        }
+        crate::rig::test_rig(
+            PinholeCamera {
+                focal_length: 36.0,
+                horizontal_aperture: 36.0,
+                vertical_aperture: 18.0,
+                horizontal_aperture_offset: 0.0,
+                vertical_aperture_offset: 0.0,
+                near: 0.1,
+                far: 100.0,
+            },
+            0.2,
+            10.0,
+        )
     }
 
     fn quad_scene(corners: [Vec3; 4]) -> Scene {
         let mesh = Mesh::from_polygons("/q".into(), Track::Static(corners.to_vec()), &[4], &[0, 1, 2, 3], &[], false).unwrap();
-        Scene {
-            stage: StageInfo {
-                path: "t.usda".into(),
-                up_axis: UpAxis::Y,
-                meters_per_unit: 1.0,
-                start_time_code: 1.0,
-                end_time_code: 1.0,
-                time_codes_per_second: 24.0,
-                frames_per_second: 24.0,
-            },
-            frames: vec![1.0],
-            rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },
-            meshes: vec![mesh],
-            placements: vec![Placement { label: "/q".into(), mesh: 0, local_to_world: Track::Static(DAffine3::IDENTITY), visibility: None }],
-        }
+        test_scene(mesh, vec![DAffine3::IDENTITY])
     }
 
     #[test]
