@@ -11,7 +11,7 @@ STAMP  := $(VENV)/.requirements.stamp
 BIN    := target/release/usdstereo
 OUT    := out
 
-.PHONY: setup venv build demo test browser bench clean
+.PHONY: setup venv build demo test browser bench clean fuzz
 
 setup: venv build
 
@@ -36,9 +36,28 @@ demo: setup
 test: setup browser
 	cargo test --release --locked
 
+# Benchmarks of issue 6 (never part of `make test`): scenes in bench/out/, one table.
+bench: setup
+	$(VPY) bench/run.py
+
 # The report test loads the page in a real headless browser (Debian's).
 browser:
 	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
+
+# Fuzzing (not part of `make test`): each cargo-fuzz target of fuzz/ for
+# FUZZ_SECONDS seconds. cargo-fuzz needs nightly features; the stable
+# toolchain allows them with RUSTC_BOOTSTRAP=1. New corpus entries go to
+# fuzz/corpus/ (not committed), crashes to fuzz/artifacts/.
+FUZZ_SECONDS ?= 60
+FUZZ_TARGETS := protocol_decode clip_triangle
+
+fuzz:
+	command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
+	cd fuzz && for t in $(FUZZ_TARGETS); do \
+		mkdir -p corpus/$$t && \
+		RUSTC_BOOTSTRAP=1 cargo fuzz run -O $$t corpus/$$t seeds/$$t -- \
+			-max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=2048 -malloc_limit_mb=1024 -print_final_stats=1 || exit 1; \
+	done
 
 clean:
 	cargo clean

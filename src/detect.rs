@@ -12,7 +12,9 @@
 //! Culling (a placement whose bounds are outside `RF−`, a triangle whose
 //! corners are all outside one plane) only skips work whose answer is known
 //! to be empty; it never changes the result. [`Culling::Off`] disables it for
-//! tests that prove exactly that.
+//! tests that prove exactly that. Big static meshes get a triangle BVH
+//! ([`crate::bvh`]) queried with the same half-spaces and the placement's
+//! best depth so far, which again only skips triangles that cannot matter.
 
 use glam::{DAffine3, DVec3};
 use rayon::prelude::*;
@@ -20,7 +22,8 @@ use rayon::prelude::*;
 use crate::clip::{Clipper, HalfSpace, Tolerances};
 use crate::frustum::{ConvexVolume, Side};
 use crate::rig::StereoRig;
-use crate::scene::Scene;
+use crate::bvh::{self, TriangleBvh};
+use crate::scene::{Scene, Track};
 
 /// Whether bounding-volume culling is used (it never changes the answer).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -89,6 +92,7 @@ impl LinearDepth {
 /// `None` when the intersection is empty.
 pub fn placement_d_min(
     scene: &Scene,
+    index: &DetectIndex<'_>,
     placement: usize,
     frame: usize,
     world_to_rig: &DAffine3,
@@ -109,20 +113,64 @@ pub fn placement_d_min(
     }
     let depth = LinearDepth::through(&local_to_rig);
     let mut best = f64::INFINITY;
-    for t in 0..mesh.triangles.len() {
-        let tri = mesh.triangle(frame, t, None);
+    let mut visit = |t: u32, best: &mut f64| {
+        let tri = mesh.triangle(frame, t as usize, None);
         if let Some(piece) = clipper.clip_triangle(tri, &planes, tol) {
             for &q in piece {
-                best = best.min(depth.at(q));
+                *best = best.min(depth.at(q));
+            }
+        }
+    };
+    match (culling, index.bvh(p.mesh)) {
+        (Culling::On, Some(bvh)) => bvh.query(&planes, depth.g, depth.g0, &mut best, visit),
+        _ => {
+            for t in 0..mesh.triangles.len() as u32 {
+                visit(t, &mut best);
             }
         }
     }
     best.is_finite().then_some(best)
 }
 
+/// What detection keeps for a run to go faster: a triangle BVH for every
+/// static mesh big enough for one to pay ([`bvh::MIN_TRIANGLES`]), built the
+/// first time one of its placements touches a rivalry frustum.
+pub struct DetectIndex<'a> {
+    scene: &'a Scene,
+    accelerate: bool,
+    bvhs: Vec<std::sync::OnceLock<Option<TriangleBvh>>>,
+}
+
+impl<'a> DetectIndex<'a> {
+    pub fn new(scene: &'a Scene) -> DetectIndex<'a> {
+        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect() }
+    }
+
+    /// No acceleration: every triangle of every candidate is clipped.
+    pub fn none(scene: &'a Scene) -> DetectIndex<'a> {
+        DetectIndex { accelerate: false, ..DetectIndex::new(scene) }
+    }
+
+    fn bvh(&self, mesh: u32) -> Option<&TriangleBvh> {
+        if !self.accelerate {
+            return None;
+        }
+        self.bvhs[mesh as usize]
+            .get_or_init(|| {
+                let m = &self.scene.meshes[mesh as usize];
+                match &m.points {
+                    Track::Static(points) if m.triangles.len() >= bvh::MIN_TRIANGLES => Some(TriangleBvh::build(points, &m.triangles)),
+                    _ => None,
+                }
+            })
+            .as_ref()
+    }
+}
+
 /// Detection on one frame and side.
 pub fn detect_side(
     scene: &Scene,
+    index: &DetectIndex<'_>,
     frame: usize,
     rig: &StereoRig,
     volume: &ConvexVolume,
@@ -133,7 +181,7 @@ pub fn detect_side(
     let mut clipper = Clipper::default();
     let mut violations = Vec::new();
     for i in 0..scene.placements.len() {
-        if let Some(d) = placement_d_min(scene, i, frame, &world_to_rig, volume, culling, tol, &mut clipper) {
+        if let Some(d) = placement_d_min(scene, index, i, frame, &world_to_rig, volume, culling, tol, &mut clipper) {
             violations.push(Violation { placement: i as u32, d_min: d });
         }
     }
@@ -143,15 +191,26 @@ pub fn detect_side(
 
 /// Detection on every frame (in parallel over frames).
 pub fn detect(scene: &Scene, rigs: &[StereoRig], culling: Culling, tol: &Tolerances) -> Vec<FrameResult> {
+    detect_with_progress(scene, rigs, culling, tol, &|| {})
+}
+
+/// [`detect`], calling `frame_done` as each frame finishes (from any thread).
+pub fn detect_with_progress(scene: &Scene, rigs: &[StereoRig], culling: Culling, tol: &Tolerances, frame_done: &(dyn Fn() + Sync)) -> Vec<FrameResult> {
+    let index = match culling {
+        Culling::On => DetectIndex::new(scene),
+        Culling::Off => DetectIndex::none(scene),
+    };
     rigs.par_iter()
         .enumerate()
         .map(|(frame, rig)| {
             let frusta = rig.frusta();
-            FrameResult {
+            let result = FrameResult {
                 time: rig.time,
-                left: detect_side(scene, frame, rig, &frusta.negative_left, culling, tol),
-                right: detect_side(scene, frame, rig, &frusta.negative_right, culling, tol),
-            }
+                left: detect_side(scene, &index, frame, rig, &frusta.negative_left, culling, tol),
+                right: detect_side(scene, &index, frame, rig, &frusta.negative_right, culling, tol),
+            };
+            frame_done();
+            result
         })
         .collect()
 }
@@ -200,13 +259,13 @@ mod tests {
         let scene = scene_with(vec![[a, b, c]], vec![DAffine3::IDENTITY]);
         let r = rig();
         let frusta = r.frusta();
-        let left = detect_side(&scene, 0, &r, &frusta.negative_left, Culling::On, &Tolerances::default());
+        let left = detect_side(&scene, &DetectIndex::none(&scene), 0, &r, &frusta.negative_left, Culling::On, &Tolerances::default());
         // The near edge y=0, z=-2 from x=-10 to 0 lies entirely at depth 2 and
         // crosses the wedge (x in [-2.08, -1.92]): d_min = 2 exactly, and no
         // original vertex is inside.
         assert_eq!(left.violations.len(), 1);
         assert!((left.d_min.unwrap() - 2.0).abs() < 1e-12);
-        let right = detect_side(&scene, 0, &r, &frusta.negative_right, Culling::On, &Tolerances::default());
+        let right = detect_side(&scene, &DetectIndex::none(&scene), 0, &r, &frusta.negative_right, Culling::On, &Tolerances::default());
         assert_eq!(right.d_min, None);
     }
 
@@ -225,7 +284,7 @@ mod tests {
         let scene = scene_with(vec![[a, b, c]], vec![DAffine3::IDENTITY]);
         let r = rig();
         let frusta = r.frusta();
-        let left = detect_side(&scene, 0, &r, &frusta.negative_left, Culling::On, &Tolerances::default());
+        let left = detect_side(&scene, &DetectIndex::none(&scene), 0, &r, &frusta.negative_left, Culling::On, &Tolerances::default());
         assert!((left.d_min.unwrap() - 2.9 / 0.99).abs() < 1e-9, "{:?}", left.d_min);
     }
 

@@ -27,6 +27,7 @@
 //! places the masks; `layer` describes the USD layer that `bridge` authors.
 
 pub mod bridge;
+pub mod bvh;
 pub mod check;
 pub mod city;
 pub mod clip;

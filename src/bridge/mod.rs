@@ -233,6 +233,11 @@ impl Bridge {
         Ok(bridge)
     }
 
+    /// The bridge process id (for its memory use in `--timings`).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// The bridge's diagnostics so far (pxr warnings, for `--verbose`).
     pub fn diagnostics(&self) -> String {
         self.stderr.lock().unwrap().clone()

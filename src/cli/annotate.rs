@@ -7,6 +7,7 @@ use std::time::Instant;
 use clap::Args;
 use serde_json::json;
 
+use super::progress::{self, Progress, Timings};
 use super::{check_output, load_shot, LayerArgs, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, fmt_frame};
 use crate::clip::Tolerances;
 use crate::detect::{self, Culling, FrameResult};
@@ -60,7 +61,9 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     let t0 = Instant::now();
     let LoadedShot { mut bridge, scene, rigs, read_seconds } = load_shot(&a.shot)?;
     let t_detect = Instant::now();
-    let results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
+    let detecting = Progress::start(&a.shot, "detecting window violations", Some(rigs.len() as u64));
+    let results = detect::detect_with_progress(&scene, &rigs, Culling::On, &Tolerances::default(), &|| detecting.inc());
+    detecting.finish();
     let detect_seconds = t_detect.elapsed().as_secs_f64();
     let (left, right) = mask_series(&results, &rigs, a.layer.mask_mode, a.layer.ease_rate);
     let parameters = layer_parameters(&a.shot, &scene, a.layer.mask_mode, a.layer.ease_rate, !a.layer.no_guides);
@@ -73,6 +76,7 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
         parameters,
     });
     let t_write = Instant::now();
+    let writing = Progress::start(&a.shot, &format!("writing {}", output.display()), None);
     bridge.write_layer(&output, &layer)?;
     if let Some(path) = &a.report {
         write_json(path, &detection_report(&scene, &rigs, &results, &left, &right))?;
@@ -84,14 +88,9 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
         check_output(&a.shot.stage, review)?;
         bridge.write_layer(review, &review_layer(&scene, review, &[&output, &a.shot.stage]))?;
     }
-    let write_seconds = t_write.elapsed().as_secs_f64();
-    if a.shot.verbose {
-        eprintln!(
-            "usdstereo: read {read_seconds:.3} s, detect {detect_seconds:.3} s, write {write_seconds:.3} s, total {:.3} s",
-            t0.elapsed().as_secs_f64()
-        );
-        eprint!("{}", bridge.diagnostics());
-    }
+    writing.finish();
+    let timings = Timings { read_s: read_seconds, detect_s: detect_seconds, write_s: t_write.elapsed().as_secs_f64(), extra: vec![] };
+    progress::report(&a.shot, Some(&bridge), t0, &timings)?;
     if !a.shot.quiet {
         print_summary(&output, &scene, &results, &left, &right);
     }

@@ -2,9 +2,11 @@
 //! exit 1 on any disagreement. Also used by `annotate --verify`.
 
 use std::path::PathBuf;
+use std::time::Instant;
 
 use clap::Args;
 
+use super::progress::{self, Progress, Timings};
 use super::{load_shot, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_DISAGREEMENT, EXIT_OK};
 use crate::bridge::Environment;
 use crate::check::{self, referee::Referee, CheckReport, CheckTolerances, Fault};
@@ -55,11 +57,20 @@ pub fn referee_and_report(
 }
 
 pub fn run(a: CheckArgs) -> Result<u8, CliError> {
-    let LoadedShot { scene, rigs, .. } = load_shot(&a.shot)?;
+    let t0 = Instant::now();
+    let LoadedShot { bridge, scene, rigs, read_seconds } = load_shot(&a.shot)?;
+    let t_detect = Instant::now();
     let mut results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
+    let detect_s = t_detect.elapsed().as_secs_f64();
     if let Some(fault) = a.inject {
         check::inject(&mut results, fault);
     }
     let (left, right) = mask_series(&results, &rigs, MaskMode::Exact, SmoothParams::default().ease_rate);
-    referee_and_report(&scene, &rigs, &results, (&left, &right), a.report.as_ref(), a.shot.quiet)
+    let t_referee = Instant::now();
+    let refereeing = Progress::start(&a.shot, "refereeing with manifold3d", None);
+    let code = referee_and_report(&scene, &rigs, &results, (&left, &right), a.report.as_ref(), a.shot.quiet)?;
+    refereeing.finish();
+    let timings = Timings { read_s: read_seconds, detect_s, write_s: 0.0, extra: vec![("referee_s", t_referee.elapsed().as_secs_f64())] };
+    progress::report(&a.shot, Some(&bridge), t0, &timings)?;
+    Ok(code)
 }

@@ -7,6 +7,7 @@ use std::time::Instant;
 use clap::Args;
 use serde_json::json;
 
+use super::progress::{self, Timings};
 use super::{check_output, default_output, load_rig, CliError, LoadedShot, ShotArgs, EXIT_OK};
 use crate::city::limits::{self, LimitSource, ZMin};
 use crate::city::{self, CityParams};
@@ -115,7 +116,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         return Err(bad(limits::LimitError::BadSff(a.sff)));
     }
     let t0 = Instant::now();
-    let LoadedShot { mut bridge, scene, rigs, .. } = load_rig(&a.shot)?;
+    let LoadedShot { mut bridge, scene, rigs, read_seconds } = load_rig(&a.shot)?;
     let camera = scene.rig.anchor_path().to_string();
     let frame_limits = limits::frame_limits(&rigs, a.sff, a.zmin, a.max_depth, &camera).map_err(bad)?;
     params.scale = match a.scale {
@@ -145,10 +146,12 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
     });
     let metadata = shot_metadata(&scene, "A procedural city that fills the stereo frustum, by usdstereo city.", json!({}));
     let layer = city_layer::build(&city, metadata, parameters);
+    let t_write = Instant::now();
     bridge.write_layer(&output, &layer)?;
     if let Some(png) = &a.top_view {
         city::topview::write(&city, &rigs, png).map_err(|e| CliError::Usage(e.to_string()))?;
     }
+    let timings = Timings { read_s: read_seconds, detect_s: 0.0, write_s: t_write.elapsed().as_secs_f64(), extra: vec![("generate_s", gen_seconds)] };
     if !a.shot.quiet {
         let (mut points, mut tris) = (0usize, 0usize);
         for b in &city.blocks {
@@ -197,8 +200,6 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
             println!("  top view: {}", png.display());
         }
     }
-    if a.shot.verbose {
-        eprintln!("usdstereo: city generated in {gen_seconds:.3} s, total {:.3} s", t0.elapsed().as_secs_f64());
-    }
+    progress::report(&a.shot, Some(&bridge), t0, &timings)?;
     Ok(EXIT_OK)
 }

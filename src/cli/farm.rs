@@ -14,6 +14,7 @@ use clap::Args;
 use serde_json::{json, Value as Json};
 use sha2::{Digest, Sha256};
 
+use super::progress::{self, Timings};
 use super::{annotate, load_rig, load_shot, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, LayerArgs};
 use crate::bridge::Environment;
 use crate::clip::Tolerances;
@@ -89,8 +90,10 @@ pub fn annotate_partial(shot: &ShotArgs, partial: &Path) -> Result<u8, CliError>
         std::fs::create_dir_all(dir).map_err(|e| CliError::Usage(format!("{}: cannot create the folder: {e}", dir.display())))?;
     }
     let t0 = Instant::now();
-    let LoadedShot { scene, rigs, .. } = load_shot(shot)?;
+    let LoadedShot { bridge, scene, rigs, read_seconds } = load_shot(shot)?;
+    let t_detect = Instant::now();
     let results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
+    let detect_s = t_detect.elapsed().as_secs_f64();
     let fingerprint = fingerprint(&shot.stage, scene.rig.anchor_path())?;
     let p = Partial::new(fingerprint, parameters(shot), &results, &rigs, |i| scene.placements[i as usize].label.clone());
     write_json(partial, &p.to_json())?;
@@ -105,6 +108,7 @@ pub fn annotate_partial(shot: &ShotArgs, partial: &Path) -> Result<u8, CliError>
             t0.elapsed().as_secs_f64()
         );
     }
+    progress::report(shot, Some(&bridge), t0, &Timings { read_s: read_seconds, detect_s, write_s: 0.0, extra: vec![] })?;
     Ok(EXIT_OK)
 }
 
@@ -131,8 +135,12 @@ pub fn run_finalize(a: FinalizeArgs) -> Result<u8, CliError> {
     let output = a.layer.output(&a.shot.stage)?;
     let files = partial_files(&a.parts)?;
     let partials = read_partials(&files)?;
+    let t0 = Instant::now();
     let shot = load_rig(&a.shot)?;
+    let read_s = shot.read_seconds;
+    let t_write = Instant::now();
     finalize(&a.shot, &a.layer, &output, &partials, shot)?;
+    progress::report(&a.shot, None, t0, &Timings { read_s, detect_s: 0.0, write_s: t_write.elapsed().as_secs_f64(), extra: vec![] })?;
     Ok(EXIT_OK)
 }
 
@@ -313,6 +321,9 @@ pub fn run_farm(a: FarmArgs) -> Result<u8, CliError> {
             parts.display()
         );
     }
+    // The chunks read and detect on the workers: their wall time is `chunks_s`.
+    let timings = Timings { read_s: 0.0, detect_s: 0.0, write_s: t_fin.elapsed().as_secs_f64(), extra: vec![("chunks_s", run_seconds)] };
+    progress::report(&a.shot, None, t0, &timings)?;
     Ok(EXIT_OK)
 }
 

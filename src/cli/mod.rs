@@ -8,6 +8,7 @@
 //! wrong (bad input, bad arguments, unwritable output).
 
 pub mod annotate;
+pub mod progress;
 pub mod check;
 pub mod city;
 pub mod farm;
@@ -83,6 +84,10 @@ pub struct ShotArgs {
     /// Print timings and the bridge's diagnostics.
     #[arg(long, short)]
     pub verbose: bool,
+    /// Write the run's timings as JSON: read_s, detect_s, write_s, total_s,
+    /// peak_rss_mb (this process and the USD bridge).
+    #[arg(long)]
+    pub timings: Option<PathBuf>,
 }
 
 fn parse_frames(s: &str) -> Result<(f64, f64), String> {
@@ -241,6 +246,7 @@ fn load(shot: &ShotArgs, geometry: bool) -> Result<LoadedShot, CliError> {
     let env = Environment::locate()?;
     let mut bridge = Bridge::start(&env)?;
     let request = SceneRequest { stage: shot.stage.clone(), camera: shot.camera.clone(), frames: shot.frames };
+    let reading = progress::Progress::start(shot, &format!("reading {}", shot.stage.display()), None);
     let scene = if geometry {
         let (scene, stats) = bridge.read_scene(&request)?;
         if shot.verbose {
@@ -250,6 +256,7 @@ fn load(shot: &ShotArgs, geometry: bool) -> Result<LoadedShot, CliError> {
     } else {
         bridge.read_rig_only(&request)?
     };
+    reading.finish();
     let overrides = ScreenOverrides { screen_width: shot.screen_width, max_positive_parallax: shot.max_parallax };
     let rigs = rig::build_rigs(&scene.rig, &scene.frames, &overrides)
         .map_err(|source| CliError::Rig { stage: shot.stage.display().to_string(), source })?;

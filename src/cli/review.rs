@@ -11,9 +11,9 @@ use std::time::Instant;
 
 use clap::Args;
 use rayon::prelude::*;
-use serde_json::json;
 
 use super::annotate::detection_report;
+use super::progress::{self, Timings};
 use super::{fmt_frame, load_shot, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK};
 use crate::bridge::{Bridge, SceneOptions, SceneRequest};
 use crate::clip::{Clipper, Tolerances};
@@ -147,11 +147,15 @@ struct Reviewed {
     res: Resolution,
     annotate_layer: Option<PathBuf>,
     bridge: Bridge,
+    /// Reading and detection so far; rendering goes in `extra`.
+    timings: Timings,
 }
 
 fn prepare(shot: &ShotArgs, r: &RenderArgs, write_masks: bool) -> Result<Reviewed, CliError> {
-    let LoadedShot { mut bridge, scene, rigs, .. } = load_shot(shot)?;
+    let LoadedShot { mut bridge, scene, rigs, read_seconds } = load_shot(shot)?;
+    let t_detect = std::time::Instant::now();
     let results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
+    let detect_s = t_detect.elapsed().as_secs_f64();
     let (left, right) = mask_series(&results, &rigs, r.mask_mode, r.ease_rate);
     let settings = bridge.render_settings(&shot.stage)?;
     let res = Resolution::choose(&settings, r.width, &rigs[0].left.camera).map_err(|e| usage(format!("{}: {e}", shot.stage.display())))?;
@@ -160,18 +164,7 @@ fn prepare(shot: &ShotArgs, r: &RenderArgs, write_masks: bool) -> Result<Reviewe
     if write_masks {
         let stem = shot.stage.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "shot".into());
         let path = std::path::absolute(r.output.join(format!("{stem}.stereo.usda"))).unwrap_or_else(|_| r.output.join(format!("{stem}.stereo.usda")));
-        let parameters = json!({
-            "version": env!("CARGO_PKG_VERSION"),
-            "command": "review",
-            "stage": shot.stage.to_string_lossy(),
-            "camera": scene.rig.anchor_path(),
-            "frames": [scene.frames.first(), scene.frames.last()],
-            "maskMode": r.mask_mode.name(),
-            "easeRate": r.ease_rate,
-            "screenWidth": shot.screen_width,
-            "maxParallax": shot.max_parallax,
-            "guides": false,
-        });
+        let parameters = super::annotate::layer_parameters(shot, &scene, r.mask_mode, r.ease_rate, false);
         let layer = annotate::build(&annotate::AnnotateInput { scene: &scene, rigs: &rigs, left_depths: &left, right_depths: &right, guides: false, parameters });
         bridge.write_layer(&path, &layer)?;
         layers.push(path.clone());
@@ -188,7 +181,8 @@ fn prepare(shot: &ShotArgs, r: &RenderArgs, write_masks: bool) -> Result<Reviewe
     if shot.verbose {
         eprintln!("usdstereo: rendering {} placements ({} floating-window meshes), {} x {} px", view.placements.len(), is_mask.iter().filter(|m| **m).count(), res.width, res.height);
     }
-    Ok(Reviewed { scene, rigs, results, left, right, view, colors: extras.mesh_colors, is_mask, res, annotate_layer, bridge })
+    let timings = Timings { read_s: read_seconds, detect_s, write_s: 0.0, extra: vec![] };
+    Ok(Reviewed { scene, rigs, results, left, right, view, colors: extras.mesh_colors, is_mask, res, annotate_layer, bridge, timings })
 }
 
 fn err(e: String) -> CliError {
@@ -269,9 +263,9 @@ pub fn run_preview(a: PreviewArgs) -> Result<u8, CliError> {
             t0.elapsed().as_secs_f64()
         );
     }
-    if a.shot.verbose {
-        eprint!("{}", rv.bridge.diagnostics());
-    }
+    let mut timings = rv.timings.clone();
+    timings.extra.push(("render_s", t0.elapsed().as_secs_f64() - timings.read_s - timings.detect_s));
+    progress::report(&a.shot, Some(&rv.bridge), t0, &timings)?;
     Ok(EXIT_OK)
 }
 
@@ -286,7 +280,7 @@ fn violation_sides(r: &FrameResult) -> String {
 
 /// The nearest depth of visible geometry on frame `i`: the smallest depth of
 /// any placed triangle's part inside either eye frustum (exact clipping).
-fn nearest_visible(scene: &Scene, hidden: &[bool], i: usize, rig: &StereoRig) -> Option<f64> {
+fn nearest_visible(scene: &Scene, index: &detect::DetectIndex<'_>, hidden: &[bool], i: usize, rig: &StereoRig) -> Option<f64> {
     let world_to_rig = rig.world_to_rig();
     let frusta = rig.frusta();
     let tol = Tolerances::default();
@@ -298,7 +292,7 @@ fn nearest_visible(scene: &Scene, hidden: &[bool], i: usize, rig: &StereoRig) ->
             if hidden[p] {
                 continue;
             }
-            if let Some(d) = detect::placement_d_min(scene, p, i, &world_to_rig, &volume, Culling::On, &tol, &mut clipper) {
+            if let Some(d) = detect::placement_d_min(scene, index, p, i, &world_to_rig, &volume, Culling::On, &tol, &mut clipper) {
                 best = Some(best.map_or(d, |b: f64| b.min(d)));
             }
         }
@@ -335,11 +329,12 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
 
     // Per frame: the depth range of what is visible (before the masks).
     let depth_res = small(a.depth_width);
+    let index = detect::DetectIndex::new(&rv.view);
     let chart_frames: Vec<ChartFrame> = (0..n)
         .into_par_iter()
         .map(|i| {
             let rig = &rv.rigs[i];
-            let nearest = nearest_visible(&rv.view, &rv.is_mask, i, rig);
+            let nearest = nearest_visible(&rv.view, &index, &rv.is_mask, i, rig);
             let (l, r) = render_pair(&before_input, i, rig, &depth_res, 1);
             let far = [l.depth_range(), r.depth_range()].into_iter().flatten().map(|x| x.1).reduce(f64::max);
             let farthest = match (far, nearest) {
@@ -462,9 +457,9 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
             t0.elapsed().as_secs_f64()
         );
     }
-    if a.shot.verbose {
-        eprint!("{}", rv.bridge.diagnostics());
-    }
+    let mut timings = rv.timings.clone();
+    timings.extra.push(("render_s", t0.elapsed().as_secs_f64() - timings.read_s - timings.detect_s));
+    progress::report(&a.shot, Some(&rv.bridge), t0, &timings)?;
     Ok(EXIT_OK)
 }
 

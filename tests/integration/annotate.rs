@@ -185,3 +185,23 @@ fn smooth_masks_cover_every_violation_and_ease_back() {
     }
     assert!(eased > 0, "the smooth masks never eased back");
 }
+
+#[test]
+fn timings_are_written_for_every_command_that_reads_a_stage() {
+    let dir = tempdir();
+    let stage = sample("toein_rig.usda");
+    for (cmd, output) in [("annotate", Some("a.usda")), ("city", Some("c.usda")), ("check", None)] {
+        let timings = dir.path().join(format!("{cmd}.json"));
+        let mut args: Vec<String> = vec![cmd.into(), stage.to_string_lossy().into(), "-q".into(), "--timings".into(), timings.to_string_lossy().into()];
+        if let Some(o) = output {
+            args.extend(["-o".to_string(), dir.path().join(o).to_string_lossy().into_owned()]);
+        }
+        usdstereo(&args).ok();
+        let t = read_json(&timings);
+        for key in ["read_s", "detect_s", "write_s", "total_s", "peak_rss_mb"] {
+            assert!(t[key].as_f64().is_some_and(|v| v >= 0.0), "{cmd}: {key} missing in {t}");
+        }
+        let total = t["total_s"].as_f64().unwrap();
+        assert!(t["read_s"].as_f64().unwrap() <= total && t["peak_rss_mb"].as_f64().unwrap() > 10.0, "{cmd}: {t}");
+    }
+}

@@ -8,6 +8,7 @@ mod annotate;
 mod city;
 mod bad_input;
 mod check;
+mod detect;
 mod farm;
 mod review;
 mod schema;

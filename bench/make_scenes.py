@@ -1,0 +1,308 @@
+#!/usr/bin/env python3
+"""Writes the scenes of `make bench` (issue 6) into bench/out/, deterministically.
+
+    .venv/bin/python bench/make_scenes.py [--out bench/out] [--only shot,a,b,c] [--force]
+
+Files (Y-up, metres, frames 1001-1240 at 24 fps):
+
+shot_camera.usda
+    The 240-frame shot: an off-axis StereoCameraAPI rig /World/StereoCam on
+    a crane that sweeps over a city area: it starts low at street level
+    (foreground geometry in front of the screen at the frame edges, so the
+    window is violated), rises and pans across the area, and ends high
+    above the roofs looking down the avenue (no violation there).
+city_a.usdc, city_b.usdc
+    Written by `usdstereo city shot_camera.usda` itself at --density 1 (the
+    paper's city: ~2750 buildings) and --density 100 (the same city scaled
+    100x). This script runs the tool; `bench/run.py` times the same command.
+scene_a.usda, scene_b.usda
+    The shots to annotate: subLayers = [city layer, shot_camera.usda].
+proto_rock.usdc, scene_c.usdc
+    Heavy instancing: a 10k-triangle rock asset (a displaced, subdivided
+    icosahedron; closed), a PointInstancer of 5000 instances whose
+    prototype references it (50 M instanced triangles) and 500 native
+    instances (instanceable references) of it, over the same camera
+    (scene_c sublayers shot_camera.usda). Some instances sit near the frame
+    edges in front of the screen plane, so detection has real work.
+
+The numbers that matter (buildings, triangles) are printed by the tool.
+"""
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+from pxr import Gf, Kind, Sdf, Usd, UsdGeom, Vt
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+BIN = os.path.join(ROOT, "target", "release", "usdstereo")
+
+F0, F1 = 1001, 1240
+FPS = 24
+
+# The rig. z_MPP = 1 / (1/C - mpp / (k t ws)), k = f / hAp. With t/C held
+# constant (as on a push-in), z_MPP follows C.
+FOCAL, HAP, VAP = 35.0, 36.0, 20.25
+NEAR, FAR = 0.5, 5000.0
+SCREEN_W, MPP = 10.0, 0.065
+T_OVER_C = 0.00677  # interaxial / convergence: z_MPP ~ 80 C
+CITY_SEED = 7
+
+
+def crane(u):
+    """Camera pose at shot fraction u in [0, 1]: (position, yaw deg, pitch deg)
+    and convergence (m). A low dolly along the street (u < 0.35), then a
+    rising, panning crane move over the blocks, ending high."""
+    s = 0.5 - 0.5 * math.cos(math.pi * u)               # ease in/out
+    x = 60.0 * math.sin(math.pi * s) - 20.0 * s
+    z = -260.0 * s
+    rise = max(0.0, (u - 0.3) / 0.7)
+    y = 1.8 + 58.0 * rise * rise
+    yaw = 25.0 * math.sin(1.5 * math.pi * s)
+    pitch = -14.0 * rise
+    conv = 14.0 + 10.0 * rise
+    return (x, y, z), yaw, pitch, conv
+
+
+def write_shot(path):
+    stage = Usd.Stage.CreateNew(path)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    stage.SetStartTimeCode(F0)
+    stage.SetEndTimeCode(F1)
+    stage.SetTimeCodesPerSecond(FPS)
+    stage.SetFramesPerSecond(FPS)
+    world = UsdGeom.Xform.Define(stage, "/World")
+    Usd.ModelAPI(world).SetKind(Kind.Tokens.assembly)
+    stage.SetDefaultPrim(world.GetPrim())
+    stage.GetRootLayer().documentation = "usdstereo bench: a 240-frame crane move over a city area (bench/make_scenes.py)."
+    cam = UsdGeom.Camera.Define(stage, "/World/StereoCam")
+    cam.CreateProjectionAttr(UsdGeom.Tokens.perspective)
+    cam.CreateFocalLengthAttr(FOCAL)
+    cam.CreateHorizontalApertureAttr(HAP)
+    cam.CreateVerticalApertureAttr(VAP)
+    cam.CreateClippingRangeAttr(Gf.Vec2f(NEAR, FAR))
+    prim = cam.GetPrim()
+    prim.AddAppliedSchema("StereoCameraAPI")
+    fl = Sdf.ValueTypeNames.Float
+    a_t = prim.CreateAttribute("stereo:interaxial", fl, custom=False)
+    a_c = prim.CreateAttribute("stereo:convergenceDistance", fl, custom=False)
+    prim.CreateAttribute("stereo:convergenceMode", Sdf.ValueTypeNames.Token, custom=False,
+                         variability=Sdf.VariabilityUniform).Set("offAxis")
+    prim.CreateAttribute("stereo:screenWidth", fl, custom=False).Set(SCREEN_W)
+    prim.CreateAttribute("stereo:maxPositiveParallax", fl, custom=False).Set(MPP)
+    xf = UsdGeom.Xformable(cam)
+    tr = xf.AddTranslateOp()
+    ry = xf.AddRotateYOp()
+    rx = xf.AddRotateXOp()
+    for k in range(F1 - F0 + 1):
+        t = Usd.TimeCode(F0 + k)
+        (x, y, z), yaw, pitch, conv = crane(k / (F1 - F0))
+        tr.Set(Gf.Vec3d(x, y, z), t)
+        ry.Set(yaw, t)
+        rx.Set(pitch, t)
+        a_c.Set(conv, t)
+        a_t.Set(T_OVER_C * conv, t)
+    stage.GetRootLayer().Save()
+
+
+def write_composed(path, sublayers, doc):
+    layer = Sdf.Layer.CreateNew(path)
+    layer.subLayerPaths[:] = sublayers
+    layer.documentation = doc
+    stage = Usd.Stage.Open(layer)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    stage.SetStartTimeCode(F0)
+    stage.SetEndTimeCode(F1)
+    stage.SetTimeCodesPerSecond(FPS)
+    stage.SetFramesPerSecond(FPS)
+    layer.defaultPrim = "World"
+    layer.Save()
+
+
+def run_city(shot, out, density):
+    """Runs `usdstereo city` (the tool writes the city); returns its stdout."""
+    argv = [BIN, "city", shot, "-o", out, "--density", str(density), "--seed", str(CITY_SEED), "-v"]
+    t0 = time.perf_counter()
+    p = subprocess.run(argv, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SystemExit(f"{' '.join(argv)} failed ({p.returncode}):\n{p.stderr}")
+    sys.stdout.write(p.stdout)
+    sys.stdout.write(f"  (wall {time.perf_counter() - t0:.2f} s)\n")
+    return p.stdout
+
+
+# --------------------------------------------------------------------------
+# scene c: a rock, instanced
+# --------------------------------------------------------------------------
+
+def rock_mesh(target_tris=10240, seed=3):
+    """A closed rock about 1 m across: an octahedron whose faces are split
+    into m² triangles each (8·36² = 10368 triangles), pushed onto the unit
+    sphere, displaced by seeded low-frequency noise and squashed."""
+    m = 36
+    # octahedron faces, each split into m² triangles
+    V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64)
+    faces = [(0, 2, 4), (2, 1, 4), (1, 3, 4), (3, 0, 4), (2, 0, 5), (1, 2, 5), (3, 1, 5), (0, 3, 5)]
+    key = {}
+    pts = []
+    tris = []
+
+    def vid(p):
+        k = tuple(np.round(p, 9))
+        i = key.get(k)
+        if i is None:
+            i = key[k] = len(pts)
+            pts.append(p)
+        return i
+
+    for a, b, c in faces:
+        A, B, C = V[a], V[b], V[c]
+        grid = {}
+        for i in range(m + 1):
+            for j in range(m + 1 - i):
+                p = A + (B - A) * (i / m) + (C - A) * (j / m)
+                grid[i, j] = vid(p)
+        for i in range(m):
+            for j in range(m - i):
+                tris.append((grid[i, j], grid[i + 1, j], grid[i, j + 1]))
+                if j < m - i - 1:
+                    tris.append((grid[i + 1, j], grid[i + 1, j + 1], grid[i, j + 1]))
+    P = np.array(pts)
+    P /= np.linalg.norm(P, axis=1, keepdims=True)
+    rng = np.random.default_rng(seed)
+    # low-frequency displacement: a sum of a few random cosines
+    disp = np.zeros(len(P))
+    for _ in range(8):
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        disp += rng.uniform(0.03, 0.08) * np.cos(rng.uniform(2, 6) * P @ d + rng.uniform(0, 2 * math.pi))
+    P *= (1.0 + disp)[:, None]
+    P *= np.array([1.2, 0.8, 1.0])
+    return P, np.array(tris, dtype=np.int32)
+
+
+def write_rock_asset(path):
+    P, T = rock_mesh()
+    stage = Usd.Stage.CreateNew(path)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    root = UsdGeom.Xform.Define(stage, "/Rock")
+    Usd.ModelAPI(root).SetKind(Kind.Tokens.component)
+    stage.SetDefaultPrim(root.GetPrim())
+    m = UsdGeom.Mesh.Define(stage, "/Rock/Geom")
+    m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(P, dtype=np.float32)))
+    m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(T), 3, dtype=np.int32)))
+    m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(T.ravel(), dtype=np.int32)))
+    m.CreateSubdivisionSchemeAttr("none")
+    m.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*P.min(0)), Gf.Vec3f(*P.max(0))]))
+    m.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.45, 0.42, 0.38)]))
+    stage.GetRootLayer().Save()
+    return len(T)
+
+
+def scatter(rng, n, frames_u):
+    """n positions on the ground around the camera path (x, z), scales and
+    yaw: most in a wide field, some placed near the frame edges of sampled
+    frames in front of the screen plane."""
+    pos, scl, yaw = [], [], []
+    for i in range(n):
+        if i % 10 == 0:
+            # near a frame edge, in front of the convergence plane
+            u = frames_u[(i // 10) % len(frames_u)]
+            (cx, cy, cz), yw, pitch, conv = crane(u)
+            d = rng.uniform(2.0, 0.9 * conv)
+            side = -1.0 if (i // 10) % 2 == 0 else 1.0
+            half = HAP / (2 * FOCAL) * d     # half the frame's width at depth d
+            lx = side * half * rng.uniform(0.9, 1.1)
+            a = math.radians(yw)
+            # camera looks along -Z rotated by yaw about Y
+            wx = cx + math.cos(a) * lx - math.sin(a) * d
+            wz = cz - math.sin(a) * lx - math.cos(a) * d
+            pos.append((wx, 0.0, wz))
+        else:
+            s = rng.uniform(0, 1)
+            (cx, cy, cz), *_ = crane(s)
+            pos.append((cx + rng.uniform(-150, 150), 0.0, cz + rng.uniform(-400, 40)))
+        scl.append(rng.uniform(0.4, 2.0))
+        yaw.append(rng.uniform(0, 360))
+    return np.array(pos), np.array(scl), np.array(yaw)
+
+
+def write_scene_c(path, asset_name, shot_name, n_pi=5000, n_native=500):
+    rng = np.random.default_rng(11)
+    stage = Usd.Stage.CreateNew(path)
+    stage.GetRootLayer().subLayerPaths.append("./" + shot_name)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    stage.SetStartTimeCode(F0)
+    stage.SetEndTimeCode(F1)
+    stage.SetTimeCodesPerSecond(FPS)
+    stage.SetFramesPerSecond(FPS)
+    stage.GetRootLayer().defaultPrim = "World"
+    us = np.linspace(0.0, 0.4, 40)
+    # point instancer
+    pi = UsdGeom.PointInstancer.Define(stage, "/World/Rocks")
+    UsdGeom.Scope.Define(stage, "/World/Rocks/Prototypes")
+    proto = UsdGeom.Xform.Define(stage, "/World/Rocks/Prototypes/Rock")
+    proto.GetPrim().GetReferences().AddReference("./" + asset_name)
+    pi.CreatePrototypesRel().SetTargets([proto.GetPath()])
+    pos, scl, yaw = scatter(rng, n_pi, us)
+    pos[:, 1] = 0.5 * scl
+    pi.CreatePositionsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(pos, dtype=np.float32)))
+    pi.CreateScalesAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(np.repeat(scl[:, None], 3, 1), dtype=np.float32)))
+    h = np.radians(yaw) / 2
+    quats = [Gf.Quath(float(np.cos(a)), Gf.Vec3h(0.0, float(np.sin(a)), 0.0)) for a in h]
+    pi.CreateOrientationsAttr(Vt.QuathArray(quats))
+    pi.CreateProtoIndicesAttr(Vt.IntArray.FromNumpy(np.zeros(n_pi, dtype=np.int32)))
+    # native instances
+    UsdGeom.Xform.Define(stage, "/World/Boulders")
+    pos, scl, yaw = scatter(rng, n_native, np.linspace(0.05, 0.35, 25))
+    for i in range(n_native):
+        x = UsdGeom.Xform.Define(stage, f"/World/Boulders/Boulder_{i:04d}")
+        x.AddTranslateOp().Set(Gf.Vec3d(pos[i, 0], 0.5 * scl[i], pos[i, 2]))
+        x.AddRotateYOp().Set(float(yaw[i]))
+        x.AddScaleOp().Set(Gf.Vec3f(float(scl[i])))
+        x.GetPrim().GetReferences().AddReference("./" + asset_name)
+        x.GetPrim().SetInstanceable(True)
+    stage.GetRootLayer().Save()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=os.path.join(HERE, "out"))
+    ap.add_argument("--only", default="shot,a,b,c", help="comma list of shot, a, b, c")
+    ap.add_argument("--force", action="store_true", help="rewrite existing files")
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    want = set(a.only.split(","))
+    p = lambda name: os.path.join(a.out, name)
+    need = lambda name: a.force or not os.path.exists(p(name))
+    if not os.path.exists(p("shot_camera.usda")) or (a.force and "shot" in want):
+        write_shot(p("shot_camera.usda"))
+        print(f"wrote {p('shot_camera.usda')}: frames {F0}-{F1}")
+    for scene, density in (("a", 1), ("b", 100)):
+        if scene in want:
+            if need(f"city_{scene}.usdc"):
+                run_city(p("shot_camera.usda"), p(f"city_{scene}.usdc"), density)
+            if need(f"scene_{scene}.usda"):
+                write_composed(p(f"scene_{scene}.usda"), [f"./city_{scene}.usdc", "./shot_camera.usda"],
+                               f"usdstereo bench scene {scene}: the city (density {density}) over the 240-frame shot.")
+    if "c" in want:
+        if need("proto_rock.usdc"):
+            n = write_rock_asset(p("proto_rock.usdc"))
+            print(f"wrote {p('proto_rock.usdc')}: {n} triangles")
+        if need("scene_c.usdc"):
+            write_scene_c(p("scene_c.usdc"), "proto_rock.usdc", "shot_camera.usda")
+            print(f"wrote {p('scene_c.usdc')}: 5000 PointInstancer + 500 native instances")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

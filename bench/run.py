@@ -1,0 +1,475 @@
+#!/usr/bin/env python3
+"""`make bench` (issue 6; issue 4 item 6): builds the bench scenes, times the
+tool on them, runs the manifold3d-alone baseline, checks the answers agree,
+and prints one table (also bench/out/results.json).
+
+    .venv/bin/python bench/run.py [--repeat 3] [--only a,b,c] [--skip-manifold] [--out bench/out]
+
+Scenes (bench/make_scenes.py writes them; the cities are written by
+`usdstereo city` itself, timed here):
+
+  a  the paper-size city (density 1) on a 240-frame moving stereo shot
+  b  the same city at density 100
+  c  5000 PointInstancer instances + 500 native instances of a 10k-triangle
+     referenced rock, on the same shot
+
+For each, `usdstereo annotate` is run --repeat times (median reported): the
+end-to-end wall time, its split (read: bridge start and scene read;
+detect; write: authoring), and the peak resident memory of the tool and its
+bridge child together. Memory is measured two ways: GNU time's "maximum
+resident set size" (which on Linux is the largest single process among the
+tool and the children it waited for, not their sum) and a sampler that sums
+VmRSS over the whole process tree every 10 ms (the concurrent peak), plus
+each process's own VmHWM. The targets use the larger of the two.
+
+For (a) the manifold3d baseline (bench/manifold_detect.py) intersects, for
+all 240 frames and both sides, (i) every model with RF− and (ii) only the
+models whose bounding box overlaps RF−'s; both d_min series are checked
+against the tool's (1e-6 relative), and the ratios to the tool's detection
+time are reported.
+"""
+import argparse
+import json
+import math
+import os
+import re
+import statistics
+import subprocess
+import sys
+import threading
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+BIN = os.path.join(ROOT, "target", "release", "usdstereo")
+PY = sys.executable
+sys.path.insert(0, HERE)
+import make_scenes  # noqa: E402
+
+TARGETS = {
+    # (scene, key): (limit, kind, label); kind "max": measured <= limit; "min": measured >= limit
+    ("a", "annotate_s"): (2.0, "max", "annotate ≤ 2 s"),
+    ("a", "detect_s"): (0.050, "max", "detection (240 frames) ≤ 50 ms"),
+    ("a", "ratio_all"): (100.0, "min", "≥100x manifold3d, every model ∩ RF−"),
+    ("a", "ratio_culled"): (20.0, "min", "≥20x manifold3d after bbox culling"),
+    ("a", "city_s"): (1.0, "max", "city generation ≤ 1 s"),
+    ("b", "annotate_s"): (60.0, "max", "annotate ≤ 60 s"),
+    ("b", "rss_mb"): (4096.0, "max", "peak memory ≤ 4 GB"),
+    ("b", "city_s"): (60.0, "max", "city generation ≤ 60 s"),
+    ("c", "annotate_s"): (20.0, "max", "annotate ≤ 20 s"),
+    ("c", "rss_mb"): (2048.0, "max", "peak memory ≤ 2 GB"),
+    ("c", "not_expanded"): (1.0, "min", "instances never expanded"),
+}
+
+
+# --------------------------------------------------------------------------
+# running a command with its memory measured
+# --------------------------------------------------------------------------
+
+def _children(pid):
+    out = []
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{tid}/children") as fh:
+                out += [int(c) for c in fh.read().split()]
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        pass
+    return out
+
+
+def _status_kb(pid, keys=("VmRSS", "VmHWM")):
+    vals = {}
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                k = line.split(":", 1)[0]
+                if k in keys:
+                    vals[k] = int(line.split()[1])
+                elif k == "Name":
+                    vals["Name"] = line.split()[1]
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    return vals
+
+
+class TreeSampler(threading.Thread):
+    """Samples the process tree below `root` (excluded: /usr/bin/time)."""
+
+    def __init__(self, root, period=0.01):
+        super().__init__(daemon=True)
+        self.root, self.period = root, period
+        self.peak_sum_kb = 0
+        self.hwm = {}          # pid -> (name, max VmHWM kB)
+        self.stop = threading.Event()
+
+    def run(self):
+        while not self.stop.is_set():
+            todo, total = _children(self.root), 0
+            while todo:
+                pid = todo.pop()
+                todo += _children(pid)
+                st = _status_kb(pid)
+                if not st or "VmRSS" not in st:
+                    continue
+                total += st["VmRSS"]
+                name, h = self.hwm.get(pid, (st.get("Name", "?"), 0))
+                self.hwm[pid] = (name, max(h, st.get("VmHWM", 0)))
+            self.peak_sum_kb = max(self.peak_sum_kb, total)
+            self.stop.wait(self.period)
+
+
+def measured(argv, log=None):
+    """Runs argv under /usr/bin/time -v with the tree sampler. Returns a dict:
+    wall_s, rc, stdout, stderr, time_maxrss_mb, tree_peak_mb, procs."""
+    tfile = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"usdstereo_bench_time_{os.getpid()}.txt")
+    t0 = time.perf_counter()
+    p = subprocess.Popen(["/usr/bin/time", "-v", "-o", tfile] + argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sampler = TreeSampler(p.pid)
+    sampler.start()
+    out, err = p.communicate()
+    wall = time.perf_counter() - t0
+    sampler.stop.set()
+    sampler.join()
+    maxrss = None
+    try:
+        with open(tfile) as fh:
+            for line in fh:
+                if "Maximum resident set size" in line:
+                    maxrss = int(line.split()[-1]) / 1024.0
+        os.unlink(tfile)
+    except FileNotFoundError:
+        pass
+    if log is not None:
+        log.write(f"$ {' '.join(argv)}\n{out}{err}\n")
+    procs = sorted(((n, h / 1024.0) for n, h in sampler.hwm.values()), key=lambda x: -x[1])
+    return {"wall_s": wall, "rc": p.returncode, "stdout": out, "stderr": err, "time_maxrss_mb": maxrss,
+            "tree_peak_mb": sampler.peak_sum_kb / 1024.0, "procs": procs}
+
+
+# --------------------------------------------------------------------------
+# the tool's own timings
+# --------------------------------------------------------------------------
+
+def supports_timings(command):
+    h = subprocess.run([BIN, command, "--help"], capture_output=True, text=True).stdout
+    return "--timings" in h
+
+
+VERBOSE_RE = re.compile(r"usdstereo: read ([\d.]+) s, detect ([\d.]+) s, write ([\d.]+) s, total ([\d.]+) s")
+READ_RE = re.compile(r"usdstereo: read (\d+) meshes, (\d+) placements \((\d+) triangles placed\): (\{.*\})")
+CITY_RE = re.compile(r"usdstereo: city generated in ([\d.]+) s, total ([\d.]+) s")
+CITY_SUMMARY_RE = re.compile(r"\((\d+) blocks, (\d+) buildings, ~(\d+) points, ~(\d+) triangles")
+
+
+def annotate_once(scene_path, out_layer, timings_path, report=None):
+    argv = [BIN, "annotate", scene_path, "-o", out_layer, "-v"]
+    if timings_path:
+        argv += ["--timings", timings_path]
+    if report:
+        argv += ["--report", report]
+    r = measured(argv)
+    if r["rc"] != 0:
+        raise RuntimeError(f"{' '.join(argv)} exited {r['rc']}:\n{r['stderr']}")
+    row = {"wall_s": r["wall_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"]}
+    m = VERBOSE_RE.search(r["stderr"])
+    if m:
+        row.update(read_s=float(m.group(1)), detect_s=float(m.group(2)), write_s=float(m.group(3)), total_s=float(m.group(4)))
+    m = READ_RE.search(r["stderr"])
+    if m:
+        row.update(meshes=int(m.group(1)), placements=int(m.group(2)), placed_triangles=int(m.group(3)))
+        try:
+            row["bridge_read_s"] = json.loads(m.group(4)).get("seconds")
+        except ValueError:
+            pass
+    if timings_path and os.path.exists(timings_path):
+        with open(timings_path) as fh:
+            t = json.load(fh)
+        row["timings_json"] = t
+        for k in ("read_s", "detect_s", "write_s", "total_s", "peak_rss_mb"):
+            if k in t:
+                row[k] = t[k]
+    row["summary"] = r["stdout"].strip()
+    return row
+
+
+def city_once(shot, out, density, timings_path):
+    argv = [BIN, "city", shot, "-o", out, "--density", str(density), "--seed", str(make_scenes.CITY_SEED), "-v"]
+    if timings_path:
+        argv += ["--timings", timings_path]
+    r = measured(argv)
+    if r["rc"] != 0:
+        raise RuntimeError(f"{' '.join(argv)} exited {r['rc']}:\n{r['stderr']}")
+    row = {"wall_s": r["wall_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"]}
+    m = CITY_RE.search(r["stderr"])
+    if m:
+        row.update(gen_s=float(m.group(1)), total_s=float(m.group(2)))
+    m = CITY_SUMMARY_RE.search(r["stdout"])
+    if m:
+        row.update(blocks=int(m.group(1)), buildings=int(m.group(2)), points_approx=int(m.group(3)), triangles_approx=int(m.group(4)))
+    if timings_path and os.path.exists(timings_path):
+        with open(timings_path) as fh:
+            t = json.load(fh)
+        row["timings_json"] = t
+        for k, key in (("generate_s", "gen_s"), ("read_s", "read_s"), ("write_s", "write_s"), ("total_s", "total_s"), ("peak_rss_mb", "peak_rss_mb")):
+            if k in t:
+                row[key] = t[k]
+    row["summary"] = r["stdout"].strip()
+    return row
+
+
+def unique_triangles(path):
+    """Triangles of the distinct meshes of a stage (prototypes counted once),
+    and the instanced (placed) total, counted with pxr in a child process."""
+    code = r"""
+import sys, json, numpy as np
+from pxr import Usd, UsdGeom
+st = Usd.Stage.Open(sys.argv[1])
+def tris(p):
+    c = np.asarray(UsdGeom.Mesh(p).GetFaceVertexCountsAttr().Get() or [], dtype=np.int64)
+    return int((c - 2).clip(min=0).sum())
+uniq, pts = 0, 0
+roots = [st.GetPseudoRoot()] + list(st.GetPrototypes())
+for r in roots:
+    for p in Usd.PrimRange(r):
+        if p.IsA(UsdGeom.Mesh):
+            uniq += tris(p)
+            pts += len(UsdGeom.Mesh(p).GetPointsAttr().Get() or [])
+print(json.dumps({"unique_triangles": uniq, "unique_points": pts}))
+"""
+    p = subprocess.run([PY, "-c", code, path], capture_output=True, text=True)
+    if p.returncode != 0:
+        return {}
+    return json.loads(p.stdout)
+
+
+# --------------------------------------------------------------------------
+# comparing answers
+# --------------------------------------------------------------------------
+
+def compare(tool_report, manifold, variant, rel=1e-6):
+    """Worst relative d_min difference, frames that disagree on whether a
+    side violates, and frames whose violating prim sets differ."""
+    tool = {float(f["frame"]): f for f in tool_report["frames"]}
+    worst, presence, prim_sets, n = 0.0, [], [], 0
+    for f in manifold[variant]["per_frame"]:
+        t = tool[float(f["frame"])]
+        for side in ("left", "right"):
+            a, b = f[side]["d_min"], t[side]["d_min"]
+            if (a is None) != (b is None):
+                presence.append((f["frame"], side, a, b))
+                continue
+            if a is not None:
+                n += 1
+                worst = max(worst, abs(a - b) / max(abs(b), 1e-300))
+            if sorted(f[side]["prims"]) != sorted(t[side]["prims"]):
+                prim_sets.append((f["frame"], side))
+    return {"max_rel_diff": worst, "violating_sides": n, "presence_mismatch": presence,
+            "prim_set_mismatch": prim_sets[:20], "prim_set_mismatches": len(prim_sets),
+            "agree": not presence and worst <= rel}
+
+
+def verdict(value, target):
+    limit, kind, label = target
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return label, "n/a", None
+    if kind == "max":
+        ok = value <= limit
+        factor = value / limit
+        text = "PASS" if ok else f"MISS ({factor:.2f}x the limit)"
+    else:
+        ok = value >= limit
+        factor = limit / value if value > 0 else math.inf
+        text = "PASS" if ok else f"MISS ({factor:.2f}x short)"
+    return label, text, ok
+
+
+def med(rows, key):
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    return statistics.median(vals) if vals else None
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=os.path.join(HERE, "out"))
+    ap.add_argument("--repeat", type=int, default=3, help="annotate runs per scene (median reported)")
+    ap.add_argument("--only", default="a,b,c")
+    ap.add_argument("--skip-manifold", action="store_true")
+    ap.add_argument("--reuse-cities", action="store_true", help="do not regenerate (and time) existing city layers")
+    a = ap.parse_args()
+    if not os.path.exists(BIN):
+        raise SystemExit(f"{BIN} is missing: run `make setup` (or `make bench`)")
+    os.makedirs(a.out, exist_ok=True)
+    scenes = a.only.split(",")
+    p = lambda name: os.path.join(a.out, name)
+    t_timings = {"annotate": supports_timings("annotate"), "city": supports_timings("city")}
+    log = open(p("bench.log"), "w")
+    results = {"machine": {"cores": os.cpu_count(), "load_avg_start": os.getloadavg()},
+               "tool": subprocess.run([BIN, "--version"], capture_output=True, text=True).stdout.strip(),
+               "timings_flag": t_timings, "scenes": {}}
+
+    # ---- scenes
+    shot = p("shot_camera.usda")
+    if not os.path.exists(shot):
+        make_scenes.write_shot(shot)
+    for s, density in (("a", 1), ("b", 100)):
+        if s not in scenes:
+            continue
+        city = p(f"city_{s}.usdc")
+        res = results["scenes"].setdefault(s, {})
+        if a.reuse_cities and os.path.exists(city):
+            res["city"] = None
+        else:
+            print(f"[{s}] usdstereo city --density {density} ...", file=sys.stderr, flush=True)
+            row = city_once(shot, city, density, p(f"city_{s}.timings.json") if t_timings["city"] else None)
+            res["city"] = row
+            log.write(f"city {s}: {json.dumps({k: v for k, v in row.items() if k != 'procs'})}\n")
+        scene = p(f"scene_{s}.usda")
+        if not os.path.exists(scene):
+            make_scenes.write_composed(scene, [f"./city_{s}.usdc", "./shot_camera.usda"], f"usdstereo bench scene {s}")
+    if "c" in scenes:
+        if not os.path.exists(p("proto_rock.usdc")):
+            make_scenes.write_rock_asset(p("proto_rock.usdc"))
+        if not os.path.exists(p("scene_c.usdc")):
+            make_scenes.write_scene_c(p("scene_c.usdc"), "proto_rock.usdc", "shot_camera.usda")
+        results["scenes"].setdefault("c", {})["city"] = None
+
+    # ---- annotate
+    scene_file = {"a": "scene_a.usda", "b": "scene_b.usda", "c": "scene_c.usdc"}
+    for s in scenes:
+        res = results["scenes"][s]
+        path = p(scene_file[s])
+        res["file"] = path
+        res.update(unique_triangles(path))
+        runs = []
+        for k in range(a.repeat):
+            print(f"[{s}] usdstereo annotate, run {k + 1}/{a.repeat} ...", file=sys.stderr, flush=True)
+            runs.append(annotate_once(path, p(f"{s}.stereo.usdc"), p(f"{s}.timings.json") if t_timings["annotate"] else None))
+        # one more run for the answer (its --report is not timed)
+        check = annotate_once(path, p(f"{s}.stereo.usdc"), None, report=p(f"{s}.report.json"))
+        res["annotate_runs"] = runs
+        res["answer_summary"] = check["summary"]
+        for key in ("wall_s", "read_s", "detect_s", "write_s", "total_s", "bridge_read_s"):
+            res[key] = med(runs, key)
+        res["time_maxrss_mb"] = max(r["time_maxrss_mb"] or 0 for r in runs)
+        res["tree_peak_mb"] = max(r["tree_peak_mb"] for r in runs)
+        res["tool_peak_rss_mb"] = max((r.get("peak_rss_mb") or 0 for r in runs), default=0) or None
+        res["rss_mb"] = max(res["time_maxrss_mb"], res["tree_peak_mb"], res["tool_peak_rss_mb"] or 0)
+        res["procs"] = max(runs, key=lambda r: r["tree_peak_mb"])["procs"]
+        for key in ("meshes", "placements", "placed_triangles"):
+            res[key] = runs[0].get(key)
+        log.write(f"annotate {s}: {json.dumps(runs)}\n")
+    if "c" in results["scenes"]:
+        c = results["scenes"]["c"]
+        # never expanded: the tool reads each prototype's mesh once and places it
+        c["not_expanded"] = 1.0 if (c.get("meshes") or 0) <= 4 and (c.get("placements") or 0) >= 5500 else 0.0
+
+    # ---- manifold3d baseline (a)
+    if "a" in scenes and not a.skip_manifold:
+        print("[a] manifold3d baseline (every model, then bbox-culled), 240 frames ...", file=sys.stderr, flush=True)
+        mj = p("manifold_a.json")
+        r = measured([PY, os.path.join(HERE, "manifold_detect.py"), p("scene_a.usda"), "--json", mj], log)
+        if r["rc"] != 0:
+            raise SystemExit(f"manifold_detect.py failed:\n{r['stderr']}")
+        with open(mj) as fh:
+            man = json.load(fh)
+        with open(p("a.report.json")) as fh:
+            tool_report = json.load(fh)
+        res = results["scenes"]["a"]
+        res["manifold"] = {k: man[k] for k in ("models", "triangles", "read_s", "convert_s", "all_vs_culled_max_rel_diff")}
+        for v in ("all", "culled"):
+            res["manifold"][v] = {"seconds": man[v]["seconds"], "rf_build_s": man[v].get("rf_build_s"), "booleans": man[v]["booleans"],
+                                  "vs_tool": compare(tool_report, man, v)}
+        det = res["detect_s"]
+        res["ratio_all"] = man["all"]["seconds"] / det if det else None
+        res["ratio_culled"] = man["culled"]["seconds"] / det if det else None
+
+    # ---- verdicts
+    verdicts = []
+    for (s, key), target in TARGETS.items():
+        if s not in results["scenes"]:
+            continue
+        res = results["scenes"][s]
+        if key == "annotate_s":
+            value = res.get("wall_s")
+        elif key == "city_s":
+            value = (res.get("city") or {}).get("wall_s")
+        else:
+            value = res.get(key)
+        label, text, ok = verdict(value, target)
+        verdicts.append({"scene": s, "target": label, "value": value, "verdict": text, "ok": ok})
+        if key == "city_s" and res.get("city"):
+            # the generation alone, for the record (the command also starts
+            # the bridge, reads the rig and writes the layer)
+            g = res["city"].get("gen_s")
+            label2, text2, ok2 = verdict(g, (target[0], "max", target[2] + " (generation step alone)"))
+            verdicts.append({"scene": s, "target": label2, "value": g, "verdict": text2, "ok": ok2})
+    results["verdicts"] = verdicts
+    results["machine"]["load_avg_end"] = os.getloadavg()
+    with open(p("results.json"), "w") as fh:
+        json.dump(results, fh, indent=1)
+        fh.write("\n")
+    log.close()
+    print_table(results)
+    return 0
+
+
+def fmt(v, spec=".3f", none="-"):
+    return none if v is None else format(v, spec)
+
+
+def print_table(results):
+    sc = results["scenes"]
+    names = {"a": "(a) paper-size city", "b": "(b) city x100", "c": "(c) heavy instancing"}
+    print()
+    print(f"usdstereo bench: {results['tool']}, {results['machine']['cores']} cores, "
+          f"load average {results['machine']['load_avg_start'][0]:.2f} -> {results['machine']['load_avg_end'][0]:.2f}"
+          f"; split from {'--timings' if results['timings_flag']['annotate'] else 'the --verbose line'}")
+    hdr = (f"{'scene':22s} {'unique tris':>12s} {'instanced':>12s} {'annotate s':>10s} {'read s':>7s} {'detect s':>8s} "
+           f"{'write s':>7s} {'peak MB':>8s} {'city s (gen)':>14s} {'vs m3d all':>10s} {'vs m3d bbox':>11s}")
+    print(hdr)
+    print("-" * len(hdr))
+    for s in ("a", "b", "c"):
+        if s not in sc:
+            continue
+        r = sc[s]
+        city = r.get("city") or {}
+        cs = f"{fmt(city.get('wall_s'), '.2f')} ({fmt(city.get('gen_s'), '.2f')})" if city else "-"
+        ra = f"{r['ratio_all']:.1f}x" if r.get("ratio_all") else "-"
+        rc = f"{r['ratio_culled']:.1f}x" if r.get("ratio_culled") else "-"
+        print(f"{names[s]:22s} {r.get('unique_triangles', 0):>12,d} {r.get('placed_triangles') or 0:>12,d} "
+              f"{fmt(r.get('wall_s'), '.2f'):>10s} {fmt(r.get('read_s'), '.2f'):>7s} {fmt(r.get('detect_s')):>8s} "
+              f"{fmt(r.get('write_s'), '.2f'):>7s} {fmt(r.get('rss_mb'), '.0f'):>8s} {cs:>14s} {ra:>10s} {rc:>11s}")
+    print()
+    if "a" in sc and sc["a"].get("manifold"):
+        m = sc["a"]["manifold"]
+        print(f"(a) detection, 240 frames x 2 sides: usdstereo {sc['a']['detect_s'] * 1e3:.1f} ms; "
+              f"manifold3d every model ∩ RF− {m['all']['seconds']:.2f} s ({m['all']['booleans']:,d} booleans); "
+              f"after bbox culling {m['culled']['seconds']:.3f} s ({m['culled']['booleans']:,d} booleans); "
+              f"of which building the 480 RF− solids {m['culled']['rf_build_s']:.3f} s; "
+              f"{m['models']} models, {m['triangles']:,d} triangles (mesh-to-manifold conversion {m['convert_s']:.2f} s, not counted)")
+        for v in ("all", "culled"):
+            c = m[v]["vs_tool"]
+            print(f"    d_min vs the tool ({v}): {'agree' if c['agree'] else 'DISAGREE'}, max relative difference "
+                  f"{c['max_rel_diff']:.1e} over {c['violating_sides']} violating frame-sides, "
+                  f"{len(c['presence_mismatch'])} presence mismatches, {c['prim_set_mismatches']} prim-set mismatches")
+    for s in ("a", "b", "c"):
+        if s in sc:
+            r = sc[s]
+            procs = ", ".join(f"{n} {h:.0f}" for n, h in r.get("procs", [])[:3])
+            city = r.get("city") or {}
+            extra = f"; city: {city.get('buildings')} buildings, ~{city.get('points_approx')} points, ~{city.get('triangles_approx')} triangles, city peak {max(city.get('time_maxrss_mb') or 0, city.get('tree_peak_mb') or 0, city.get('peak_rss_mb') or 0):.0f} MB, city read/write {fmt(city.get('read_s'), '.2f')}/{fmt(city.get('write_s'), '.2f')} s" if city else ""
+            print(f"{names[s]}: {r.get('meshes')} meshes, {r.get('placements')} placements; peak memory: tree sum {r['tree_peak_mb']:.0f} MB, "
+                  f"GNU time max {r['time_maxrss_mb']:.0f} MB, per process VmHWM MB: {procs}"
+                  f"{'; tool peak_rss_mb ' + format(r['tool_peak_rss_mb'], '.0f') if r.get('tool_peak_rss_mb') else ''}; "
+                  f"bridge read {fmt(r.get('bridge_read_s'), '.2f')} s{extra}")
+    print()
+    print(f"{'scene':6s} {'target':52s} {'measured':>10s}  verdict")
+    for v in results["verdicts"]:
+        val = v["value"]
+        vs = "-" if val is None else (f"{val:.3f}" if val < 10 else f"{val:.1f}")
+        print(f"({v['scene']})    {v['target']:52s} {vs:>10s}  {v['verdict']}")
+    print(f"\nresults: {os.path.join(HERE, 'out', 'results.json')}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

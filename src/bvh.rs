@@ -1,0 +1,122 @@
+//! A bounding volume hierarchy over a mesh's triangles, for finding the
+//! triangles that may meet a convex volume without testing every one.
+//!
+//! Built once per static mesh, in the mesh's own space (so every instance of
+//! a prototype shares it). A query visits the nodes whose box is not culled
+//! by the volume's half-spaces ([`Aabb::culled_by`], conservative) and whose
+//! smallest value of a linear function (the depth) may still beat a bound;
+//! it never skips a triangle that could change the answer.
+
+use glam::{DVec3, Vec3};
+
+use crate::clip::{Aabb, HalfSpace};
+
+/// Triangles per leaf.
+pub const LEAF_SIZE: usize = 8;
+/// Meshes with fewer triangles are scanned directly.
+pub const MIN_TRIANGLES: usize = 256;
+
+#[derive(Clone, Debug)]
+struct Node {
+    bounds: Aabb,
+    /// Leaf: `first..first + count` in `order`; inner: children at `first`
+    /// and `first + 1`, `count == 0`.
+    first: u32,
+    count: u32,
+}
+
+#[derive(Clone, Debug)]
+pub struct TriangleBvh {
+    nodes: Vec<Node>,
+    /// Triangle indices, grouped by leaf.
+    order: Vec<u32>,
+}
+
+impl TriangleBvh {
+    pub fn build(points: &[Vec3], triangles: &[[u32; 3]]) -> TriangleBvh {
+        let boxes: Vec<Aabb> = triangles.iter().map(|t| Aabb::from_points(t.iter().map(|&i| points[i as usize].as_dvec3()))).collect();
+        let centers: Vec<DVec3> = boxes.iter().map(|b| b.center()).collect();
+        let mut order: Vec<u32> = (0..triangles.len() as u32).collect();
+        let mut nodes = vec![Node { bounds: Aabb::EMPTY, first: 0, count: 0 }];
+        // (node, start, end) ranges still to split.
+        let mut stack = vec![(0usize, 0usize, order.len())];
+        while let Some((node, start, end)) = stack.pop() {
+            let bounds = order[start..end].iter().fold(Aabb::EMPTY, |b, &t| b.union(&boxes[t as usize]));
+            nodes[node].bounds = bounds;
+            if end - start <= LEAF_SIZE {
+                nodes[node].first = start as u32;
+                nodes[node].count = (end - start) as u32;
+                continue;
+            }
+            // Median split along the longest axis of the centres.
+            let cb = Aabb::from_points(order[start..end].iter().map(|&t| centers[t as usize]));
+            let e = cb.max - cb.min;
+            let axis = if e.x >= e.y && e.x >= e.z { 0 } else if e.y >= e.z { 1 } else { 2 };
+            let mid = (start + end) / 2;
+            order[start..end].select_nth_unstable_by(mid - start, |&a, &b| {
+                centers[a as usize][axis].partial_cmp(&centers[b as usize][axis]).unwrap_or(std::cmp::Ordering::Equal)
+            });
+            let left = nodes.len();
+            nodes.push(Node { bounds: Aabb::EMPTY, first: 0, count: 0 });
+            nodes.push(Node { bounds: Aabb::EMPTY, first: 0, count: 0 });
+            nodes[node].first = left as u32;
+            nodes[node].count = 0;
+            stack.push((left, start, mid));
+            stack.push((left + 1, mid, end));
+        }
+        TriangleBvh { nodes, order }
+    }
+
+    /// Calls `visit` with every triangle index that may meet the volume and
+    /// whose depth `g·p + g0` may be below `*bound` (which `visit` lowers as
+    /// it finds answers).
+    pub fn query(&self, planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, mut visit: impl FnMut(u32, &mut f64)) {
+        let mut stack = vec![0u32];
+        while let Some(n) = stack.pop() {
+            let node = &self.nodes[n as usize];
+            if node.bounds.culled_by(planes) || node.bounds.min_of_linear(g, g0) >= *bound {
+                continue;
+            }
+            if node.count > 0 {
+                for &t in &self.order[node.first as usize..(node.first + node.count) as usize] {
+                    visit(t, bound);
+                }
+            } else {
+                stack.push(node.first + 1);
+                stack.push(node.first);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_query_never_skips_what_a_scan_finds() {
+        // A grid of triangles; a slab volume x in [2.5, 4.2].
+        let mut points = Vec::new();
+        let mut tris = Vec::new();
+        for i in 0..20 {
+            for j in 0..20 {
+                let base = points.len() as u32;
+                points.extend([Vec3::new(i as f32 * 0.5, j as f32 * 0.5, 0.0), Vec3::new(i as f32 * 0.5 + 0.4, j as f32 * 0.5, 0.0), Vec3::new(i as f32 * 0.5, j as f32 * 0.5 + 0.4, 1.0)]);
+                tris.push([base, base + 1, base + 2]);
+            }
+        }
+        let bvh = TriangleBvh::build(&points, &tris);
+        let planes = [HalfSpace { normal: DVec3::X, offset: 4.2 }, HalfSpace { normal: -DVec3::X, offset: -2.5 }];
+        let mut found = Vec::new();
+        let mut bound = f64::INFINITY;
+        bvh.query(&planes, DVec3::Z, 0.0, &mut bound, |t, _| found.push(t));
+        let scan: Vec<u32> = (0..tris.len() as u32)
+            .filter(|&t| !Aabb::from_points(tris[t as usize].iter().map(|&i| points[i as usize].as_dvec3())).culled_by(&planes))
+            .collect();
+        // Leaves hand over all their triangles, so the query may return a
+        // few more than the per-triangle scan, never fewer.
+        found.sort();
+        assert!(scan.iter().all(|t| found.binary_search(t).is_ok()), "the query skipped a candidate");
+        assert!(found.len() < tris.len() / 2, "the query pruned nothing: {} of {}", found.len(), tris.len());
+    }
+}
