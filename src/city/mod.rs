@@ -264,6 +264,11 @@ pub fn generate(rigs: &[StereoRig], limits: Vec<FrameLimit>, up_axis: UpAxis, me
     Ok(City { blocks, limits, ground, params: params.clone(), volumes, lots, left_out, shortened })
 }
 
+/// Bisection steps when narrowing a footprint to fit (1/2^8 of the lot).
+const NARROWING_STEPS: usize = 8;
+/// A narrowed footprint thinner than this fraction of its lot is left out.
+const MIN_NARROWED_FRACTION: f64 = 0.15;
+
 struct Context<'a> {
     ground: Ground,
     params: &'a CityParams,
@@ -357,7 +362,9 @@ impl Context<'_> {
         h.max(p.height_min_m * 0.5) * self.ground.scale
     }
 
-    /// A building on `foot`, made to obey the rule.
+    /// A building on `foot`, made to obey the rule: kept whole, shortened
+    /// (upper tiers dropped), narrowed (its footprint shrunk from one side
+    /// until its lowest tier fits, for lots the limit crosses), or left out.
     fn building(&self, rng: &mut ChaCha8Rng, foot: ((f64, f64), (f64, f64)), base: f64, height: f64) -> Placed {
         let g = &self.ground;
         let ((a0, a1), (b0, b1)) = foot;
@@ -367,9 +374,65 @@ impl Context<'_> {
         if self.eyes.iter().any(|e| e.clamp(lo, hi).distance(*e) < clear) {
             return Placed::LeftOut;
         }
-        // Tiers: tall buildings step back.
         let s = g.scale;
         let tiers = if height > 70.0 * s { 3 } else if height > 30.0 * s { 2 } else { 1 };
+        let rooftop = rng.random_bool(0.6).then(|| rng.random_range(1.5..4.0) * s);
+        let facade = rng.random_range(0..3u8);
+        let total = tiers + rooftop.is_some() as usize;
+        let mut kept = self.fitting_boxes(foot, base, height, tiers, rooftop);
+        let mut narrowed = false;
+        if kept.is_empty() {
+            // The lowest tier crosses a limit: try the footprint cut back from
+            // each side, as far as it must be (bisection), and keep the
+            // largest that fits.
+            let mut best: Option<(f64, Vec<Aabb>)> = None;
+            for side in 0..4 {
+                let shrunk = |f: f64| match side {
+                    0 => ((a0, a0 + f * (a1 - a0)), (b0, b1)),
+                    1 => ((a1 - f * (a1 - a0), a1), (b0, b1)),
+                    2 => ((a0, a1), (b0, b0 + f * (b1 - b0))),
+                    _ => ((a0, a1), (b1 - f * (b1 - b0), b1)),
+                };
+                let (mut lo_f, mut hi_f) = (0.0, 1.0);
+                let mut found = None;
+                for _ in 0..NARROWING_STEPS {
+                    let f = 0.5 * (lo_f + hi_f);
+                    let boxes = self.fitting_boxes(shrunk(f), base, height, tiers, rooftop);
+                    if boxes.is_empty() {
+                        hi_f = f;
+                    } else {
+                        lo_f = f;
+                        found = Some(boxes);
+                    }
+                }
+                if let Some(boxes) = found.filter(|_| lo_f >= MIN_NARROWED_FRACTION) {
+                    if best.as_ref().is_none_or(|(f, _)| lo_f > *f) {
+                        best = Some((lo_f, boxes));
+                    }
+                }
+            }
+            if let Some((_, boxes)) = best {
+                kept = boxes;
+                narrowed = true;
+            }
+        }
+        if kept.is_empty() {
+            return if self.seen(&g.aabb((a0, a1), (b0, b1), (base, base + height))) { Placed::LeftOut } else { Placed::Unseen };
+        }
+        if !kept.iter().any(|b| self.seen(b)) {
+            return Placed::Unseen;
+        }
+        let top = kept.iter().map(|b| g.up_of(b.max).max(g.up_of(b.min))).fold(0.0, f64::max);
+        let shortened = narrowed || kept.len() < total;
+        let building = Building { height: top - base, boxes: kept, facade };
+        if shortened { Placed::Shortened(building) } else { Placed::Whole(building) }
+    }
+
+    /// The building's boxes on `foot` (tiers stepping back, then the rooftop
+    /// structure), kept bottom-up until one would be seen outside Z_sff.
+    fn fitting_boxes(&self, foot: ((f64, f64), (f64, f64)), base: f64, height: f64, tiers: usize, rooftop: Option<f64>) -> Vec<Aabb> {
+        let g = &self.ground;
+        let ((a0, a1), (b0, b1)) = foot;
         let splits = [[1.0, 0.0, 0.0], [0.6, 1.0, 0.0], [0.5, 0.8, 1.0]][tiers - 1];
         let mut boxes = Vec::new();
         let (mut z0, mut inset) = (base, 0.0);
@@ -381,16 +444,12 @@ impl Context<'_> {
             boxes.push(g.aabb((a0 + inset, a1 - inset), (b0 + inset, b1 - inset), (z0, z1)));
             z0 = z1;
         }
-        if rng.random_bool(0.6) {
+        if let Some(h) = rooftop {
             // A rooftop structure (machine room, water tank).
             let (w, d) = ((a1 - a0 - 2.0 * inset) * 0.3, (b1 - b0 - 2.0 * inset) * 0.3);
             let (ca, cb) = (0.5 * (a0 + a1), 0.5 * (b0 + b1));
-            let h = rng.random_range(1.5..4.0) * s;
             boxes.push(g.aabb((ca - w / 2.0, ca + w / 2.0), (cb - d / 2.0, cb + d / 2.0), (z0, z0 + h)));
         }
-        let facade = rng.random_range(0..3u8);
-        // Keep boxes bottom-up until one would be seen outside Z_sff.
-        let total = boxes.len();
         let mut kept = Vec::new();
         for b in boxes {
             if self.forbidden_near(&b).iter().any(|v| v.meets_box(&b)) {
@@ -398,15 +457,7 @@ impl Context<'_> {
             }
             kept.push(b);
         }
-        if kept.is_empty() {
-            return if self.seen(&g.aabb((a0, a1), (b0, b1), (base, base + height))) { Placed::LeftOut } else { Placed::Unseen };
-        }
-        if !kept.iter().any(|b| self.seen(b)) {
-            return Placed::Unseen;
-        }
-        let top = kept.iter().map(|b| g.up_of(b.max) .max(g.up_of(b.min))).fold(0.0, f64::max);
-        let building = Building { height: top - base, boxes: kept, facade };
-        if building.boxes.len() < total { Placed::Shortened(building) } else { Placed::Whole(building) }
+        kept
     }
 
     /// A slab minus every forbidden volume, as closed convex pieces that some

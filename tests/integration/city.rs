@@ -19,12 +19,14 @@ use crate::util::*;
 /// deepest seen depth / limit must reach this on every frame where it can.
 const FILL: f64 = 0.97;
 /// The fill where the ground is out of view near the limit (the toe-in and
-/// pair shots at sff 0.5 and 0.8): only whole buildings can reach toward the
-/// limit there (they are kept, shortened or left out, never cut), so the
-/// deepest seen point is the far face of the last building that fits, up to
-/// a lot's depth short of it. Known gap (issue 3 note): shrink-to-fit
-/// footprints would close it.
-const SHALLOW_FILL: f64 = 0.85;
+/// pair shots at sff 0.5 and 0.8): only buildings reach toward the limit
+/// there, and they are kept, shortened or narrowed (footprints bisected to
+/// 1/256 of a lot), never cut, so the deepest seen point is the far face of
+/// the last footprint that fits: measured 0.961 at worst on the toe-in rig
+/// (sff 0.5). Where the limit falls in a street whose ground is out of view,
+/// the deepest seen point is the last building row before the street: 0.929
+/// on the pair shot's frame 24 alone at sff 0.5.
+const SHALLOW_FILL: f64 = 0.90;
 
 /// One run of `usdstereo city` and of the checker on its output.
 struct City {
