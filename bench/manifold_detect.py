@@ -115,6 +115,45 @@ def rf_solid(planes, rf):
     return m3.Manifold.hull_points(world), g, g0
 
 
+def run_variant(variant, frames, rigs, models, solids, lo_all, hi_all):
+    """One timed pass over all frames and sides: (seconds, seconds spent
+    building RF−, booleans done, per-frame answers)."""
+    per_frame = []
+    booleans = 0
+    rf_seconds = 0.0
+    t0 = time.perf_counter()
+    for f, rf in zip(frames, rigs):
+        rf_l, rf_r = ref.rivalry_planes(rf.L, rf.R, rf.C)
+        entry = {"frame": f}
+        for side, planes in (("left", rf_l), ("right", rf_r)):
+            t_rf = time.perf_counter()
+            volume, g, g0 = rf_solid(planes, rf)
+            empty = volume.is_empty()        # forces the hull (manifold3d is lazy)
+            rf_seconds += time.perf_counter() - t_rf
+            d_min = math.inf
+            prims = []
+            if not empty:
+                if variant == "all":
+                    candidates = range(len(solids))
+                else:
+                    bx = volume.bounding_box()
+                    vlo, vhi = np.array(bx[:3]), np.array(bx[3:])
+                    candidates = np.nonzero(np.all(lo_all <= vhi, axis=1) & np.all(hi_all >= vlo, axis=1))[0]
+                for i in candidates:
+                    booleans += 1
+                    hit = solids[i] ^ volume
+                    if hit.is_empty():
+                        continue
+                    v = hit.to_mesh64().vert_properties[:, :3]
+                    d = float(np.min(v @ g + g0))
+                    prims.append(models[i][0])
+                    if d < d_min:
+                        d_min = d
+            entry[side] = {"d_min": d_min if math.isfinite(d_min) else None, "prims": sorted(prims)}
+        per_frame.append(entry)
+    return time.perf_counter() - t0, rf_seconds, booleans, per_frame
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("stage")
@@ -122,6 +161,7 @@ def main(argv=None):
     ap.add_argument("--frames")
     ap.add_argument("--camera")
     ap.add_argument("--mode", choices=["both", "all", "culled"], default="both")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per variant; the fastest is reported (all are kept)")
     a = ap.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -149,43 +189,13 @@ def main(argv=None):
               "triangles": int(sum(len(m[2]) for m in models)), "read_s": t_read,
               "convert_s": t_convert, "manifold3d": getattr(m3, "__version__", None)}
     for variant in variants:
-        per_frame = []
-        booleans = 0
-        rf_seconds = 0.0
-        t0 = time.perf_counter()
-        for f, rf in zip(frames, rigs):
-            rf_l, rf_r = ref.rivalry_planes(rf.L, rf.R, rf.C)
-            entry = {"frame": f}
-            for side, planes in (("left", rf_l), ("right", rf_r)):
-                t_rf = time.perf_counter()
-                volume, g, g0 = rf_solid(planes, rf)
-                volume.is_empty()            # forces the trims (manifold3d is lazy)
-                rf_seconds += time.perf_counter() - t_rf
-                d_min = math.inf
-                prims = []
-                if not volume.is_empty():
-                    if variant == "all":
-                        candidates = range(len(solids))
-                    else:
-                        bx = volume.bounding_box()
-                        vlo, vhi = np.array(bx[:3]), np.array(bx[3:])
-                        candidates = np.nonzero(np.all(lo_all <= vhi, axis=1) & np.all(hi_all >= vlo, axis=1))[0]
-                    for i in candidates:
-                        booleans += 1
-                        hit = solids[i] ^ volume
-                        if hit.is_empty():
-                            continue
-                        v = hit.to_mesh64().vert_properties[:, :3]
-                        d = float(np.min(v @ g + g0))
-                        prims.append(models[i][0])
-                        if d < d_min:
-                            d_min = d
-                entry[side] = {"d_min": d_min if math.isfinite(d_min) else None, "prims": sorted(prims)}
-            per_frame.append(entry)
-        elapsed = time.perf_counter() - t0
-        result[variant] = {"seconds": elapsed, "rf_build_s": rf_seconds, "booleans": booleans, "per_frame": per_frame}
-        print(f"manifold3d {variant:6s}: {elapsed:8.2f} s (building RF− {rf_seconds:.2f} s), {booleans} booleans over {len(frames)} frames x 2 sides, "
-              f"{len(models)} models", file=sys.stderr)
+        runs = []
+        for _ in range(max(1, a.repeat)):
+            elapsed, rf_seconds, booleans, per_frame = run_variant(variant, frames, rigs, models, solids, lo_all, hi_all)
+            runs.append(elapsed)
+            print(f"manifold3d {variant:6s}: {elapsed:8.2f} s (building RF− {rf_seconds:.2f} s), {booleans} booleans over "
+                  f"{len(frames)} frames x 2 sides, {len(models)} models", file=sys.stderr)
+        result[variant] = {"seconds": min(runs), "runs_s": runs, "rf_build_s": rf_seconds, "booleans": booleans, "per_frame": per_frame}
     if len(variants) == 2:
         worst = 0.0
         for x, y in zip(result["all"]["per_frame"], result["culled"]["per_frame"]):

@@ -112,8 +112,9 @@ class TreeSampler(threading.Thread):
                 if not st or "VmRSS" not in st:
                     continue
                 total += st["VmRSS"]
-                name, h = self.hwm.get(pid, (st.get("Name", "?"), 0))
-                self.hwm[pid] = (name, max(h, st.get("VmHWM", 0)))
+                # the latest name: a child of /usr/bin/time is still "time" until it execs
+                h = self.hwm.get(pid, ("?", 0))[1]
+                self.hwm[pid] = (st.get("Name", "?"), max(h, st.get("VmHWM", 0)))
             self.peak_sum_kb = max(self.peak_sum_kb, total)
             self.stop.wait(self.period)
 
@@ -122,6 +123,7 @@ def measured(argv, log=None):
     """Runs argv under /usr/bin/time -v with the tree sampler. Returns a dict:
     wall_s, rc, stdout, stderr, time_maxrss_mb, tree_peak_mb, procs."""
     tfile = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"usdstereo_bench_time_{os.getpid()}.txt")
+    load = os.getloadavg()[0]
     t0 = time.perf_counter()
     p = subprocess.Popen(["/usr/bin/time", "-v", "-o", tfile] + argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sampler = TreeSampler(p.pid)
@@ -142,7 +144,7 @@ def measured(argv, log=None):
     if log is not None:
         log.write(f"$ {' '.join(argv)}\n{out}{err}\n")
     procs = sorted(((n, h / 1024.0) for n, h in sampler.hwm.values()), key=lambda x: -x[1])
-    return {"wall_s": wall, "rc": p.returncode, "stdout": out, "stderr": err, "time_maxrss_mb": maxrss,
+    return {"wall_s": wall, "rc": p.returncode, "load_avg_1min": load, "stdout": out, "stderr": err, "time_maxrss_mb": maxrss,
             "tree_peak_mb": sampler.peak_sum_kb / 1024.0, "procs": procs}
 
 
@@ -170,7 +172,8 @@ def annotate_once(scene_path, out_layer, timings_path, report=None):
     r = measured(argv)
     if r["rc"] != 0:
         raise RuntimeError(f"{' '.join(argv)} exited {r['rc']}:\n{r['stderr']}")
-    row = {"wall_s": r["wall_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"]}
+    row = {"wall_s": r["wall_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"],
+           "load_avg_1min": r["load_avg_1min"]}
     m = VERBOSE_RE.search(r["stderr"])
     if m:
         row.update(read_s=float(m.group(1)), detect_s=float(m.group(2)), write_s=float(m.group(3)), total_s=float(m.group(4)))
@@ -199,7 +202,8 @@ def city_once(shot, out, density, timings_path):
     r = measured(argv)
     if r["rc"] != 0:
         raise RuntimeError(f"{' '.join(argv)} exited {r['rc']}:\n{r['stderr']}")
-    row = {"wall_s": r["wall_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"]}
+    row = {"wall_s": r["wall_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"],
+           "load_avg_1min": r["load_avg_1min"]}
     m = CITY_RE.search(r["stderr"])
     if m:
         row.update(gen_s=float(m.group(1)), total_s=float(m.group(2)))
@@ -367,7 +371,7 @@ def main():
     if "a" in scenes and not a.skip_manifold:
         print("[a] manifold3d baseline (every model, then bbox-culled), 240 frames ...", file=sys.stderr, flush=True)
         mj = p("manifold_a.json")
-        r = measured([PY, os.path.join(HERE, "manifold_detect.py"), p("scene_a.usda"), "--json", mj], log)
+        r = measured([PY, os.path.join(HERE, "manifold_detect.py"), p("scene_a.usda"), "--json", mj, "--repeat", str(a.repeat)], log)
         if r["rc"] != 0:
             raise SystemExit(f"manifold_detect.py failed:\n{r['stderr']}")
         with open(mj) as fh:
@@ -376,12 +380,30 @@ def main():
             tool_report = json.load(fh)
         res = results["scenes"]["a"]
         res["manifold"] = {k: man[k] for k in ("models", "triangles", "read_s", "convert_s", "all_vs_culled_max_rel_diff")}
+        res["manifold"]["load_avg_1min"] = r["load_avg_1min"]
+        res["manifold"]["peak_mb"] = max(r["time_maxrss_mb"] or 0, r["tree_peak_mb"])
         for v in ("all", "culled"):
             res["manifold"][v] = {"seconds": man[v]["seconds"], "rf_build_s": man[v].get("rf_build_s"), "booleans": man[v]["booleans"],
                                   "vs_tool": compare(tool_report, man, v)}
-        det = res["detect_s"]
+        # ratios: the fastest run of each side (the machine is shared; the
+        # fastest run is the least disturbed one)
+        det = min(r["detect_s"] for r in res["annotate_runs"] if r.get("detect_s") is not None)
+        res["detect_s_min"] = det
         res["ratio_all"] = man["all"]["seconds"] / det if det else None
         res["ratio_culled"] = man["culled"]["seconds"] / det if det else None
+
+    # ---- scenes not run this time keep their last results (--only)
+    for s in scenes:
+        results["scenes"][s]["measured_at"] = time.strftime("%Y-%m-%d %H:%M:%S")
+    try:
+        with open(p("results.json")) as fh:
+            previous = json.load(fh)
+        for s, res in previous.get("scenes", {}).items():
+            if s not in results["scenes"]:
+                res["from_an_earlier_run"] = True
+                results["scenes"][s] = res
+    except (FileNotFoundError, ValueError):
+        pass
 
     # ---- verdicts
     verdicts = []
@@ -432,6 +454,8 @@ def print_table(results):
         if s not in sc:
             continue
         r = sc[s]
+        if r.get("from_an_earlier_run"):
+            names[s] += "*"
         city = r.get("city") or {}
         cs = f"{fmt(city.get('wall_s'), '.2f')} ({fmt(city.get('gen_s'), '.2f')})" if city else "-"
         ra = f"{r['ratio_all']:.1f}x" if r.get("ratio_all") else "-"
@@ -439,10 +463,14 @@ def print_table(results):
         print(f"{names[s]:22s} {r.get('unique_triangles', 0):>12,d} {r.get('placed_triangles') or 0:>12,d} "
               f"{fmt(r.get('wall_s'), '.2f'):>10s} {fmt(r.get('read_s'), '.2f'):>7s} {fmt(r.get('detect_s')):>8s} "
               f"{fmt(r.get('write_s'), '.2f'):>7s} {fmt(r.get('rss_mb'), '.0f'):>8s} {cs:>14s} {ra:>10s} {rc:>11s}")
+    if any(r.get("from_an_earlier_run") for r in sc.values()):
+        print("* not run this time (--only): from the earlier run of " + ", ".join(
+            f"{k} at {r.get('measured_at', '?')}" for k, r in sc.items() if r.get("from_an_earlier_run")))
     print()
     if "a" in sc and sc["a"].get("manifold"):
         m = sc["a"]["manifold"]
-        print(f"(a) detection, 240 frames x 2 sides: usdstereo {sc['a']['detect_s'] * 1e3:.1f} ms; "
+        print(f"(a) detection, 240 frames x 2 sides (fastest of the runs; ratios from these): usdstereo {sc['a'].get('detect_s_min', sc['a']['detect_s']) * 1e3:.1f} ms "
+              f"(median {sc['a']['detect_s'] * 1e3:.1f} ms); "
               f"manifold3d every model ∩ RF− {m['all']['seconds']:.2f} s ({m['all']['booleans']:,d} booleans); "
               f"after bbox culling {m['culled']['seconds']:.3f} s ({m['culled']['booleans']:,d} booleans); "
               f"of which building the 480 RF− solids {m['culled']['rf_build_s']:.3f} s; "

@@ -900,6 +900,31 @@ def write_layer(out, request, blobs):
 # ---------------------------------------------------------------- validation
 
 
+def _jsonable(v):
+    """Sdf dictionary values as JSON (arrays as lists, tokens as strings)."""
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)) or hasattr(v, "__len__") and not isinstance(v, str):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, float) and (v != v or v in (float("inf"), float("-inf"))):
+        return str(v)
+    if isinstance(v, (bool, int, float, str)) or v is None:
+        return v
+    return str(v)
+
+
+def layer_info(out, request):
+    path = request["path"]
+    if not os.path.isfile(path):
+        raise BridgeError("stage", f"{path}: no such file")
+    layer = Sdf.Layer.FindOrOpen(path)
+    if layer is None:
+        raise BridgeError("stage", f"{path}: not a readable USD layer")
+    protocol.send(out, {"type": "layer_info", "custom_layer_data": _jsonable(dict(layer.customLayerData)),
+                        "root_prims": [str(p.path) for p in layer.rootPrims]})
+    protocol.send(out, {"type": "done"})
+
+
 def validate(out, request):
     from pxr import UsdValidation
     layers = request["layers"]
@@ -952,6 +977,8 @@ def main():
                 render_settings(out, header)
             elif kind == "validate":
                 validate(out, header)
+            elif kind == "layer_info":
+                layer_info(out, header)
             else:
                 raise BridgeError("request", f"unknown request {kind!r}")
         except BridgeError as e:

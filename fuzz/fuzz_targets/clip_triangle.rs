@@ -76,12 +76,16 @@ fuzz_target!(|data: &[u8]| {
             assert!(d <= slack, "point {p} is {d} outside plane {plane:?} (slack {slack})");
         }
     }
-    // On the triangle's plane.
+    // On the triangle's plane. The plane of a sliver triangle is itself
+    // ill-conditioned: its computed normal is off by about
+    // eps·|edge|²/|n| (a first crash of this target, kept as a seed and as a
+    // case in tests/integration/properties.rs), so the slack grows with it.
     let n = (b - a).cross(c - a);
     let nl = n.length();
+    let plane_slack = 1e-9 * scale + 1e-12 * scale * scale * scale / nl;
     for p in &piece {
         let off = n.dot(*p - a) / nl;
-        assert!(off.abs() <= 1e-9 * scale, "point {p} is {off} off the triangle's plane");
+        assert!(off.abs() <= plane_slack, "point {p} is {off} off the triangle's plane (slack {plane_slack})");
     }
     let tri_area = polygon_area(&tri);
     let area = polygon_area(&piece);

@@ -360,6 +360,19 @@ impl Bridge {
         self.expect_done()
     }
 
+    /// A layer's `customLayerData` (as JSON) and root prim paths.
+    pub fn layer_info(&mut self, path: &Path) -> Result<(Json, Vec<String>), BridgeError> {
+        self.send(&Message::new(json!({"type": "layer_info", "path": path.to_string_lossy()})))?;
+        let m = self.receive()?;
+        if m.kind() != "layer_info" {
+            return Err(perr(format!("expected layer_info, got {}", m.kind())));
+        }
+        let roots = m.get("root_prims").as_array().map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect()).unwrap_or_default();
+        let data = m.get("custom_layer_data").clone();
+        self.expect_done()?;
+        Ok((data, roots))
+    }
+
     /// Runs pxr's UsdValidation on the stage the layers compose (strongest
     /// first); returns (errors, warnings).
     pub fn validate(&mut self, layers: &[PathBuf]) -> Result<(Vec<String>, Vec<String>), BridgeError> {

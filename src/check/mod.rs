@@ -18,6 +18,7 @@
 //! tolerance grows by exactly that much; the report names these placements.
 //! Meshes with no area at all are reported as not refereed, with the reason.
 
+pub mod city;
 pub mod referee;
 
 use std::collections::{BTreeMap, HashMap};

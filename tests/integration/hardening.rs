@@ -263,7 +263,8 @@ fn degenerate_and_non_manifold_meshes_are_accepted() {
     for (name, expect_left) in [("mesh_zero_area_faces.usda", None), ("mesh_non_manifold.usda", Some(("/World/NonManifold", 0.98)))] {
         let out = dir.path().join(name);
         let report = dir.path().join(format!("{name}.json"));
-        let args = ["annotate", bad_stage(name).to_str().unwrap(), "-q", "-o", out.to_str().unwrap(), "--report", report.to_str().unwrap()];
+        let stage = bad_stage(name);
+        let args = ["annotate", stage.to_str().unwrap(), "-q", "-o", out.to_str().unwrap(), "--report", report.to_str().unwrap()];
         let b = bounded(&args, REFUSE_SECONDS);
         assert_eq!(b.run.code, 0, "{name}: {}", b.run.stderr);
         assert!(b.run.stderr.is_empty(), "{name}: {}", b.run.stderr);
@@ -290,13 +291,13 @@ fn bad_frame_ranges() {
     refused(&good, &["--frames", "0:2"], &["--frames 0:2", "outside"]);
     refused(&good, &["--frames", "2:4"], &["--frames 2:4", "outside"]);
     refused(&good, &["--frames", "3:1"], &["reversed"]);
-    refused(&good, &["--frames", "-1e300:1e300"], &["outside"]);
+    refused(&good, &["--frames=-1e300:1e300"], &["outside"]);
     refused(&good, &["--frames", "nan:3"], &["--frames"]);
     refused(&good, &["--frames", "1:inf"], &["--frames"]);
     refused(&good, &["--frames", "a:b"], &["--frames"]);
     // A stage whose own range is a billion frames: refused before anything
     // is allocated per frame.
-    refused_named("huge_frame_range.usda", &["1000000000 frames", "at most"]);
+    refused(&bad_stage("huge_frame_range.usda"), &[], &["1000000000 frames", "at most"]);
 }
 
 /// 10^7 time samples on the rig's interaxial, in a .usdc made at test time:
@@ -462,6 +463,7 @@ pub fn alive(pid: u32) -> bool {
 }
 
 /// How an interruption is delivered.
+#[allow(dead_code)] // SigkillGroup: hardening_failing.rs
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Interrupt {
     /// Ctrl-C at a terminal: SIGINT to the whole process group.

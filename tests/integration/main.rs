@@ -10,6 +10,8 @@ mod bad_input;
 mod check;
 mod detect;
 mod farm;
+mod hardening;
+mod properties;
 mod review;
 mod schema;
 mod util;
