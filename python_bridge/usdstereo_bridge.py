@@ -94,6 +94,8 @@ def frame_list(stage, path, frames):
     authored = stage.HasAuthoredTimeCodeRange()
     if frames is None:
         a, b = (start, end) if authored else (start, start)
+        if b < a:
+            raise BridgeError("frames", f"{path}: endTimeCode {_fmt(b)} is before startTimeCode {_fmt(a)}; fix the stage or give --frames")
     else:
         a, b = frames
         if b < a:
@@ -211,21 +213,30 @@ def camera_samples(w, prim, times):
         "focal_length", "horizontal_aperture", "vertical_aperture",
         "horizontal_aperture_offset", "vertical_aperture_offset", "near", "far")}
     mats = np.zeros((n, 16))
-    proj = []
+    proj_list = []
+    # The attributes as authored, not GfCamera (which cannot hold an
+    # infinite clipping range): the tool validates every value and names it.
+    attrs = {
+        "focal_length": cam.GetFocalLengthAttr(),
+        "horizontal_aperture": cam.GetHorizontalApertureAttr(),
+        "vertical_aperture": cam.GetVerticalApertureAttr(),
+        "horizontal_aperture_offset": cam.GetHorizontalApertureOffsetAttr(),
+        "vertical_aperture_offset": cam.GetVerticalApertureOffsetAttr(),
+    }
     for i, t in enumerate(times):
-        gf = cam.GetCamera(Usd.TimeCode(t))
-        out["focal_length"][i] = gf.focalLength
-        out["horizontal_aperture"][i] = gf.horizontalAperture
-        out["vertical_aperture"][i] = gf.verticalAperture
-        out["horizontal_aperture_offset"][i] = gf.horizontalApertureOffset
-        out["vertical_aperture_offset"][i] = gf.verticalApertureOffset
-        rng = gf.clippingRange
-        out["near"][i], out["far"][i] = rng.min, rng.max
-        proj.append("orthographic" if gf.projection == Gf.Camera.Orthographic else "perspective")
+        tc = Usd.TimeCode(t)
+        for key, attr in attrs.items():
+            out[key][i] = _float(attr, t, prim, attr.GetName())
+        rng = cam.GetClippingRangeAttr().Get(tc)
+        if rng is None or len(rng) != 2:
+            raise BridgeError("camera", f"{prim.GetPath()}: clippingRange is not a pair of numbers ({rng!r})")
+        out["near"][i], out["far"][i] = float(rng[0]), float(rng[1])
+        proj = cam.GetProjectionAttr().Get(tc)
+        proj_list.append("orthographic" if proj == UsdGeom.Tokens.orthographic else "perspective")
         mats[i] = np.asarray(prim_world(prim, t)).reshape(16)
     d = {k: w.blob(v, "f64") for k, v in out.items()}
     d["path"] = str(prim.GetPath())
-    d["projection"] = proj
+    d["projection"] = proj_list
     d["local_to_world"] = w.blob(mats, "f64")
     return d
 
@@ -861,6 +872,35 @@ def _plain(v):
     return v
 
 
+def _running(pid):
+    """True while `pid` is a live process. A zombie (killed, not yet reaped,
+    as orphans stay in containers without an init) is not running."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _remove_stale_temporaries(folder, name, ext):
+    """A run killed while saving (SIGKILL leaves no chance to clean up)
+    leaves `.NAME.tmp-PID.ext`; the next write to NAME removes those whose
+    process is gone."""
+    prefix = f".{name}.tmp-"
+    for entry in os.listdir(folder):
+        if not (entry.startswith(prefix) and entry.endswith(ext)):
+            continue
+        pid = entry[len(prefix):len(entry) - len(ext)]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        if _running(int(pid)):
+            continue  # another writer's file
+        try:
+            os.unlink(os.path.join(folder, entry))
+        except OSError:
+            pass
+
+
 def write_layer(out, request, blobs):
     path = os.path.abspath(request["path"])
     folder = os.path.dirname(path)
@@ -873,6 +913,7 @@ def write_layer(out, request, blobs):
         raise BridgeError("write", f"{request['path']}: the folder {folder} is not writable")
     if os.path.isdir(path):
         raise BridgeError("write", f"{request['path']}: is a folder")
+    _remove_stale_temporaries(folder, os.path.basename(path), ext)
     tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp-{os.getpid()}{ext}")
     try:
         layer = Sdf.Layer.CreateNew(tmp, args={"format": "usda" if ext == ".usda" else "usdc"})

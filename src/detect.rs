@@ -19,7 +19,7 @@
 use glam::{DAffine3, DVec3};
 use rayon::prelude::*;
 
-use crate::clip::{Clipper, HalfSpace, Tolerances};
+use crate::clip::{Aabb, Clipper, HalfSpace, Tolerances};
 use crate::frustum::{ConvexVolume, Side};
 use crate::rig::StereoRig;
 use crate::bvh::{self, TriangleBvh};
@@ -139,11 +139,22 @@ pub struct DetectIndex<'a> {
     scene: &'a Scene,
     accelerate: bool,
     bvhs: Vec<std::sync::OnceLock<Option<TriangleBvh>>>,
+    /// World boxes of placements whose mesh and transform never move, for a
+    /// box-against-box test before any plane is pulled back.
+    world_bounds: Vec<Option<Aabb>>,
 }
 
 impl<'a> DetectIndex<'a> {
     pub fn new(scene: &'a Scene) -> DetectIndex<'a> {
-        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect() }
+        let world_bounds = scene
+            .placements
+            .par_iter()
+            .map(|p| match (&p.local_to_world, &scene.meshes[p.mesh as usize].bounds) {
+                (Track::Static(m), Track::Static(b)) => Some(b.transformed(m)),
+                _ => None,
+            })
+            .collect();
+        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds }
     }
 
     /// No acceleration: every triangle of every candidate is clipped.
@@ -180,7 +191,19 @@ pub fn detect_side(
     let world_to_rig = rig.world_to_rig();
     let mut clipper = Clipper::default();
     let mut violations = Vec::new();
+    // RF−'s world box: a static placement whose world box misses it cannot
+    // meet RF− (the box contains RF−, so the test is conservative).
+    let rf_world = (culling == Culling::On && index.accelerate).then(|| {
+        let reach = 4.0 * rig.far.max(1.0);
+        let faces = volume.faces_within(&Aabb { min: DVec3::splat(-reach), max: DVec3::splat(reach) });
+        Aabb::from_points(faces.iter().flatten().map(|p| rig.rig_to_world.transform_point3(*p)))
+    });
     for i in 0..scene.placements.len() {
+        if let (Some(rf), Some(Some(b))) = (&rf_world, index.world_bounds.get(i)) {
+            if !b.overlaps(rf) {
+                continue;
+            }
+        }
         if let Some(d) = placement_d_min(scene, index, i, frame, &world_to_rig, volume, culling, tol, &mut clipper) {
             violations.push(Violation { placement: i as u32, d_min: d });
         }

@@ -85,6 +85,8 @@ pub enum RigError {
     PairSwapped { prim: String, frame: f64 },
     #[error("--{flag} {value} must be a finite number > 0")]
     BadOverride { flag: &'static str, value: f64 },
+    #[error("{prim}: stereo:interaxial {} and stereo:convergenceDistance {} at frame {} give the eye cameras a film offset of {} (beyond what a float attribute holds)", Num(*.interaxial), Num(*.convergence), Num(*.frame), .offset)]
+    EyeOffsetOverflow { prim: String, frame: f64, interaxial: f64, convergence: f64, offset: f64 },
 }
 
 /// A number as a person wrote it: float attributes print as the float they
@@ -281,7 +283,7 @@ fn pinhole(cam: &CameraSamples, frames: &[f64], i: usize) -> Result<PinholeCamer
     check_finite(prim, "horizontalApertureOffset", frame, cam.horizontal_aperture_offset[i])?;
     check_finite(prim, "verticalApertureOffset", frame, cam.vertical_aperture_offset[i])?;
     let (near, far) = (cam.near[i], cam.far[i]);
-    if !(near.is_finite() && near > 0.0 && far > near) || far.is_nan() {
+    if !(near.is_finite() && near > 0.0 && far.is_finite() && far > near) {
         return Err(RigError::BadClipping { prim: prim.into(), frame, near, far });
     }
     let m = cam.local_to_world[i];
@@ -390,6 +392,14 @@ fn build_api(
             let (screen_width, max_pos, max_neg) = screen_values(attrs, frames, i, overrides)?;
             let (t, c) = (interaxial[i], convergence[i]);
             let (left, right) = synthesize_eyes(&center, mode, t, c);
+            // The eye cameras are written as float attributes: their film
+            // offsets must be finite floats.
+            for eye in [&left, &right] {
+                let offset = eye.camera.horizontal_aperture_offset;
+                if !(offset.abs() <= f32::MAX as f64) {
+                    return Err(RigError::EyeOffsetOverflow { prim: prim.into(), frame: frames[i], interaxial: t, convergence: c, offset });
+                }
+            }
             let cam_to_world = rigid(&camera.local_to_world[i]);
             let shift = match pivot {
                 Pivot::Center => 0.0,

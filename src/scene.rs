@@ -99,7 +99,7 @@ pub struct Mesh {
 pub enum TopologyError {
     #[error("faceVertexCounts sum to {sum} but faceVertexIndices has {len} entries")]
     CountMismatch { sum: i64, len: usize },
-    #[error("face {face} has {count} vertices (a face needs at least 3)")]
+    #[error("faceVertexCounts[{face}] = {count}: face {face} has {count} vertices (a face needs at least 3)")]
     ShortFace { face: usize, count: i32 },
     #[error("faceVertexIndices[{at}] = {index} is outside the {points} points")]
     IndexOutOfRange { at: usize, index: i64, points: usize },
@@ -123,6 +123,11 @@ impl Mesh {
         left_handed: bool,
     ) -> Result<Mesh, TopologyError> {
         let n_points = points.at(0).len();
+        // Every count is checked before any face is sliced: a negative count
+        // can make the sum match while a face runs past the indices.
+        if let Some((face, &count)) = counts.iter().enumerate().find(|(_, &c)| c < 3) {
+            return Err(TopologyError::ShortFace { face, count });
+        }
         let sum: i64 = counts.iter().map(|&c| c as i64).sum();
         if sum != indices.len() as i64 {
             return Err(TopologyError::CountMismatch { sum, len: indices.len() });
@@ -141,9 +146,6 @@ impl Mesh {
         let mut triangles = Vec::with_capacity(indices.len());
         let mut start = 0usize;
         for (face, &count) in counts.iter().enumerate() {
-            if count < 3 {
-                return Err(TopologyError::ShortFace { face, count });
-            }
             let c = count as usize;
             if !is_hole[face] {
                 let f = &indices[start..start + c];
@@ -346,5 +348,8 @@ mod tests {
         assert_eq!(e, TopologyError::CountMismatch { sum: 4, len: 3 });
         let e = Mesh::from_polygons("/m".into(), quad_points(), &[2, 2], &[0, 1, 2, 3], &[], false).unwrap_err();
         assert_eq!(e, TopologyError::ShortFace { face: 0, count: 2 });
+        // [10, -4] sums to the 6 indices, but face 0 would run past them.
+        let e = Mesh::from_polygons("/m".into(), quad_points(), &[10, -4], &[0, 1, 2, 3, 4, 0], &[], false).unwrap_err();
+        assert_eq!(e, TopologyError::ShortFace { face: 1, count: -4 });
     }
 }

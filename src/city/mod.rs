@@ -278,15 +278,22 @@ struct Context<'a> {
     eyes: &'a [DVec2],
 }
 
+/// One grid cell's view of the volumes: only those whose bounds reach the
+/// cell, found once, so a lot tests a handful instead of every frame's.
+struct Cell<'c, 'a> {
+    context: &'c Context<'a>,
+    forbidden: Vec<&'a BoundedVolume>,
+    seen: Vec<&'a BoundedVolume>,
+}
+
+impl<'a> std::ops::Deref for Cell<'_, 'a> {
+    type Target = Context<'a>;
+    fn deref(&self) -> &Context<'a> {
+        self.context
+    }
+}
+
 impl Context<'_> {
-    fn forbidden_near(&self, b: &Aabb) -> Vec<&BoundedVolume> {
-        self.volumes.forbidden.iter().filter(|v| v.bounds.overlaps(b)).collect()
-    }
-
-    fn seen(&self, b: &Aabb) -> bool {
-        self.volumes.seen.iter().any(|v| v.meets_box(b))
-    }
-
     /// One grid cell: its streets, sidewalk and buildings. Returns the block
     /// and (lots, left out, shortened).
     fn block(&self, (i, j): (i64, i64)) -> Option<(Block, usize, usize, usize)> {
@@ -300,7 +307,12 @@ impl Context<'_> {
         let walk_top = p.sidewalk_height_m * s;
         let tallest = p.height_max_m * s * 1.3;
         let cell = g.aabb((u0, u0 + pitch), (v0, v0 + pitch), (slab_bottom, tallest));
-        if !self.seen(&cell) {
+        let here = Cell {
+            context: self,
+            forbidden: self.volumes.forbidden.iter().filter(|v| v.bounds.overlaps(&cell)).collect(),
+            seen: self.volumes.seen.iter().filter(|v| v.bounds.overlaps(&cell)).collect(),
+        };
+        if !here.seen(&cell) {
             return None;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(p.seed ^ ((i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)) ^ ((j as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)));
@@ -309,10 +321,10 @@ impl Context<'_> {
         // Streets on the cell's low-u and low-v sides (an L), the sidewalk
         // pad on the rest.
         for (us, vs) in [((u0, u0 + pitch), (v0, v0 + w)), ((u0, u0 + w), (v0 + w, v0 + pitch))] {
-            block.streets.extend(self.cut_slab(&g.aabb(us, vs, (slab_bottom, 0.0)), Surface::Street));
+            block.streets.extend(here.cut_slab(&g.aabb(us, vs, (slab_bottom, 0.0)), Surface::Street));
         }
         let pad = ((u0 + w, u0 + pitch), (v0 + w, v0 + pitch));
-        block.sidewalks.extend(self.cut_slab(&g.aabb(pad.0, pad.1, (slab_bottom, walk_top)), Surface::Sidewalk));
+        block.sidewalks.extend(here.cut_slab(&g.aabb(pad.0, pad.1, (slab_bottom, walk_top)), Surface::Sidewalk));
 
         // Lots: rows across the pad inside the sidewalk ring.
         let sw = p.sidewalk_width_m * s;
@@ -333,7 +345,7 @@ impl Context<'_> {
                 let height = self.height(&mut rng, foot, prev_height);
                 prev_height = height;
                 lots += 1;
-                match self.building(&mut rng, foot, walk_top, height) {
+                match here.building(&mut rng, foot, walk_top, height) {
                     Placed::Whole(b) => block.buildings.push(b),
                     Placed::Shortened(b) => {
                         shortened += 1;
@@ -360,6 +372,17 @@ impl Context<'_> {
             h *= if rng.random_bool(0.5) { 1.3 } else { 0.7 };
         }
         h.max(p.height_min_m * 0.5) * self.ground.scale
+    }
+
+}
+
+impl Cell<'_, '_> {
+    fn forbidden_near<'s>(&'s self, b: &'s Aabb) -> impl Iterator<Item = &'s BoundedVolume> + 's {
+        self.forbidden.iter().copied().filter(move |v| v.bounds.overlaps(b))
+    }
+
+    fn seen(&self, b: &Aabb) -> bool {
+        self.seen.iter().any(|v| v.meets_box(b))
     }
 
     /// A building on `foot`, made to obey the rule: kept whole, shortened
@@ -452,7 +475,7 @@ impl Context<'_> {
         }
         let mut kept = Vec::new();
         for b in boxes {
-            if self.forbidden_near(&b).iter().any(|v| v.meets_box(&b)) {
+            if self.forbidden_near(&b).any(|v| v.meets_box(&b)) {
                 break;
             }
             kept.push(b);
@@ -475,7 +498,7 @@ impl Context<'_> {
             .filter_map(|p| {
                 let faces = p.faces_within(slab);
                 let bounds = Aabb::from_points(faces.iter().flatten().copied());
-                (faces.len() >= 4 && self.volumes.seen.iter().any(|s| s.bounds.overlaps(&bounds) && !p.intersection(&s.volume).is_empty_within(&bounds)))
+                (faces.len() >= 4 && self.seen.iter().any(|s| s.bounds.overlaps(&bounds) && !p.intersection(&s.volume).is_empty_within(&bounds)))
                     .then(|| self.solid_of(faces, surface))
             })
             .collect()

@@ -145,8 +145,8 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         "maxParallax": a.shot.max_parallax,
     });
     let metadata = shot_metadata(&scene, "A procedural city that fills the stereo frustum, by usdstereo city.", json!({}));
-    let layer = city_layer::build(&city, metadata, parameters);
     let t_write = Instant::now();
+    let layer = city_layer::build(&city, metadata, parameters);
     bridge.write_layer(&output, &layer)?;
     if let Some(png) = &a.top_view {
         city::topview::write(&city, &rigs, png).map_err(|e| CliError::Usage(e.to_string()))?;

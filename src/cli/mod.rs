@@ -69,7 +69,7 @@ pub struct ShotArgs {
     #[arg(long)]
     pub camera: Option<String>,
     /// Frame range A:B (inclusive; default: the stage's start..end time codes).
-    #[arg(long, value_parser = parse_frames)]
+    #[arg(long, value_parser = parse_frames, allow_hyphen_values = true)]
     pub frames: Option<(f64, f64)>,
     /// Target screen width in metres (overrides stereo:screenWidth).
     #[arg(long, allow_negative_numbers = true)]

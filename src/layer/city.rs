@@ -7,8 +7,6 @@
 //! every edge has exactly two faces. Facades carry UVs in storeys and window
 //! bays, roofs and ground in metres; `GeomSubset`s bind each facade style.
 
-use std::collections::HashMap;
-
 use glam::{DVec2, DVec3};
 use serde_json::{json, Value as Json};
 
@@ -46,35 +44,23 @@ struct MeshBuilder {
 impl MeshBuilder {
     fn add(&mut self, solid: &Solid) {
         // Weld within the solid only: separate solids stay separate shells.
+        // Solids are small (a box has 24 face corners), so a linear search
+        // over this solid's points is cheaper than hashing.
         let all: Vec<DVec3> = solid.faces.iter().flat_map(|f| f.points.iter().copied()).collect();
         let size = crate::clip::Aabb::from_points(all.iter().copied()).half_extent().length().max(1e-300);
         let tol = WELD_FRACTION * size;
-        let mut cells: HashMap<(i64, i64, i64), Vec<i32>> = HashMap::new();
-        let key = |p: DVec3| ((p.x / tol).floor() as i64, (p.y / tol).floor() as i64, (p.z / tol).floor() as i64);
+        let first = self.points.len();
         for f in &solid.faces {
             self.counts.push(f.points.len() as i32);
             self.surfaces.push(f.surface);
             for (p, uv) in f.points.iter().zip(&f.uvs) {
-                let (kx, ky, kz) = key(*p);
-                let mut found = None;
-                'search: for dx in -1..=1 {
-                    for dy in -1..=1 {
-                        for dz in -1..=1 {
-                            if let Some(list) = cells.get(&(kx + dx, ky + dy, kz + dz)) {
-                                if let Some(&i) = list.iter().find(|&&i| self.points[i as usize].distance(*p) <= tol) {
-                                    found = Some(i);
-                                    break 'search;
-                                }
-                            }
-                        }
+                let i = match self.points[first..].iter().position(|q| q.distance(*p) <= tol) {
+                    Some(k) => (first + k) as i32,
+                    None => {
+                        self.points.push(*p);
+                        (self.points.len() - 1) as i32
                     }
-                }
-                let i = found.unwrap_or_else(|| {
-                    let i = self.points.len() as i32;
-                    self.points.push(*p);
-                    cells.entry((kx, ky, kz)).or_default().push(i);
-                    i
-                });
+                };
                 self.indices.push(i);
                 self.uvs.push(*uv);
             }
@@ -183,6 +169,7 @@ mod tests {
     use super::*;
     use crate::city::{Building, Ground};
     use crate::scene::UpAxis;
+    use std::collections::HashMap;
 
     #[test]
     fn welded_boxes_are_closed() {

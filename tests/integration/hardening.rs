@@ -587,3 +587,74 @@ fn interrupted_writes_leave_the_old_or_the_new_layer() {
     assert!(saw_old, "no interruption hit before the rename");
     let _ = saw_new;
 }
+
+// ---------------------------------------------------------------------------
+// Defects found by this suite, fixed
+
+/// faceVertexCounts [10, -4] sum to the 6 indices and every index is in
+/// range, but face 0 would slice past them (once a panic in Mesh::from_polygons).
+#[test]
+fn negative_face_count_is_refused_not_a_panic() {
+    refused(&bad_stage("mesh_negative_face_count.usda"), &[], &["mesh_negative_face_count.usda", "/World/Bad", "faceVertexCounts"]);
+}
+
+/// An infinite far clipping plane is named (once an internal bridge error
+/// from GfCamera's clipping range).
+#[test]
+fn infinite_far_clipping_plane_names_the_attribute() {
+    refused(&bad_stage("inf_far_clip.usda"), &[], &["inf_far_clip.usda", "/World/Cam", "clippingRange"]);
+}
+
+/// startTimeCode 10 after endTimeCode 1 (once an IndexError in the bridge).
+#[test]
+fn reversed_stage_time_range_is_refused_clearly() {
+    refused(&bad_stage("reversed_stage_range.usda"), &[], &["reversed_stage_range.usda"]);
+}
+
+/// stereo:interaxial 1e38 is finite, but f·t/2C overflows the eye cameras'
+/// float film offsets: the rig is refused, or only finite values are written.
+#[test]
+fn absurd_interaxial_never_writes_infinite_camera_values() {
+    let dir = tempdir();
+    let out = dir.path().join("huge.usda");
+    let b = bounded(&["annotate", bad_stage("huge_interaxial.usda").to_str().unwrap(), "-q", "-o", out.to_str().unwrap()], REFUSE_SECONDS);
+    if b.run.code == 2 {
+        assert_eq!(b.run.stderr.lines().count(), 1, "{}", b.run.stderr);
+        return;
+    }
+    assert_eq!(b.run.code, 0, "{}", b.run.stderr);
+    let text = std::fs::read_to_string(&out).unwrap();
+    let bad: Vec<&str> = text.lines().filter(|l| l.contains("Aperture") || l.contains("focalLength") || l.contains("clippingRange")).filter(|l| l.contains("inf") || l.contains("nan")).collect();
+    assert!(bad.is_empty(), "non-finite camera values in the layer: {bad:?}");
+}
+
+/// SIGKILL to the whole process group (what a farm scheduler does to a job)
+/// while the bridge saves can leave its `.NAME.tmp-PID.ext` file: a killed
+/// process cannot clean up. The layer itself is always the old or the new
+/// one, and the next write to the same output removes the stale file.
+#[test]
+fn sigkill_of_the_process_group_leaves_no_temporary_file_after_the_next_run() {
+    let dir = tempdir();
+    let out = dir.path().join("city.usdc");
+    usdstereo(["city", sample("street_offaxis.usda").to_str().unwrap(), "-q", "-o", out.to_str().unwrap()]).ok();
+    let old = std::fs::read(&out).unwrap();
+    for delay in [1.0, 2.0, 3.0, 4.0, 5.0] {
+        std::fs::write(&out, &old).unwrap();
+        let r = interrupt_city(dir.path(), &out, delay, Interrupt::SigkillGroup);
+        assert!(r.output == old || complete_city_layer(&out), "SIGKILL after {delay} s: damaged output");
+        usdstereo(["city", sample("street_offaxis.usda").to_str().unwrap(), "-q", "-o", out.to_str().unwrap()]).ok();
+        let left: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+            .filter(|n| n.contains(".tmp-"))
+            .collect();
+        assert!(left.is_empty(), "after a SIGKILL at {delay} s and another run: {left:?}");
+    }
+}
+
+/// A negative frame range given as two arguments (shots with pre-roll have
+/// negative time codes): `--frames -10:-5` is a value, not a flag.
+#[test]
+fn negative_frame_ranges_parse_as_two_arguments() {
+    refused(&bad_stage("good_rig.usda"), &["--frames", "-10:-5"], &["--frames -10:-5", "outside"]);
+}
