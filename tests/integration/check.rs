@@ -63,3 +63,41 @@ fn check_refuses_bad_input_in_one_line() {
     assert!(err.starts_with("usdstereo: error: ") && err.contains("make setup"), "{err}");
     assert_eq!(err.lines().count(), 1, "{err}");
 }
+
+#[test]
+fn check_city_referees_the_cuts_against_z_sff() {
+    let dir = tempdir();
+    for (shot, sff) in [("street_offaxis.usda", "0.8"), ("toein_rig.usda", "0.5")] {
+        let city = dir.path().join(format!("{shot}.city.usda"));
+        usdstereo(["city", sample(shot).to_str().unwrap(), "--sff", sff, "-q", "-o", city.to_str().unwrap()]).ok();
+        let report = dir.path().join("city_check.json");
+        let frames: &[&str] = if shot.starts_with("street") { &["--frames", "1001:1004"] } else { &[] };
+        let mut args = vec!["check".to_string(), sample(shot).to_string_lossy().into(), "--city".into(), city.to_string_lossy().into(), "--report".into(), report.to_string_lossy().into()];
+        args.extend(frames.iter().map(|s| s.to_string()));
+        let r = usdstereo(&args);
+        assert_eq!(r.code, 0, "{shot}: {}\n{}", r.stdout, r.stderr);
+        assert!(r.stdout.contains("all cuts agree"), "{}", r.stdout);
+        let v = read_json(&report);
+        assert!(v["refereed"].as_u64().unwrap() > 0, "{shot}: no cut was refereed");
+        for f in v["frames"].as_array().unwrap() {
+            if let (Some(t), Some(m)) = (f["tool_deepest"].as_f64(), f["referee_deepest"].as_f64()) {
+                assert!(t <= f["limit"].as_f64().unwrap() * (1.0 + 1e-6) && m <= f["limit"].as_f64().unwrap() * (1.0 + 1e-6), "{f}");
+            }
+        }
+    }
+}
+
+#[test]
+fn check_city_finds_a_city_made_for_another_limit() {
+    // A city made at sff 0.95 claims (in its layer) sff 0.95; the same
+    // geometry recorded as sff 0.5 must be caught: rewrite the record.
+    let dir = tempdir();
+    let city = dir.path().join("c.usda");
+    usdstereo(["city", sample("toein_rig.usda").to_str().unwrap(), "--sff", "0.95", "-q", "-o", city.to_str().unwrap()]).ok();
+    let text = std::fs::read_to_string(&city).unwrap().replace("double sff = 0.95", "double sff = 0.5");
+    assert!(text.contains("double sff = 0.5"), "the layer records sff as expected");
+    std::fs::write(&city, text).unwrap();
+    let r = usdstereo(["check", sample("toein_rig.usda").to_str().unwrap(), "--city", city.to_str().unwrap()]);
+    assert_eq!(r.code, 1, "{}\n{}", r.stdout, r.stderr);
+    assert!(r.stdout.contains("outside Z_sff"), "{}", r.stdout);
+}
