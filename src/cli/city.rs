@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Args;
 use serde_json::json;
 
-use super::progress::{self, Timings};
+use super::progress::{self, Progress, Timings};
 use super::{check_output, default_output, load_rig, CliError, LoadedShot, ShotArgs, EXIT_OK};
 use crate::city::limits::{self, LimitSource, ZMin};
 use crate::city::{self, CityParams};
@@ -124,8 +124,10 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         Scale::Auto => city::auto_scale(&frame_limits, scene.stage.meters_per_unit),
     };
     let t_gen = Instant::now();
+    let generating = Progress::start(&a.shot, "generating the city", None);
     let city = city::generate(&rigs, frame_limits, scene.stage.up_axis, scene.stage.meters_per_unit, &params)
         .map_err(|e| CliError::Usage(format!("{}: {e}", a.shot.stage.display())))?;
+    generating.finish();
     let gen_seconds = t_gen.elapsed().as_secs_f64();
     let far_frames: Vec<f64> = city.limits.iter().filter(|l| l.source != LimitSource::Parallax).map(|l| l.time).collect();
     let parameters = json!({
@@ -146,11 +148,13 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
     });
     let metadata = shot_metadata(&scene, "A procedural city that fills the stereo frustum, by usdstereo city.", json!({}));
     let t_write = Instant::now();
+    let writing = Progress::start(&a.shot, &format!("writing {}", output.display()), None);
     let layer = city_layer::build(&city, metadata, parameters);
     bridge.write_layer(&output, &layer)?;
     if let Some(png) = &a.top_view {
         city::topview::write(&city, &rigs, png).map_err(|e| CliError::Usage(e.to_string()))?;
     }
+    writing.finish();
     let timings = Timings { read_s: read_seconds, detect_s: 0.0, write_s: t_write.elapsed().as_secs_f64(), extra: vec![("generate_s", gen_seconds)] };
     if !a.shot.quiet {
         let (mut points, mut tris) = (0usize, 0usize);

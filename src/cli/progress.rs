@@ -51,7 +51,8 @@ impl Progress {
                             None => ProgressBar::new_spinner().with_style(ProgressStyle::with_template("usdstereo: {msg} {spinner} ({elapsed})").unwrap()),
                         };
                         b.set_message(label.clone());
-                        b
+                        // The bar appears late; its clock starts with the phase.
+                        b.with_elapsed(t0.elapsed())
                     });
                     b.set_position(done.load(Ordering::Relaxed));
                     b.tick();
