@@ -248,15 +248,7 @@ mod tests {
     fn rig() -> StereoRig {
         // 36 mm aperture, 18 mm focal: half-width slope 1. t = 0.2, C = 10.
         crate::rig::test_rig(
-            PinholeCamera {
-                focal_length: 18.0,
-                horizontal_aperture: 36.0,
-                vertical_aperture: 24.0,
-                horizontal_aperture_offset: 0.0,
-                vertical_aperture_offset: 0.0,
-                near: 0.5,
-                far: 1000.0,
-            },
+            PinholeCamera::centred(18.0, 36.0, 24.0, 0.5, 1000.0),
             0.2,
             10.0,
         )

@@ -40,6 +40,11 @@ pub struct PinholeCamera {
 }
 
 impl PinholeCamera {
+    /// A camera with its film centred (no aperture offsets).
+    pub fn centred(focal_length: f64, horizontal_aperture: f64, vertical_aperture: f64, near: f64, far: f64) -> PinholeCamera {
+        PinholeCamera { focal_length, horizontal_aperture, vertical_aperture, horizontal_aperture_offset: 0.0, vertical_aperture_offset: 0.0, near, far }
+    }
+
     /// `k = focalLength / horizontalAperture` (SPEC): image width per unit
     /// of `x/d`.
     pub fn k(&self) -> f64 {

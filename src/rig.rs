@@ -540,15 +540,7 @@ mod tests {
     use super::*;
 
     fn center() -> PinholeCamera {
-        PinholeCamera {
-            focal_length: 35.0,
-            horizontal_aperture: 35.0,
-            vertical_aperture: 20.0,
-            horizontal_aperture_offset: 0.0,
-            vertical_aperture_offset: 0.0,
-            near: 0.1,
-            far: 1e4,
-        }
+        PinholeCamera::centred(35.0, 35.0, 20.0, 0.1, 1e4)
     }
 
     fn rig(t: f64, c: f64, width: f64, mpp: f64) -> StereoRig {

@@ -151,6 +151,16 @@ struct Reviewed {
     timings: Timings,
 }
 
+impl Reviewed {
+    /// `--timings`/`--verbose`: reading and detection as measured, the rest
+    /// of the run (rendering, the chart, the page) as `render_s`.
+    fn report_timings(&self, shot: &ShotArgs, t0: std::time::Instant) -> Result<(), CliError> {
+        let mut timings = self.timings.clone();
+        timings.extra.push(("render_s", t0.elapsed().as_secs_f64() - timings.read_s - timings.detect_s));
+        progress::report(shot, Some(&self.bridge), t0, &timings)
+    }
+}
+
 fn prepare(shot: &ShotArgs, r: &RenderArgs, write_masks: bool) -> Result<Reviewed, CliError> {
     let LoadedShot { mut bridge, scene, rigs, read_seconds } = load_shot(shot)?;
     let t_detect = std::time::Instant::now();
@@ -263,9 +273,7 @@ pub fn run_preview(a: PreviewArgs) -> Result<u8, CliError> {
             t0.elapsed().as_secs_f64()
         );
     }
-    let mut timings = rv.timings.clone();
-    timings.extra.push(("render_s", t0.elapsed().as_secs_f64() - timings.read_s - timings.detect_s));
-    progress::report(&a.shot, Some(&rv.bridge), t0, &timings)?;
+    rv.report_timings(&a.shot, t0)?;
     Ok(EXIT_OK)
 }
 
@@ -457,9 +465,7 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
             t0.elapsed().as_secs_f64()
         );
     }
-    let mut timings = rv.timings.clone();
-    timings.extra.push(("render_s", t0.elapsed().as_secs_f64() - timings.read_s - timings.detect_s));
-    progress::report(&a.shot, Some(&rv.bridge), t0, &timings)?;
+    rv.report_timings(&a.shot, t0)?;
     Ok(EXIT_OK)
 }
 

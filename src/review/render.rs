@@ -361,15 +361,7 @@ mod tests {
 
     fn rig() -> StereoRig {
         crate::rig::test_rig(
-            PinholeCamera {
-                focal_length: 36.0,
-                horizontal_aperture: 36.0,
-                vertical_aperture: 18.0,
-                horizontal_aperture_offset: 0.0,
-                vertical_aperture_offset: 0.0,
-                near: 0.1,
-                far: 100.0,
-            },
+            PinholeCamera::centred(36.0, 36.0, 18.0, 0.1, 100.0),
             0.2,
             10.0,
         )
