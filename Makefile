@@ -11,7 +11,7 @@ STAMP  := $(VENV)/.requirements.stamp
 BIN    := target/release/usdstereo
 OUT    := out
 
-.PHONY: setup venv build demo test browser bench clean fuzz
+.PHONY: setup venv build demo test browser blender bench clean fuzz
 
 setup: venv build
 
@@ -33,8 +33,16 @@ demo: setup
 	@echo
 	@echo "Open the shot with its floating windows:  usdview $(OUT)/street_offaxis.review.usda"
 
-test: setup browser
+test: setup browser blender
 	cargo test --release --locked
+
+# The Blender interop test imports the tool's layers with Blender's own USD
+# importer: bpy from PyPI in its own virtualenv (pinned, idempotent; needs a
+# CPython 3.13 or 3.11, see the script).
+BLENDER_VENV := .venv-blender
+
+blender:
+	@sh tests/support/setup_blender.sh $(BLENDER_VENV)
 
 # Benchmarks of issue 6 (never part of `make test`): scenes in bench/out/, one table.
 bench: setup
@@ -61,4 +69,4 @@ fuzz:
 
 clean:
 	cargo clean
-	rm -rf $(VENV) $(OUT)
+	rm -rf $(VENV) $(BLENDER_VENV) $(OUT)

@@ -750,6 +750,9 @@ def read_scene(out, request):
     t_start = time.perf_counter()
     path = request["stage"]
     stage = open_stage(path)
+    # The shot's own default prim (before any layers are composed over it):
+    # every layer the tool writes names it too.
+    default_prim = stage.GetDefaultPrim()
     if request.get("layers"):
         stage = compose_with_layers(stage, path, request["layers"])
     times = frame_list(stage, path, request.get("frames"))
@@ -762,6 +765,7 @@ def read_scene(out, request):
         "end_time_code": stage.GetEndTimeCode(),
         "time_codes_per_second": stage.GetTimeCodesPerSecond(),
         "frames_per_second": stage.GetFramesPerSecond(),
+        "default_prim": default_prim.GetName() if default_prim else None,
         "frames": times,
     }
     w = protocol.Writer()

@@ -56,6 +56,9 @@ pub struct StageInfo {
     pub end_time_code: f64,
     pub time_codes_per_second: f64,
     pub frames_per_second: f64,
+    /// The shot's `defaultPrim` (a root prim's name), when it names one that
+    /// exists; every layer the tool writes names it too.
+    pub default_prim: Option<String>,
 }
 
 /// A value that is either the same on every frame or given per frame.
@@ -310,6 +313,7 @@ pub(crate) fn test_scene(mesh: Mesh, placements: Vec<DAffine3>) -> Scene {
             end_time_code: 1.0,
             time_codes_per_second: 24.0,
             frames_per_second: 24.0,
+            default_prim: None,
         },
         frames: vec![1.0],
         rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },

@@ -132,6 +132,48 @@ pub fn mask_quad(rig: &StereoRig, side: Side, depth: f64) -> Option<[DVec3; 4]> 
     quad_of(&section)
 }
 
+/// The quad of `side` on a frame where that side has no mask: the mask
+/// collapsed to zero width on its own eye's outer frame edge at `depth` (the
+/// left eye's left edge, the right eye's right edge), in rig space, wound and
+/// ordered like [`mask_quad`]. It covers no pixel of either eye by its
+/// geometry alone, for clients that ignore animated `visibility` (Blender's
+/// USD importer, baked farm renders); interpolated towards a neighbouring
+/// frame's mask it slides in from the frame edge. `depth` is clamped into
+/// the eye's clipping range, so the edge always exists, and to the screen
+/// plane, where `RF−` closes, so the edge stays outside the other eye's view.
+pub fn collapsed_quad(rig: &StereoRig, side: Side, depth: f64) -> [DVec3; 4] {
+    let eye = match side {
+        Side::Left => rig.left,
+        Side::Right => rig.right,
+    };
+    let depth = depth.min(rig.convergence).clamp(rig.near.max(eye.camera.near), rig.far.min(eye.camera.far));
+    let frustum = crate::frustum::ConvexVolume { planes: eye.frustum().planes().to_vec() };
+    let section = frustum.cross_section(depth, section_extent(rig, depth));
+    let z = -depth;
+    if section.len() < 3 {
+        return [DVec3::new(0.0, 0.0, z); 4];
+    }
+    // The outer edge: the section's vertices on the eye's outer side plane.
+    let plane = match side {
+        Side::Left => eye.frustum().left,
+        Side::Right => eye.frustum().right,
+    }
+    .normalized();
+    let scale = depth + section.iter().map(|p| p.length()).fold(0.0, f64::max);
+    let edge: Vec<DVec3> = section.iter().copied().filter(|p| plane.signed_distance(*p).abs() <= EDGE_TOLERANCE * scale).collect();
+    let by_height = |a: &&DVec3, b: &&DVec3| a.y.partial_cmp(&b.y).unwrap();
+    let (Some(bottom), Some(top)) = (edge.iter().min_by(by_height), edge.iter().max_by(by_height)) else {
+        return [DVec3::new(0.0, 0.0, z); 4];
+    };
+    let (bottom, top) = (*bottom, *top);
+    [bottom, bottom, top, top]
+}
+
+/// Distance from the eye's outer side plane, relative to the section's size,
+/// within which a section vertex counts as on that frame edge (the clipper's
+/// rounding; far below a pixel).
+const EDGE_TOLERANCE: f64 = 1e-9;
+
 /// Half-size of the square the cross-section is cut from: far larger than
 /// the frame at that depth.
 pub fn section_extent(rig: &StereoRig, depth: f64) -> f64 {
@@ -211,6 +253,32 @@ mod tests {
         assert!(mask_quad(&r, Side::Left, 10.0).is_none());
         // The mask near the near plane stays behind it.
         assert!(exact_mask_depth(0.50001, 0.5, &MaskTolerances::default()) > 0.5);
+    }
+
+    #[test]
+    fn collapsed_quad_is_the_mask_outer_edge_with_no_width() {
+        let r = rig();
+        // The left eye sits at x = -0.1 with film offset 18·0.1/10 = 0.18, so
+        // its left edge has slope (0.18 - 18)/18 = -0.99: x = -0.1 - 0.99·4
+        // = -4.06 at depth 4, y in ±(12/18)·4.
+        let q = collapsed_quad(&r, Side::Left, 4.0);
+        let (b, t) = (DVec3::new(-4.06, -8.0 / 3.0, -4.0), DVec3::new(-4.06, 8.0 / 3.0, -4.0));
+        for (p, want) in q.iter().zip([b, b, t, t]) {
+            assert!(p.distance(want) < 1e-12, "{p} != {want}");
+        }
+        // Corners 0 and 3 of the mask are its outer edge: the collapsed quad
+        // is the mask with its inner edge moved onto them.
+        let m = mask_quad(&r, Side::Left, 4.0).unwrap();
+        assert!(m[0].distance(q[0]) < 1e-12 && m[3].distance(q[3]) < 1e-12);
+        // The right one mirrors it. Asked for behind the screen, it stays on
+        // the screen plane (x = -0.1 - 0.99·10 = -10, where both eyes' left
+        // edges meet); asked for in front of the near plane, on the near plane.
+        let q = collapsed_quad(&r, Side::Right, 4.0);
+        assert!(q.iter().all(|p| (p.x - 4.06).abs() < 1e-12));
+        let q = collapsed_quad(&r, Side::Left, 20.0);
+        assert!(q.iter().all(|p| (p.x + 10.0).abs() < 1e-9 && (p.z + 10.0).abs() < 1e-12));
+        let q = collapsed_quad(&r, Side::Left, 0.1);
+        assert!(q.iter().all(|p| (p.z + 0.5).abs() < 1e-12));
     }
 
     #[test]

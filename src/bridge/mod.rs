@@ -435,6 +435,7 @@ fn decode_stage_info(info: &Message, path: &Path) -> (StageInfo, Vec<f64>) {
         end_time_code: info.get("end_time_code").as_f64().unwrap_or(0.0),
         time_codes_per_second: info.get("time_codes_per_second").as_f64().unwrap_or(24.0),
         frames_per_second: info.get("frames_per_second").as_f64().unwrap_or(24.0),
+        default_prim: info.get("default_prim").as_str().map(String::from),
     };
     (stage, frames)
 }

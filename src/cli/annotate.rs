@@ -151,8 +151,6 @@ fn review_layer(scene: &Scene, review: &Path, layers: &[&Path]) -> Layer {
     let subs = layers.iter().map(|l| relative_to(l, &base)).collect();
     let mut metadata = annotate::shot_metadata(scene, "Review stage written by usdstereo annotate --review.", json!({}));
     metadata.sub_layers = subs;
-    // The shot's root prim (the rig's top ancestor) is the review's default.
-    metadata.default_prim = scene.rig.anchor_path().trim_start_matches('/').split('/').next().map(String::from);
     Layer { metadata, prims: vec![] }
 }
 

@@ -21,7 +21,7 @@ use super::{ancestors, Attribute, Data, Layer, LayerMetadata, Prim};
 use crate::frustum::{farther_than, nearer_than, ConvexVolume, Side};
 use crate::rig::StereoRig;
 use crate::scene::Scene;
-use crate::window::{mask_quad, section_extent};
+use crate::window::{collapsed_quad, mask_quad, section_extent};
 
 /// Guides are drawn out to this multiple of the deepest interesting depth
 /// (z_MPP, or the convergence distance) and never past the far plane, so an
@@ -110,7 +110,14 @@ impl AnimatedPolygons {
     }
 }
 
-/// The layer metadata shared by every layer the tool writes for a shot.
+/// The shot's default prim: the one the shot names, else the rig's root
+/// ancestor (the prim every layer of the tool has an opinion on).
+pub fn shot_default_prim(scene: &Scene) -> String {
+    scene.stage.default_prim.clone().unwrap_or_else(|| scene.rig.anchor_path().trim_start_matches('/').split('/').next().unwrap_or_default().to_string())
+}
+
+/// The layer metadata shared by every layer the tool writes for a shot,
+/// `defaultPrim` the shot's, so the layer is valid opened on its own too.
 pub fn shot_metadata(scene: &Scene, comment: &str, custom: Json) -> LayerMetadata {
     let frames = &scene.frames;
     LayerMetadata {
@@ -120,7 +127,7 @@ pub fn shot_metadata(scene: &Scene, comment: &str, custom: Json) -> LayerMetadat
         end_time_code: frames.last().copied().unwrap_or(scene.stage.end_time_code),
         time_codes_per_second: scene.stage.time_codes_per_second,
         frames_per_second: scene.stage.frames_per_second,
-        default_prim: None,
+        default_prim: Some(shot_default_prim(scene)),
         sub_layers: vec![],
         comment: comment.into(),
         custom_layer_data: custom,
@@ -173,6 +180,13 @@ pub fn build(input: &AnnotateInput) -> Layer {
     let times = &scene.frames;
     let anchor = scene.rig.anchor_path().to_string();
     let mut prims: Vec<Prim> = ancestors(&anchor).iter().map(|a| Prim::over(a)).collect();
+    // The layer names the shot's default prim; opened on its own it must
+    // hold that prim, so an empty `over` stands for it when the rig lives
+    // elsewhere.
+    let default_prim = format!("/{}", shot_default_prim(scene));
+    if !anchor.starts_with(&format!("{default_prim}/")) && anchor != default_prim {
+        prims.insert(0, Prim::over(&default_prim));
+    }
 
     // Attributes on P.
     let zmpp: Vec<f64> = input.rigs.iter().map(|r| r.max_parallax_distance()).collect();
@@ -224,26 +238,23 @@ pub fn build(input: &AnnotateInput) -> Layer {
 }
 
 fn mask_prim(fw: &str, side: Side, depths: &[Option<f64>], rigs: &[StereoRig], times: &[f64], material: &str) -> Prim {
-    // The quad on every frame in P's space; on frames without a mask the
-    // nearest mask in time is held (invisible), so motion-blur
-    // interpolation between samples never sweeps a mask across the frame.
+    // The quad on every frame in P's space. On frames without a mask it is
+    // collapsed to zero width on that frame's own eye edge (and invisible),
+    // at the depth of the nearest mask in time, so it covers no pixel even
+    // where `visibility` is ignored, and motion-blur interpolation slides
+    // the mask in from (and out to) the frame edge instead of sweeping it.
     let quads: Vec<Option<[DVec3; 4]>> = depths
         .iter()
         .zip(rigs)
         .map(|(d, rig)| d.and_then(|d| mask_quad(rig, side, d)).map(|q| q.map(|p| rig.rig_to_anchor().transform_point3(p))))
         .collect();
+    let masked: Vec<Option<f64>> = depths.iter().zip(&quads).map(|(d, q)| q.and(*d)).collect();
     let fallback = |i: usize| -> [DVec3; 4] {
-        let before = quads[..i].iter().rev().flatten().next();
-        let after = quads[i..].iter().flatten().next();
-        if let Some(q) = before.or(after) {
-            return *q;
-        }
-        // No mask on any frame: a sliver of the section halfway to the
-        // screen (or near the camera for a parallel rig), never shown.
+        let before = masked[..i].iter().rev().flatten().next();
+        let after = masked[i..].iter().flatten().next();
         let rig = &rigs[i];
-        let d = if rig.convergence.is_finite() { 0.5 * rig.convergence } else { 2.0 * rig.near };
-        let q = mask_quad(rig, side, d).unwrap_or([DVec3::ZERO; 4]);
-        q.map(|p| rig.rig_to_anchor().transform_point3(p))
+        let depth = before.or(after).copied().unwrap_or(if rig.convergence.is_finite() { rig.convergence } else { 2.0 * rig.near });
+        collapsed_quad(rig, side, depth).map(|p| rig.rig_to_anchor().transform_point3(p))
     };
     let mut points = Vec::new();
     let mut extents = Vec::new();
@@ -344,4 +355,48 @@ fn eye_camera_prims(anchor: &str, rigs: &[StereoRig], times: &[f64]) -> Vec<Prim
         );
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frustum::PinholeCamera;
+
+    fn points_on(prim: &Prim, frame: usize) -> Vec<DVec3> {
+        let attr = prim.attributes.iter().find(|a| a.name == "points").unwrap();
+        match &attr.samples.as_ref().unwrap().values[frame] {
+            Data::F32 { values, .. } => values.chunks(3).map(|c| DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64)).collect(),
+            other => panic!("points are {other:?}"),
+        }
+    }
+
+    #[test]
+    fn mask_free_frames_collapse_onto_their_own_frame_edge() {
+        // Convergence animates 10, 10, 12, 14 (interaxial 0.2, 18 mm lens on
+        // a 36 mm film); masks on frames 1 and 2 only.
+        let camera = PinholeCamera::centred(18.0, 36.0, 24.0, 0.5, 1000.0);
+        let rigs: Vec<StereoRig> = [10.0, 10.0, 12.0, 14.0].iter().map(|c| crate::rig::test_rig(camera, 0.2, *c)).collect();
+        let depths = [None, Some(4.0), Some(5.0), None];
+        let times = [1.0, 2.0, 3.0, 4.0];
+        let prim = mask_prim("/Cam/FloatingWindow", Side::Left, &depths, &rigs, &times, "/M");
+        let vis = prim.attributes.iter().find(|a| a.name == "visibility").unwrap();
+        let tokens: Vec<&Data> = vis.samples.as_ref().unwrap().values.iter().collect();
+        assert_eq!(tokens, [&Data::token("invisible"), &Data::token("inherited"), &Data::token("inherited"), &Data::token("invisible")]);
+        // Frame 4: collapsed at the last mask's depth 5 on frame 4's own left
+        // edge. Film offset 18·0.1/14, so the edge's slope is
+        // (18·0.1/14 - 18)/18 and x = -0.1 + 5·slope = -5.0642857...; the
+        // mask of frame 3 (C = 12) had its edge at -5.0583333, which a held
+        // copy would have left 0.006 inside the frame.
+        let slope = (18.0 * 0.1 / 14.0 - 18.0) / 18.0;
+        let p = points_on(&prim, 3);
+        assert!(p.iter().all(|q| (q.x - (-0.1 + 5.0 * slope)).abs() < 1e-5 && (q.z + 5.0).abs() < 1e-6), "{p:?}");
+        assert!((p[0].y + 10.0 / 3.0).abs() < 1e-5 && (p[3].y - 10.0 / 3.0).abs() < 1e-5);
+        // Frame 1: collapsed at the next mask's depth, on the same rig, so
+        // it is that mask with its inner edge moved onto its outer one: the
+        // mask slides in from the frame edge.
+        let (before, mask) = (points_on(&prim, 0), points_on(&prim, 1));
+        assert!(before.iter().all(|q| (q.x - before[0].x).abs() < 1e-6), "zero width: {before:?}");
+        assert!(before[0].distance(mask[0]) < 1e-6 && before[3].distance(mask[3]) < 1e-6);
+        assert!((mask[1].x - mask[0].x - 0.12).abs() < 1e-5, "the mask itself is 0.12 wide at depth 4");
+    }
 }

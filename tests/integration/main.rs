@@ -7,6 +7,7 @@
 mod annotate;
 mod city;
 mod bad_input;
+mod blender;
 mod check;
 mod detect;
 mod farm;
