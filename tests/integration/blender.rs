@@ -73,14 +73,20 @@ fn widths_match(shot: &str, result: &Value) {
 
 /// The renders: the black strip at the eye's outer edge is the export's
 /// columns, none on the mask-free frame; one violating and one mask-free
-/// frame per eye.
+/// frame per eye, where the shot has such frames for that eye (the left eye
+/// of `instancing.usda` violates on every frame).
 fn renders_match(shot: &str, result: &Value) {
     let renders = result["renders"].as_array().unwrap();
+    let frames = result["frames"].as_array().unwrap();
     for eye in ["left", "right"] {
         let of_eye: Vec<&Value> = renders.iter().filter(|r| r["eye"] == eye).collect();
-        assert!(of_eye.iter().any(|r| r["export_columns"].as_i64().unwrap() > 0), "{shot}: no violating {eye} frame rendered");
-        assert!(of_eye.iter().any(|r| r["export_columns"].as_i64().unwrap() == 0), "{shot}: no mask-free {eye} frame rendered");
+        let has = |masked: bool| frames.iter().any(|f| (f[eye]["export_px"].as_f64().unwrap() > 0.0) == masked);
+        let rendered = |masked: bool| of_eye.iter().any(|r| (r["export_columns"].as_i64().unwrap() > 0) == masked);
+        assert_eq!(rendered(true), has(true), "{shot}: a violating {eye} frame rendered iff the shot has one");
+        assert_eq!(rendered(false), has(false), "{shot}: a mask-free {eye} frame rendered iff the shot has one");
     }
+    let masked = renders.iter().filter(|r| r["export_columns"].as_i64().unwrap() > 0).count();
+    assert!(masked > 0 && masked < renders.len(), "{shot}: the renders need both violating and mask-free frames");
     for r in renders {
         let (want, got) = (r["export_columns"].as_i64().unwrap(), r["black_columns"].as_i64().unwrap());
         let (eye, frame, image) = (&r["eye"], &r["frame"], &r["image"]);

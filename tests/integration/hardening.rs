@@ -412,9 +412,13 @@ fn annotate_and_city_are_valid_and_reproducible(name: &str) {
     usdstereo(["city", s, "-q", "-o", p("c1.usda").to_str().unwrap()]).ok();
     usdstereo(["city", s, "-q", "-o", p("c2.usda").to_str().unwrap()]).ok();
     assert_eq!(std::fs::read(p("c1.usda")).unwrap(), std::fs::read(p("c2.usda")).unwrap(), "{name}: city (usda) is not reproducible");
+    // A layer finalized from a partial (the farm's path) is valid too.
+    let parts = p("parts");
+    usdstereo(["annotate", s, "-q", "--partial", parts.join("all.usdstereo").to_str().unwrap()]).ok();
+    usdstereo(["finalize", s, parts.to_str().unwrap(), "-q", "-o", p("f.usda").to_str().unwrap()]).ok();
     let (errors, warnings) = validation(&[
         "--stage", p("review.usda").to_str().unwrap(),
-        "--over", s, p("a1.usda").to_str().unwrap(), p("c1.usdc").to_str().unwrap(), p("c1.usda").to_str().unwrap(),
+        "--over", s, p("a1.usda").to_str().unwrap(), p("f.usda").to_str().unwrap(), p("c1.usdc").to_str().unwrap(), p("c1.usda").to_str().unwrap(),
     ]);
     assert!(errors.is_empty(), "{name}: UsdValidation errors: {errors:#?}\n(warnings: {warnings:#?})");
 }
@@ -657,4 +661,52 @@ fn sigkill_of_the_process_group_leaves_no_temporary_file_after_the_next_run() {
 #[test]
 fn negative_frame_ranges_parse_as_two_arguments() {
     refused(&bad_stage("good_rig.usda"), &["--frames", "-10:-5"], &["--frames -10:-5", "outside"]);
+}
+
+/// Runs a snippet of Python with the project's virtualenv (pxr).
+fn python_snippet(code: &str, args: &[&str]) -> String {
+    let out = std::process::Command::new(python()).arg("-c").arg(code).args(args).output().expect("run python");
+    assert!(out.status.success(), "python failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// A shot whose defaultPrim is not the rig's ancestor (`/Set`, the rig at
+/// `/Cameras/Cam`): every layer names `Set`, the annotate layer holds an
+/// empty `over "Set"` for it, and all are valid alone and composed.
+#[test]
+fn layers_name_the_shots_default_prim_wherever_the_rig_lives() {
+    let dir = tempdir();
+    let p = |f: &str| dir.path().join(f).to_string_lossy().into_owned();
+    python_snippet(
+        r#"
+import sys
+from pxr import Usd, UsdGeom, Sdf, Gf
+stage = Usd.Stage.CreateNew(sys.argv[1])
+UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+stage.SetStartTimeCode(1); stage.SetEndTimeCode(3)
+s = UsdGeom.Xform.Define(stage, "/Set")
+stage.SetDefaultPrim(s.GetPrim())
+box = UsdGeom.Cube.Define(stage, "/Set/Box")
+box.AddTranslateOp().Set(Gf.Vec3d(-1.2, 0, -3))
+UsdGeom.Xform.Define(stage, "/Cameras")
+cam = UsdGeom.Camera.Define(stage, "/Cameras/Cam")
+cam.CreateFocalLengthAttr(35); cam.CreateHorizontalApertureAttr(36); cam.CreateVerticalApertureAttr(20.25)
+cam.CreateClippingRangeAttr(Gf.Vec2f(0.1, 1000))
+prim = cam.GetPrim()
+prim.AddAppliedSchema("StereoCameraAPI")
+prim.CreateAttribute("stereo:interaxial", Sdf.ValueTypeNames.Float).Set(0.065)
+prim.CreateAttribute("stereo:convergenceDistance", Sdf.ValueTypeNames.Float).Set(5.0)
+stage.Save()
+"#,
+        &[&p("shot.usda")],
+    );
+    usdstereo(["annotate", &p("shot.usda"), "-q", "-o", &p("a.usda"), "--review", &p("review.usda")]).ok();
+    usdstereo(["city", &p("shot.usda"), "-q", "-o", &p("c.usda")]).ok();
+    let default_prim = |f: &str| python_snippet("import sys; from pxr import Sdf; print(Sdf.Layer.FindOrOpen(sys.argv[1]).defaultPrim)", &[f]);
+    assert_eq!(default_prim(&p("a.usda")), "Set");
+    assert_eq!(default_prim(&p("review.usda")), "Set");
+    assert_eq!(default_prim(&p("c.usda")), "City", "the city layer's own root");
+    let (errors, warnings) = validation(&["--stage", &p("review.usda"), "--over", &p("shot.usda"), &p("a.usda"), &p("c.usda")]);
+    assert!(errors.is_empty(), "UsdValidation errors: {errors:#?}\n(warnings: {warnings:#?})");
 }

@@ -4,7 +4,9 @@ wrote, for tests/integration/hardening.rs.
     validate_layers.py [--stage STAGE]... [--over SHOT LAYER...]
 
 `--stage` validates a stage file as it is (an `annotate --review` stage).
-`--over SHOT LAYER...` validates each LAYER composed over SHOT: an anonymous
+`--over SHOT LAYER...` validates each LAYER opened on its own (as usdview,
+usdchecker and asset resolvers open it: it must name a defaultPrim it
+holds) and composed over SHOT: an anonymous
 root layer whose subLayers are [LAYER, SHOT] and which carries the shot's
 upAxis, metersPerUnit, defaultPrim and time codes, so the anonymous root's
 own metadata never counts against the layer. Prints JSON {"errors": [..],
@@ -60,9 +62,11 @@ def main(argv):
             shot = argv[i + 1]
             i += 2
             while i < len(argv) and not argv[i].startswith("--"):
-                e, w = issues(over(shot, argv[i]), f"{os.path.basename(argv[i])} over {os.path.basename(shot)}")
-                errors += e
-                warnings += w
+                for stage, what in ((Usd.Stage.Open(argv[i]), f"{os.path.basename(argv[i])} alone"),
+                                    (over(shot, argv[i]), f"{os.path.basename(argv[i])} over {os.path.basename(shot)}")):
+                    e, w = issues(stage, what)
+                    errors += e
+                    warnings += w
                 i += 1
         else:
             sys.exit(f"validate_layers.py: unknown argument {argv[i]}")
