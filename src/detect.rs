@@ -212,6 +212,28 @@ pub fn detect_side(
     SideResult { d_min, violations }
 }
 
+/// The nearest depth of what either eye sees on frame `frame`: the smallest
+/// depth of any of the first `placements` placements' parts inside either
+/// eye frustum (clipping range included; the same exact clip as detection,
+/// so the nearest point may be a vertex the clip creates). `None`: nothing
+/// in view.
+pub fn nearest_in_view(scene: &Scene, index: &DetectIndex<'_>, placements: usize, frame: usize, rig: &StereoRig) -> Option<f64> {
+    let world_to_rig = rig.world_to_rig();
+    let frusta = rig.frusta();
+    let tol = Tolerances::default();
+    let mut clipper = Clipper::default();
+    let mut best: Option<f64> = None;
+    for eye in [frusta.left_eye, frusta.right_eye] {
+        let volume = ConvexVolume { planes: eye.planes().to_vec() };
+        for p in 0..placements.min(scene.placements.len()) {
+            if let Some(d) = placement_d_min(scene, index, p, frame, &world_to_rig, &volume, Culling::On, &tol, &mut clipper) {
+                best = Some(best.map_or(d, |b: f64| b.min(d)));
+            }
+        }
+    }
+    best
+}
+
 /// Detection on every frame (in parallel over frames).
 pub fn detect(scene: &Scene, rigs: &[StereoRig], culling: Culling, tol: &Tolerances) -> Vec<FrameResult> {
     detect_with_progress(scene, rigs, culling, tol, &|| {})

@@ -45,7 +45,7 @@ impl PinholeCamera {
         PinholeCamera { focal_length, horizontal_aperture, vertical_aperture, horizontal_aperture_offset: 0.0, vertical_aperture_offset: 0.0, near, far }
     }
 
-    /// `k = focalLength / horizontalAperture` (SPEC): image width per unit
+    /// `k = focalLength / horizontalAperture` (docs/CONTRACT.md §Math): image width per unit
     /// of `x/d`.
     pub fn k(&self) -> f64 {
         self.focal_length / self.horizontal_aperture

@@ -21,11 +21,16 @@
 //! * Geometry math is done in `f64`; meshes are stored as `f32` as USD stores
 //!   them and widened when they are clipped.
 //!
-//! Data flows one way: `bridge` reads a stage into a [`scene::Scene`]; `rig`
-//! turns the camera samples into per-frame [`rig::StereoRig`]s; `frustum`
-//! builds eye and rivalry frusta; `detect` finds window violations; `window`
-//! places the masks; `layer` describes the USD layer that `bridge` authors.
+//! Data flows one way: [`shot::Shot::load`] has `bridge` read a stage into a
+//! [`scene::Scene`] and `rig` turn the camera samples into per-frame
+//! [`rig::StereoRig`]s; `frustum` builds eye and rivalry frusta; `detect`
+//! finds window violations; `window` places the masks; the pipelines
+//! ([`annotate`], [`farm`], [`review`], [`city`], [`check`]) build on the
+//! loaded shot; `layer` describes the USD layer that `bridge` authors.
+//! `ARCHITECTURE.md` draws the flow and says who may import whom; the
+//! product contract is `docs/CONTRACT.md`.
 
+pub mod annotate;
 pub mod bridge;
 pub mod bvh;
 pub mod check;
@@ -41,4 +46,5 @@ pub mod review;
 pub mod rig;
 pub mod scene;
 pub mod shapes;
+pub mod shot;
 pub mod window;

@@ -3,7 +3,7 @@
 //! A rig is given either by a camera with the `stereo:*` attributes
 //! (StereoCameraAPI) or by a `stereoRole` left/right camera pair; both become
 //! the same [`StereoRig`] per frame, measured in the rig centre's camera space
-//! (crate docs). The formulas are SPEC.md's; `k = focalLength /
+//! (crate docs). The formulas are docs/CONTRACT.md §Math's; `k = focalLength /
 //! horizontalAperture`, `t` the interaxial, `C` the convergence distance and
 //! `Ws` the screen width:
 //!
@@ -25,7 +25,7 @@ use glam::{DAffine3, DMat3, DVec3};
 use crate::frustum::{Frustum, PinholeCamera, RivalryFrusta};
 use crate::scene::{CameraSamples, RigInput, StereoAttributes};
 
-/// Screen defaults (SPEC "Fallbacks").
+/// Screen defaults (docs/CONTRACT.md §Stereo camera input).
 pub const DEFAULT_SCREEN_WIDTH_M: f64 = 10.0;
 pub const DEFAULT_MAX_POSITIVE_PARALLAX_M: f64 = 0.065;
 
@@ -104,7 +104,7 @@ impl std::fmt::Display for Num {
     }
 }
 
-/// Command-line overrides of the screen attributes (SPEC: flags win).
+/// Command-line overrides of the screen attributes (docs/CONTRACT.md: flags win).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ScreenOverrides {
     pub screen_width: Option<f64>,
@@ -153,7 +153,7 @@ pub struct StereoRig {
 }
 
 impl StereoRig {
-    /// Screen parallax in metres of a point at depth `z` (SPEC).
+    /// Screen parallax in metres of a point at depth `z` (docs/CONTRACT.md §Math).
     pub fn parallax(&self, z: f64) -> f64 {
         self.k * self.interaxial * (1.0 / self.convergence - 1.0 / z) * self.screen_width
     }
@@ -310,32 +310,28 @@ fn rigid(m: &DAffine3) -> DAffine3 {
     DAffine3 { matrix3: DMat3::from_cols(x, y, z), translation: m.translation }
 }
 
-fn parse_mode(attrs: &StereoAttributes) -> Result<ConvergenceMode, RigError> {
-    match attrs.convergence_mode.as_deref() {
-        None | Some("offAxis") => Ok(ConvergenceMode::OffAxis),
-        Some("toeIn") => Ok(ConvergenceMode::ToeIn),
-        Some("parallel") => Ok(ConvergenceMode::Parallel),
-        Some(other) => Err(RigError::BadToken {
+/// A uniform token attribute read into one of `choices` (`None`: not
+/// authored, the first choice is the fallback).
+fn parse_token<T: Copy>(attrs: &StereoAttributes, attribute: &'static str, value: Option<&str>, choices: &[(&'static str, T)], allowed: &'static str) -> Result<T, RigError> {
+    match value {
+        None => Ok(choices[0].1),
+        Some(v) => choices.iter().find(|(name, _)| *name == v).map(|(_, t)| *t).ok_or_else(|| RigError::BadToken {
             prim: attrs.path.clone(),
-            attribute: "stereo:convergenceMode",
-            value: other.into(),
-            allowed: "offAxis, toeIn, parallel",
+            attribute,
+            value: v.into(),
+            allowed,
         }),
     }
 }
 
+fn parse_mode(attrs: &StereoAttributes) -> Result<ConvergenceMode, RigError> {
+    let choices = [("offAxis", ConvergenceMode::OffAxis), ("toeIn", ConvergenceMode::ToeIn), ("parallel", ConvergenceMode::Parallel)];
+    parse_token(attrs, "stereo:convergenceMode", attrs.convergence_mode.as_deref(), &choices, "offAxis, toeIn, parallel")
+}
+
 fn parse_pivot(attrs: &StereoAttributes) -> Result<Pivot, RigError> {
-    match attrs.pivot.as_deref() {
-        None | Some("center") => Ok(Pivot::Center),
-        Some("left") => Ok(Pivot::Left),
-        Some("right") => Ok(Pivot::Right),
-        Some(other) => Err(RigError::BadToken {
-            prim: attrs.path.clone(),
-            attribute: "stereo:pivot",
-            value: other.into(),
-            allowed: "center, left, right",
-        }),
-    }
+    let choices = [("center", Pivot::Center), ("left", Pivot::Left), ("right", Pivot::Right)];
+    parse_token(attrs, "stereo:pivot", attrs.pivot.as_deref(), &choices, "center, left, right")
 }
 
 /// The two eyes of a rig made from attributes, in rig space.

@@ -58,6 +58,12 @@ pub struct StageInfo {
     pub frames_per_second: f64,
 }
 
+/// A time code as people write it: `1001` for whole frames, `1001.5`
+/// otherwise (every message, file name and report names frames this way).
+pub fn fmt_frame(f: f64) -> String {
+    if f.fract() == 0.0 && f.abs() < 1e15 { format!("{}", f as i64) } else { format!("{f}") }
+}
+
 /// A value that is either the same on every frame or given per frame.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Track<T> {

@@ -22,7 +22,7 @@ use crate::detect::FrameResult;
 use crate::frustum::Side;
 use crate::rig::StereoRig;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum MaskMode {
     Exact,
@@ -30,11 +30,22 @@ pub enum MaskMode {
 }
 
 impl MaskMode {
+    /// Every mode, in the order `--help` lists them.
+    pub const ALL: [MaskMode; 2] = [MaskMode::Exact, MaskMode::Smooth];
+
     pub fn name(self) -> &'static str {
         match self {
             MaskMode::Exact => "exact",
             MaskMode::Smooth => "smooth",
         }
+    }
+}
+
+impl std::str::FromStr for MaskMode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        MaskMode::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| format!("'{s}' is not a mask mode (exact or smooth)"))
     }
 }
 
@@ -85,6 +96,34 @@ pub fn mask_depths(
     match mode {
         MaskMode::Exact => exact,
         MaskMode::Smooth => smooth_depths(&exact, rigs, smooth),
+    }
+}
+
+/// The mask depth of both sides on every frame: what the annotate layer,
+/// the review pictures, the 2D export and the referee all use.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct MaskSeries {
+    pub left: Vec<Option<f64>>,
+    pub right: Vec<Option<f64>>,
+}
+
+impl MaskSeries {
+    /// Both sides placed by `mode` with the default tolerances.
+    pub fn place(results: &[FrameResult], rigs: &[StereoRig], mode: MaskMode, ease_rate: f64) -> MaskSeries {
+        let tol = MaskTolerances::default();
+        let smooth = SmoothParams { ease_rate };
+        MaskSeries {
+            left: mask_depths(results, rigs, Side::Left, mode, &tol, &smooth),
+            right: mask_depths(results, rigs, Side::Right, mode, &tol, &smooth),
+        }
+    }
+
+    /// One side's series.
+    pub fn side(&self, side: Side) -> &[Option<f64>] {
+        match side {
+            Side::Left => &self.left,
+            Side::Right => &self.right,
+        }
     }
 }
 

@@ -119,6 +119,16 @@ impl Environment {
         )))
     }
 
+    /// The project's Python running `script`: the one way this tool starts
+    /// Python (the bridge, the farm driver). `-E` ignores the PYTHON*
+    /// variables of whatever shell we run in and `-s` the user's
+    /// site-packages, so the virtualenv alone decides what imports.
+    pub fn python_command(&self, script: &Path) -> Command {
+        let mut c = Command::new(&self.python);
+        c.arg("-E").arg("-s").arg(script).env("PYTHONUNBUFFERED", "1").env("PYTHONDONTWRITEBYTECODE", "1");
+        c
+    }
+
     /// `PXR_PLUGINPATH_NAME` with the schema plugin first (absolute: pxr
     /// resolves relative entries against its own library folder).
     pub fn plugin_path(&self) -> std::ffi::OsString {
@@ -149,6 +159,28 @@ pub struct SceneRequest {
     pub stage: PathBuf,
     pub camera: Option<String>,
     pub frames: Option<(f64, f64)>,
+}
+
+impl SceneRequest {
+    /// The `read_scene` message (PROTOCOL.md): with `options`, the geometry
+    /// too; without, the stage info and rig only (`"geometry": false`).
+    fn to_json(&self, options: Option<&SceneOptions>) -> Json {
+        let mut m = json!({
+            "type": "read_scene",
+            "stage": self.stage.to_string_lossy(),
+            "camera": self.camera,
+            "frames": self.frames.map(|(a, b)| vec![a, b]),
+        });
+        match options {
+            Some(o) => {
+                let layers: Vec<String> = o.layers.iter().map(|p| p.to_string_lossy().into_owned()).collect();
+                m["layers"] = json!(layers);
+                m["include_generated"] = json!(o.include_generated);
+            }
+            None => m["geometry"] = json!(false),
+        }
+        m
+    }
 }
 
 /// Optional parts of a `read_scene` request (review renders; PROTOCOL.md).
@@ -183,15 +215,9 @@ pub struct ReadStats {
 
 impl Bridge {
     pub fn start(env: &Environment) -> Result<Bridge, BridgeError> {
-        let mut child = Command::new(&env.python)
-            // -E: ignore PYTHON* variables of whatever shell we run in; -s: no
-            // user site-packages. The virtualenv alone decides what imports.
-            .arg("-E")
-            .arg("-s")
-            .arg(&env.bridge_script)
+        let mut child = env
+            .python_command(&env.bridge_script)
             .env("PXR_PLUGINPATH_NAME", env.plugin_path())
-            .env("PYTHONUNBUFFERED", "1")
-            .env("PYTHONDONTWRITEBYTECODE", "1")
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -274,15 +300,7 @@ impl Bridge {
     /// [`Bridge::read_scene`] with the optional review fields, returning the
     /// per-mesh colours too.
     pub fn read_scene_with(&mut self, req: &SceneRequest, opts: &SceneOptions) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
-        let layers: Vec<String> = opts.layers.iter().map(|p| p.to_string_lossy().into_owned()).collect();
-        self.send(&Message::new(json!({
-            "type": "read_scene",
-            "stage": req.stage.to_string_lossy(),
-            "camera": req.camera,
-            "frames": req.frames.map(|(a, b)| vec![a, b]),
-            "layers": layers,
-            "include_generated": opts.include_generated,
-        })))?;
+        self.send(&Message::new(req.to_json(Some(opts))))?;
         let mut colors: Vec<[f32; 3]> = Vec::new();
         let stage_name = req.stage.display().to_string();
         let (stage, frames) = decode_stage_info(&self.receive()?, &req.stage);
@@ -339,13 +357,7 @@ impl Bridge {
     /// Reads the stage info and the rig only, no geometry (`"geometry":
     /// false`): what `usdstereo finalize` needs. The scene has no meshes.
     pub fn read_rig_only(&mut self, req: &SceneRequest) -> Result<Scene, BridgeError> {
-        self.send(&Message::new(json!({
-            "type": "read_scene",
-            "stage": req.stage.to_string_lossy(),
-            "camera": req.camera,
-            "frames": req.frames.map(|(a, b)| vec![a, b]),
-            "geometry": false,
-        })))?;
+        self.send(&Message::new(req.to_json(None)))?;
         let (stage, frames) = decode_stage_info(&self.receive()?, &req.stage);
         let rig = decode_rig(&self.receive()?, frames.len())?;
         self.expect_done()?;

@@ -175,31 +175,39 @@ impl Message {
         Ok((bytes, shape))
     }
 
+    /// The blob `r` points at as values of `T` (its dtype checked). Blobs are
+    /// little-endian like the machine (checked at compile time below) and
+    /// may be unaligned in the frame, so they are copied out.
+    fn typed<T: bytemuck::Pod>(&self, r: &Json, dtype: &str) -> Result<(Vec<T>, Vec<usize>), ProtocolError> {
+        let (bytes, shape) = self.blob_bytes(r, dtype)?;
+        Ok((bytemuck::pod_collect_to_vec(bytes), shape))
+    }
+
     pub fn f64s(&self, r: &Json) -> Result<(Vec<f64>, Vec<usize>), ProtocolError> {
-        let (b, s) = self.blob_bytes(r, "f64")?;
-        Ok((b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect(), s))
+        self.typed(r, "f64")
     }
 
     pub fn f32s(&self, r: &Json) -> Result<(Vec<f32>, Vec<usize>), ProtocolError> {
-        let (b, s) = self.blob_bytes(r, "f32")?;
-        Ok((b.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect(), s))
+        self.typed(r, "f32")
     }
 
     pub fn i32s(&self, r: &Json) -> Result<(Vec<i32>, Vec<usize>), ProtocolError> {
-        let (b, s) = self.blob_bytes(r, "i32")?;
-        Ok((b.chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().unwrap())).collect(), s))
+        self.typed(r, "i32")
     }
 
     pub fn u32s(&self, r: &Json) -> Result<(Vec<u32>, Vec<usize>), ProtocolError> {
-        let (b, s) = self.blob_bytes(r, "u32")?;
-        Ok((b.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect(), s))
+        self.typed(r, "u32")
     }
 
     pub fn u8s(&self, r: &Json) -> Result<(Vec<u8>, Vec<usize>), ProtocolError> {
-        let (b, s) = self.blob_bytes(r, "u8")?;
-        Ok((b.to_vec(), s))
+        self.typed(r, "u8")
     }
 }
+
+// The protocol's blobs are little-endian; `typed` reinterprets them in the
+// machine's order.
+#[cfg(not(target_endian = "little"))]
+compile_error!("the bridge protocol's blobs are little-endian; this tool reads them in native order");
 
 #[cfg(test)]
 mod tests {

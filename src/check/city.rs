@@ -126,7 +126,7 @@ pub fn check_city(
                         if (rn - near).abs() > allowed(rn) || (rd - deep).abs() > allowed(rd) {
                             disagreements.push(format!(
                                 "frame {} {} eye, {}: depth range {near}..{deep} (tool) vs {rn}..{rd} (manifold3d)",
-                                crate::cli::fmt_frame(rig.time),
+                                crate::scene::fmt_frame(rig.time),
                                 eye.name(),
                                 p.label
                             ));
@@ -134,7 +134,7 @@ pub fn check_city(
                         if rd > lim.limit + allowed(lim.limit) || rn < lim.z_min - allowed(lim.z_min) {
                             disagreements.push(format!(
                                 "frame {} {} eye, {}: seen at {rn}..{rd}, outside Z_sff [{}, {}]",
-                                crate::cli::fmt_frame(rig.time),
+                                crate::scene::fmt_frame(rig.time),
                                 eye.name(),
                                 p.label,
                                 lim.z_min,
@@ -144,7 +144,7 @@ pub fn check_city(
                     }
                     _ => disagreements.push(format!(
                         "frame {} {} eye, {}: the tool sees it at {near}..{deep}, manifold3d not at all",
-                        crate::cli::fmt_frame(rig.time),
+                        crate::scene::fmt_frame(rig.time),
                         eye.name(),
                         p.label
                     )),

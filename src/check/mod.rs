@@ -100,12 +100,24 @@ pub struct CheckReport {
 }
 
 /// A fault to inject into the tool's answer, to prove the check can fail.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Fault {
     /// The first violating side's d_min made 1 % deeper.
     Dmin,
     /// The first violating placement dropped, as a wrong cull would.
     Cull,
+}
+
+impl std::str::FromStr for Fault {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "dmin" => Ok(Fault::Dmin),
+            "cull" => Ok(Fault::Cull),
+            _ => Err(format!("'{s}' is not a fault (dmin or cull)")),
+        }
+    }
 }
 
 /// Applies `fault` to the tool's results (tests only).
@@ -296,7 +308,7 @@ impl CheckReport {
                 let verdict = if s.disagreements.is_empty() { "agree".to_string() } else { format!("DISAGREE: {}", describe(&s.disagreements[0])) };
                 out.push_str(&format!(
                     "{:>8}  {:<5}  {:>14}  {:>14}  {:>10}  {:>8}  {}\n",
-                    crate::cli::fmt_frame(f.frame),
+                    crate::scene::fmt_frame(f.frame),
                     name,
                     fmt(s.tool_d_min),
                     fmt(s.referee_d_min),

@@ -4,7 +4,7 @@
 //! CPython is initialised here, before pyo3 touches it, with
 //! `PyConfig.executable` set to the project virtualenv's python: its
 //! `pyvenv.cfg` then gives the right prefix and site-packages whatever shell
-//! the tool runs from (TECH-NOTES, trap 3). Isolated mode keeps `PYTHON*`
+//! the tool runs from (docs/PLATFORM.md §pyo3, trap 3). Isolated mode keeps `PYTHON*`
 //! variables and user site-packages out.
 
 use std::ffi::CString;

@@ -56,6 +56,21 @@ impl ZMin {
     }
 }
 
+/// `near`, `convergence`, `budget` or a distance in scene units (as
+/// `--zmin` takes it and the city layer records it).
+impl std::str::FromStr for ZMin {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "near" => Ok(ZMin::Near),
+            "convergence" => Ok(ZMin::Convergence),
+            "budget" => Ok(ZMin::Budget),
+            other => other.parse::<f64>().map(ZMin::Distance).map_err(|_| format!("'{other}' is not near, convergence, budget or a distance")),
+        }
+    }
+}
+
 /// Why the far end of a frame's `Z_sff` is where it is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]

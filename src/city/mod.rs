@@ -18,7 +18,9 @@
 //! Generation is deterministic: each block draws from its own ChaCha stream
 //! seeded by `(seed, block)`, so the result does not depend on threads.
 
+pub mod layer;
 pub mod limits;
+pub mod record;
 pub mod topview;
 
 use glam::{DVec2, DVec3};

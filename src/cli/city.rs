@@ -8,10 +8,11 @@ use clap::Args;
 use serde_json::json;
 
 use super::progress::{self, Progress, Timings};
-use super::{check_output, default_output, load_rig, CliError, LoadedShot, ShotArgs, EXIT_OK};
+use super::{check_output, CliError, ShotArgs, EXIT_OK};
 use crate::city::limits::{self, LimitSource, ZMin};
-use crate::city::{self, CityParams};
-use crate::layer::{annotate::shot_metadata, city as city_layer};
+use crate::city::record::{CityRecord, RunInputs};
+use crate::city::{self, layer as city_layer, CityParams};
+use crate::shot::{default_output, shot_metadata, Read, Shot};
 
 #[derive(Args, Debug)]
 pub struct CityArgs {
@@ -26,7 +27,7 @@ pub struct CityArgs {
     /// The near end of the depth range: near (clipping plane), convergence
     /// (nothing in front of the screen), budget (stereo:maxNegativeParallax)
     /// or a distance in scene units.
-    #[arg(long, default_value = "near", value_parser = parse_zmin, allow_negative_numbers = true)]
+    #[arg(long, default_value = "near", value_parser = |s: &str| s.parse::<ZMin>(), allow_negative_numbers = true)]
     zmin: ZMin,
     /// Where the city ends on frames whose z_MPP is infinite (scene units;
     /// default: the far clipping plane).
@@ -83,18 +84,6 @@ fn parse_scale(s: &str) -> Result<Scale, String> {
     }
 }
 
-fn parse_zmin(s: &str) -> Result<ZMin, String> {
-    match s {
-        "near" => Ok(ZMin::Near),
-        "convergence" => Ok(ZMin::Convergence),
-        "budget" => Ok(ZMin::Budget),
-        other => other
-            .parse::<f64>()
-            .map(ZMin::Distance)
-            .map_err(|_| format!("'{other}' is not near, convergence, budget or a distance")),
-    }
-}
-
 pub fn run(a: CityArgs) -> Result<u8, CliError> {
     let output = a.output.clone().unwrap_or_else(|| default_output(&a.shot.stage, "city"));
     check_output(&a.shot.stage, &output)?;
@@ -116,7 +105,9 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         return Err(bad(limits::LimitError::BadSff(a.sff)));
     }
     let t0 = Instant::now();
-    let LoadedShot { mut bridge, scene, rigs, read_seconds } = load_rig(&a.shot)?;
+    let reading = Progress::start(&a.shot, &format!("reading {}", a.shot.stage.display()), None);
+    let Shot { mut bridge, scene, rigs, read_seconds, .. } = Shot::load(a.shot.options(), Read::RigOnly)?;
+    reading.finish();
     let camera = scene.rig.anchor_path().to_string();
     let frame_limits = limits::frame_limits(&rigs, a.sff, a.zmin, a.max_depth, &camera).map_err(bad)?;
     params.scale = match a.scale {
@@ -130,22 +121,21 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
     generating.finish();
     let gen_seconds = t_gen.elapsed().as_secs_f64();
     let far_frames: Vec<f64> = city.limits.iter().filter(|l| l.source != LimitSource::Parallax).map(|l| l.time).collect();
-    let parameters = json!({
-        "version": env!("CARGO_PKG_VERSION"),
-        "command": "city",
-        "stage": a.shot.stage.to_string_lossy(),
-        "camera": camera,
-        "frames": [scene.frames.first(), scene.frames.last()],
-        "sff": a.sff,
-        "zMin": a.zmin.name(),
-        "zMinRange": [city.limits.iter().map(|l| l.z_min).fold(f64::INFINITY, f64::min), city.limits.iter().map(|l| l.z_min).fold(f64::NEG_INFINITY, f64::max)],
-        "limitRange": [city.limits.iter().map(|l| l.limit).fold(f64::INFINITY, f64::min), city.limits.iter().map(|l| l.limit).fold(f64::NEG_INFINITY, f64::max)],
-        "maxDepth": a.max_depth,
-        "seed": a.seed,
-        "parameters": params,
-        "screenWidth": a.shot.screen_width,
-        "maxParallax": a.shot.max_parallax,
-    });
+    let record = CityRecord::new(
+        &city,
+        &params,
+        &RunInputs {
+            stage: &a.shot.stage.to_string_lossy(),
+            camera: &camera,
+            frames: [scene.frames.first().copied(), scene.frames.last().copied()],
+            sff: a.sff,
+            z_min: a.zmin,
+            max_depth: a.max_depth,
+            screen_width: a.shot.screen_width,
+            max_parallax: a.shot.max_parallax,
+        },
+    );
+    let parameters = serde_json::to_value(&record).expect("the city record serialises");
     let metadata = shot_metadata(&scene, "A procedural city that fills the stereo frustum, by usdstereo city.", json!({}));
     let t_write = Instant::now();
     let writing = Progress::start(&a.shot, &format!("writing {}", output.display()), None);
@@ -157,19 +147,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
     writing.finish();
     let timings = Timings { read_s: read_seconds, detect_s: 0.0, write_s: t_write.elapsed().as_secs_f64(), extra: vec![("generate_s", gen_seconds)] };
     if !a.shot.quiet {
-        let (mut points, mut tris) = (0usize, 0usize);
-        for b in &city.blocks {
-            for bd in &b.buildings {
-                points += 8 * bd.boxes.len();
-                tris += 12 * bd.boxes.len();
-            }
-            for s in b.streets.iter().chain(&b.sidewalks) {
-                for f in &s.faces {
-                    points += f.points.len();
-                    tris += f.points.len() - 2;
-                }
-            }
-        }
+        let (points, tris) = city.approximate_size();
         println!(
             "usdstereo: wrote {} ({} blocks, {} buildings, ~{} points, ~{} triangles; camera {})",
             output.display(),

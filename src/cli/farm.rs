@@ -2,25 +2,23 @@
 //! node), `usdstereo finalize` (pass 2, once, cheap) and `usdstereo farm`
 //! (both, with the chunks run on a Dask cluster by `python_bridge/farm.py`).
 //!
-//! The partial format and the merge rules are in [`crate::farm`]; this file
-//! is the glue: files, the bridge, the Python driver.
+//! The partial format, the merge rules, the chunk plan and the driver are in
+//! [`crate::farm`]; this file parses, calls and prints.
 
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use clap::Args;
-use serde_json::{json, Value as Json};
-use sha2::{Digest, Sha256};
 
 use super::progress::{self, Timings};
-use super::{annotate, load_rig, load_shot, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, LayerArgs};
+use super::{write_json, CliError, LayerArgs, ShotArgs, EXIT_OK};
+use crate::annotate;
 use crate::bridge::Environment;
-use crate::clip::Tolerances;
-use crate::detect::{self, Culling, FrameResult};
-use crate::farm::{self, Expected, Fingerprint, Parameters, Partial, RigValues};
-use crate::layer::annotate as annotate_layer;
+use crate::farm::run::{self as passes, Chunk, DriverRequest};
+use crate::farm::{self, Partial};
+use crate::scene::fmt_frame;
+use crate::shot::{Read, Shot};
 
 #[derive(Args, Debug)]
 pub struct FinalizeArgs {
@@ -79,64 +77,51 @@ pub struct FarmArgs {
 
 /// `annotate --partial FILE`: detection on the shot's `--frames`, written
 /// as a partial result (atomically) instead of a layer.
-pub fn annotate_partial(shot: &ShotArgs, partial: &Path) -> Result<u8, CliError> {
+pub fn annotate_partial(args: &ShotArgs, partial: &Path) -> Result<u8, CliError> {
     if partial.is_dir() {
         return Err(CliError::Usage(format!("{}: --partial names a folder; give a file such as {}", partial.display(), farm::chunk_file_name(1001.0, 1024.0))));
     }
-    if same_file(&shot.stage, partial) {
+    if same_file(&args.stage, partial) {
         return Err(CliError::Usage(format!("{}: the partial would overwrite the input stage", partial.display())));
     }
     if let Some(dir) = partial.parent().filter(|d| !d.as_os_str().is_empty() && !d.exists()) {
         std::fs::create_dir_all(dir).map_err(|e| CliError::Usage(format!("{}: cannot create the folder: {e}", dir.display())))?;
     }
     let t0 = Instant::now();
-    let LoadedShot { bridge, scene, rigs, read_seconds } = load_shot(shot)?;
+    let shot = Shot::load(args.options(), Read::Geometry)?;
     let t_detect = Instant::now();
-    let results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
+    let results = shot.detect(&|| {});
     let detect_s = t_detect.elapsed().as_secs_f64();
-    let fingerprint = fingerprint(&shot.stage, scene.rig.anchor_path())?;
-    let p = Partial::new(fingerprint, parameters(shot), &results, &rigs, |i| scene.placements[i as usize].label.clone());
+    let p = passes::partial(&shot, &results)?;
     write_json(partial, &p.to_json())?;
-    if !shot.quiet {
+    if !args.quiet {
         let violating = results.iter().filter(|r| r.left.d_min.is_some() || r.right.d_min.is_some()).count();
+        let frames = &shot.scene.frames;
         println!(
             "usdstereo: wrote partial {} ({} frames {}..{}, {violating} violating, {:.2} s)",
             partial.display(),
             results.len(),
-            super::fmt_frame(scene.frames.first().copied().unwrap_or(0.0)),
-            super::fmt_frame(scene.frames.last().copied().unwrap_or(0.0)),
+            fmt_frame(frames[0]),
+            fmt_frame(frames[frames.len() - 1]),
             t0.elapsed().as_secs_f64()
         );
     }
-    progress::report(shot, Some(&bridge), t0, &Timings { read_s: read_seconds, detect_s, write_s: 0.0, extra: vec![] })?;
+    progress::report(args, Some(&shot.bridge), t0, &Timings { read_s: shot.read_seconds, detect_s, write_s: 0.0, extra: vec![] })?;
     Ok(EXIT_OK)
-}
-
-fn parameters(shot: &ShotArgs) -> Parameters {
-    Parameters { screen_width: shot.screen_width, max_parallax: shot.max_parallax }
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
     matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
 }
 
-/// The absolute stage path and the SHA-256 of its root layer file.
-fn fingerprint(stage: &Path, anchor: &str) -> Result<Fingerprint, CliError> {
-    let abs = stage.canonicalize().or_else(|_| std::path::absolute(stage)).unwrap_or_else(|_| stage.to_path_buf());
-    let bytes = std::fs::read(stage).map_err(|e| CliError::Usage(format!("{}: cannot be read: {e}", stage.display())))?;
-    let hash = Sha256::digest(&bytes);
-    let hex: String = hash.iter().map(|b| format!("{b:02x}")).collect();
-    Ok(Fingerprint { stage: abs.to_string_lossy().into_owned(), root_layer_sha256: hex, camera: anchor.into() })
-}
-
 // ------------------------------------------------------------------ pass 2
 
 pub fn run_finalize(a: FinalizeArgs) -> Result<u8, CliError> {
     let output = a.layer.output(&a.shot.stage)?;
-    let files = partial_files(&a.parts)?;
-    let partials = read_partials(&files)?;
+    let files = passes::partial_files(&a.parts)?;
+    let partials = passes::read_partials(&files)?;
     let t0 = Instant::now();
-    let shot = load_rig(&a.shot)?;
+    let shot = Shot::load(a.shot.options(), Read::RigOnly)?;
     let read_s = shot.read_seconds;
     let t_write = Instant::now();
     finalize(&a.shot, &a.layer, &output, &partials, shot)?;
@@ -144,82 +129,23 @@ pub fn run_finalize(a: FinalizeArgs) -> Result<u8, CliError> {
     Ok(EXIT_OK)
 }
 
-/// The files named, and the `*.usdstereo` files of the folders named.
-fn partial_files(parts: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
-    let mut files = Vec::new();
-    for p in parts {
-        if p.is_dir() {
-            let entries = std::fs::read_dir(p).map_err(|e| CliError::Usage(format!("{}: cannot be read: {e}", p.display())))?;
-            let mut found: Vec<PathBuf> = entries
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| f.is_file() && f.extension().and_then(|e| e.to_str()) == Some(farm::EXTENSION))
-                .collect();
-            found.sort();
-            files.extend(found);
-        } else if p.is_file() {
-            files.push(p.clone());
-        } else {
-            return Err(CliError::Usage(format!("{}: no such partial result or folder", p.display())));
-        }
-    }
-    if files.is_empty() {
-        let names: Vec<String> = parts.iter().map(|p| p.display().to_string()).collect();
-        return Err(CliError::Usage(farm::FarmError::Empty(names.join(", ")).to_string()));
-    }
-    Ok(files)
-}
-
-fn read_partials(files: &[PathBuf]) -> Result<Vec<(String, Partial)>, CliError> {
-    files
-        .iter()
-        .map(|f| {
-            let name = f.display().to_string();
-            let text = std::fs::read_to_string(f).map_err(|e| CliError::Usage(format!("{name}: cannot be read: {e}")))?;
-            let p = Partial::parse(&name, &text).map_err(|e| CliError::Usage(e.to_string()))?;
-            Ok((name, p))
-        })
-        .collect()
-}
-
 /// Merges the partials over the shot's rig and writes the layer: the same
 /// bytes a single `annotate` run with the same options writes.
-fn finalize(shot: &ShotArgs, layer: &LayerArgs, output: &Path, partials: &[(String, Partial)], rig_only: LoadedShot) -> Result<Vec<FrameResult>, CliError> {
-    let LoadedShot { mut bridge, scene, rigs, .. } = rig_only;
-    let expected = Expected {
-        shot: fingerprint(&shot.stage, scene.rig.anchor_path())?,
-        parameters: parameters(shot),
-        frames: &scene.frames,
-        rigs: rigs.iter().map(RigValues::of).collect(),
-    };
-    let results = farm::merge(partials, &expected).map_err(|e| CliError::Usage(e.to_string()))?;
-    let (left, right) = mask_series(&results, &rigs, layer.mask_mode, layer.ease_rate);
-    let built = annotate_layer::build(&annotate_layer::AnnotateInput {
-        scene: &scene,
-        rigs: &rigs,
-        left_depths: &left,
-        right_depths: &right,
-        guides: !layer.no_guides,
-        parameters: annotate::layer_parameters(shot, &scene, layer.mask_mode, layer.ease_rate, !layer.no_guides),
-    });
-    bridge.write_layer(output, &built)?;
-    if shot.verbose {
-        eprint!("{}", bridge.diagnostics());
+fn finalize(args: &ShotArgs, layer: &LayerArgs, output: &Path, partials: &[(String, Partial)], mut shot: Shot) -> Result<(), CliError> {
+    let options = layer.annotate_options();
+    let annotation = passes::finalize(&shot, partials, &options)?;
+    let built = annotate::build_layer(&shot.options, &shot.scene, &shot.rigs, &annotation, &options);
+    shot.bridge.write_layer(output, &built)?;
+    if args.verbose {
+        eprint!("{}", shot.bridge.diagnostics());
     }
-    if !shot.quiet {
-        annotate::print_summary(output, &scene, &results, &left, &right);
+    if !args.quiet {
+        print!("{}", annotate::summary(output, &shot.scene, &annotation));
     }
-    Ok(results)
+    Ok(())
 }
 
 // ------------------------------------------------------------------ farm
-
-/// One chunk: its frames, its partial and the command that makes it.
-struct Chunk {
-    first: f64,
-    last: f64,
-    partial: PathBuf,
-    argv: Vec<String>,
-}
 
 pub fn run_farm(a: FarmArgs) -> Result<u8, CliError> {
     let t0 = Instant::now();
@@ -240,16 +166,13 @@ pub fn run_farm(a: FarmArgs) -> Result<u8, CliError> {
     }
     let parts = match &a.parts {
         Some(p) => p.clone(),
-        None => {
-            let stem = output.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "shot".into());
-            output.with_file_name(format!("{stem}.parts"))
-        }
+        None => output.with_file_name(format!("{}.parts", crate::shot::stage_stem(&output))),
     };
     if parts.exists() && !parts.is_dir() {
         return Err(CliError::Usage(format!("{}: --parts must be a folder", parts.display())));
     }
     // Read the rig first: a bad shot fails here, before anything is submitted.
-    let rig_only = load_rig(&a.shot)?;
+    let rig_only = Shot::load(a.shot.options(), Read::RigOnly)?;
     std::fs::create_dir_all(&parts).map_err(|e| CliError::Usage(format!("{}: cannot create the partials folder: {e}", parts.display())))?;
     let parts = parts.canonicalize().unwrap_or(parts);
     let tool = match &a.tool {
@@ -259,53 +182,40 @@ pub fn run_farm(a: FarmArgs) -> Result<u8, CliError> {
         Some(t) => t.clone(),
         None => std::env::current_exe().map_err(|e| CliError::Usage(format!("cannot find the usdstereo executable: {e}; give --tool")))?,
     };
-    let stage = std::path::absolute(&a.shot.stage).unwrap_or_else(|_| a.shot.stage.clone());
-    let chunks: Vec<Chunk> = rig_only
-        .scene
-        .frames
-        .chunks(a.chunk)
-        .map(|c| {
-            let (first, last) = (c[0], c[c.len() - 1]);
-            let partial = parts.join(farm::chunk_file_name(first, last));
-            let mut argv = vec![
-                tool.to_string_lossy().into_owned(),
-                "annotate".into(),
-                stage.to_string_lossy().into_owned(),
-                format!("--frames={}:{}", exact(first), exact(last)),
-                "--partial".into(),
-                partial.to_string_lossy().into_owned(),
-            ];
-            argv.extend(shot_args(&a.shot));
-            argv.push("--quiet".into());
-            Chunk { first, last, partial, argv }
-        })
-        .collect();
+    let chunks: Vec<Chunk> = passes::plan_chunks(&rig_only.scene.frames, a.chunk, &parts, &tool, &rig_only.options);
 
     if a.print_tasks {
         let mut out = std::io::stdout().lock();
         for c in &chunks {
-            let line: Vec<String> = c.argv.iter().map(|s| shell_quote(s)).collect();
+            let line: Vec<String> = c.argv.iter().map(|s| passes::shell_quote(s)).collect();
             let _ = writeln!(out, "{}", line.join(" "));
         }
         let mut fin = vec![tool.to_string_lossy().into_owned(), "finalize".into(), a.shot.stage.to_string_lossy().into_owned()];
         for c in &chunks {
             fin.push(c.partial.to_string_lossy().into_owned());
         }
-        fin.extend(shot_args(&a.shot));
+        fin.extend(passes::shot_argv(&rig_only.options));
         fin.extend(a.layer.to_args(&output));
         if let Some(f) = a.shot.frames {
-            fin.push(format!("--frames={}:{}", exact(f.0), exact(f.1)));
+            fin.push(format!("--frames={}:{}", passes::exact(f.0), passes::exact(f.1)));
         }
-        eprintln!("usdstereo: {} chunks; once all have run: {}", chunks.len(), fin.iter().map(|s| shell_quote(s)).collect::<Vec<_>>().join(" "));
+        eprintln!("usdstereo: {} chunks; once all have run: {}", chunks.len(), fin.iter().map(|s| passes::shell_quote(s)).collect::<Vec<_>>().join(" "));
         return Ok(EXIT_OK);
     }
 
     let env = Environment::locate()?;
-    let report = run_driver(&env, &a, &chunks)?;
-    let run_seconds = report.get("seconds").and_then(Json::as_f64).unwrap_or(0.0);
-    let workers = report.get("workers").and_then(Json::as_u64).unwrap_or(0);
+    let request = DriverRequest {
+        tasks: DriverRequest::tasks_of(&chunks),
+        scheduler: a.scheduler.clone(),
+        workers: a.workers,
+        retries: a.retries,
+        timeout: a.timeout,
+        wait_workers: a.wait_workers,
+        progress: !a.shot.quiet && std::io::stderr().is_terminal(),
+    };
+    let reply = passes::run_driver(&env, &request)?;
     let files: Vec<PathBuf> = chunks.iter().map(|c| c.partial.clone()).collect();
-    let partials = read_partials(&files)?;
+    let partials = passes::read_partials(&files)?;
     let t_fin = Instant::now();
     finalize(&a.shot, &a.layer, &output, &partials, rig_only)?;
     if !a.shot.quiet {
@@ -313,112 +223,16 @@ pub fn run_farm(a: FarmArgs) -> Result<u8, CliError> {
             "  farm: {} chunks of up to {} frames on {} worker{}, chunks {:.1} s, finalize {:.2} s, total {:.1} s; partials in {}",
             chunks.len(),
             a.chunk,
-            workers,
-            if workers == 1 { "" } else { "s" },
-            run_seconds,
+            reply.workers,
+            if reply.workers == 1 { "" } else { "s" },
+            reply.seconds,
             t_fin.elapsed().as_secs_f64(),
             t0.elapsed().as_secs_f64(),
             parts.display()
         );
     }
     // The chunks read and detect on the workers: their wall time is `chunks_s`.
-    let timings = Timings { read_s: 0.0, detect_s: 0.0, write_s: t_fin.elapsed().as_secs_f64(), extra: vec![("chunks_s", run_seconds)] };
+    let timings = Timings { read_s: 0.0, detect_s: 0.0, write_s: t_fin.elapsed().as_secs_f64(), extra: vec![("chunks_s", reply.seconds)] };
     progress::report(&a.shot, None, t0, &timings)?;
     Ok(EXIT_OK)
-}
-
-/// The shot options a chunk needs to reproduce this run's detection.
-fn shot_args(shot: &ShotArgs) -> Vec<String> {
-    let mut v = Vec::new();
-    if let Some(c) = &shot.camera {
-        v.extend(["--camera".into(), c.clone()]);
-    }
-    if let Some(w) = shot.screen_width {
-        v.push(format!("--screen-width={}", exact(w)));
-    }
-    if let Some(m) = shot.max_parallax {
-        v.push(format!("--max-parallax={}", exact(m)));
-    }
-    v
-}
-
-/// A number as text that parses back to the same `f64`.
-fn exact(v: f64) -> String {
-    format!("{v}")
-}
-
-fn shell_quote(s: &str) -> String {
-    if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./:=@%+,".contains(c)) {
-        s.to_string()
-    } else {
-        format!("'{}'", s.replace('\'', "'\\''"))
-    }
-}
-
-/// Runs `python_bridge/farm.py`: it submits the chunks to the cluster,
-/// shows progress on stderr and answers one JSON object on stdout.
-fn run_driver(env: &Environment, a: &FarmArgs, chunks: &[Chunk]) -> Result<Json, CliError> {
-    let script = env.home.join("python_bridge/farm.py");
-    let request = json!({
-        "tasks": chunks.iter().map(|c| json!({
-            "name": format!("{}:{}", super::fmt_frame(c.first), super::fmt_frame(c.last)),
-            "argv": c.argv,
-            "partial": c.partial.to_string_lossy(),
-        })).collect::<Vec<_>>(),
-        "scheduler": a.scheduler,
-        "workers": a.workers,
-        "retries": a.retries,
-        "timeout": a.timeout,
-        "wait_workers": a.wait_workers,
-        "progress": !a.shot.quiet && std::io::stderr().is_terminal(),
-    });
-    let mut child = Command::new(&env.python)
-        .arg("-E")
-        .arg("-s")
-        .arg(&script)
-        .env("PYTHONDONTWRITEBYTECODE", "1")
-        .env("PYTHONUNBUFFERED", "1")
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .map_err(|e| CliError::Usage(format!("cannot start the farm driver ({} {}): {e}", env.python.display(), script.display())))?;
-    {
-        let mut stdin = child.stdin.take().expect("piped stdin");
-        stdin
-            .write_all(request.to_string().as_bytes())
-            .map_err(|e| CliError::Usage(format!("the farm driver stopped before it got its tasks: {e}")))?;
-    }
-    let out = child.wait_with_output().map_err(|e| CliError::Usage(format!("the farm driver failed: {e}")))?;
-    let text = String::from_utf8_lossy(&out.stdout);
-    let answer: Option<Json> = text.lines().rev().find_map(|l| serde_json::from_str::<Json>(l).ok()).filter(Json::is_object);
-    match answer {
-        Some(r) if r.get("ok").and_then(Json::as_bool) == Some(true) => Ok(r),
-        Some(r) => Err(CliError::Usage(r.get("error").and_then(Json::as_str).unwrap_or("the farm run failed").to_string())),
-        None => Err(CliError::Usage(format!(
-            "the farm driver stopped unexpectedly ({}); see its messages above",
-            out.status.code().map(|c| format!("exit code {c}")).unwrap_or_else(|| "killed by a signal".into())
-        ))),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn shell_quoting() {
-        assert_eq!(shell_quote("/a/b.usda"), "/a/b.usda");
-        assert_eq!(shell_quote("--frames=1001:1024"), "--frames=1001:1024");
-        assert_eq!(shell_quote("a b"), "'a b'");
-        assert_eq!(shell_quote("it's"), "'it'\\''s'");
-        assert_eq!(shell_quote(""), "''");
-    }
-
-    #[test]
-    fn numbers_round_trip_on_the_command_line() {
-        for v in [0.1 + 0.2, 1.0 / 3.0, 1001.0, -5.5, 1e-12] {
-            assert_eq!(exact(v).parse::<f64>().unwrap().to_bits(), v.to_bits());
-        }
-    }
 }

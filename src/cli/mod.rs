@@ -1,8 +1,10 @@
-//! The command line: argument parsing, the commands' flow, and turning every
-//! error into one line on stderr.
+//! The command line: argument parsing, and turning every error into one line
+//! on stderr. The flow of each command is the library's (`crate::shot`,
+//! `crate::annotate`, `crate::farm`, `crate::review`, `crate::city`,
+//! `crate::check`); a command file parses its arguments, calls it, prints.
 //!
 //! Each command lives in its own file below; this one holds what they share
-//! (the shot options, loading a shot, output paths, error reporting).
+//! (the shot options, the layer options, output paths, error reporting).
 //!
 //! Exit codes: 0 success; 1 a check found a disagreement; 2 anything went
 //! wrong (bad input, bad arguments, unwritable output).
@@ -15,16 +17,16 @@ pub mod farm;
 pub mod review;
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use clap::{Args, Parser, Subcommand};
 
-use crate::bridge::{Bridge, BridgeError, Environment, SceneRequest};
-use crate::detect::FrameResult;
-use crate::frustum::Side;
-use crate::rig::{self, RigError, ScreenOverrides, StereoRig};
-use crate::scene::Scene;
-use crate::window::{self, MaskMode, MaskTolerances, SmoothParams};
+use crate::annotate::AnnotateOptions;
+use crate::bridge::BridgeError;
+use crate::farm::run::FarmRunError;
+use crate::review::session::ReviewError;
+use crate::rig::ScreenOverrides;
+use crate::shot::{ShotError, ShotOptions};
+use crate::window::{MaskMode, SmoothParams};
 
 pub const EXIT_OK: u8 = 0;
 pub const EXIT_DISAGREEMENT: u8 = 1;
@@ -90,6 +92,20 @@ pub struct ShotArgs {
     pub timings: Option<PathBuf>,
 }
 
+impl ShotArgs {
+    /// The library's view of these options (no layers composed).
+    pub fn options(&self) -> ShotOptions {
+        ShotOptions {
+            stage: self.stage.clone(),
+            camera: self.camera.clone(),
+            frames: self.frames,
+            screen: ScreenOverrides { screen_width: self.screen_width, max_positive_parallax: self.max_parallax },
+            layers: vec![],
+            include_generated: false,
+        }
+    }
+}
+
 fn parse_frames(s: &str) -> Result<(f64, f64), String> {
     let parse = |v: &str| -> Result<f64, String> {
         let x: f64 = v.trim().parse().map_err(|_| format!("'{v}' is not a frame number"))?;
@@ -110,10 +126,20 @@ fn parse_frames(s: &str) -> Result<(f64, f64), String> {
 pub enum CliError {
     #[error(transparent)]
     Bridge(#[from] BridgeError),
-    #[error("{stage}: {source}")]
-    Rig { stage: String, source: RigError },
+    #[error(transparent)]
+    Shot(#[from] ShotError),
+    #[error(transparent)]
+    Review(#[from] ReviewError),
+    #[error(transparent)]
+    Farm(#[from] FarmRunError),
     #[error("{0}")]
     Usage(String),
+}
+
+/// The mask mode values `--mask-mode` takes (the library type knows no clap).
+pub fn mask_mode_parser() -> impl clap::builder::TypedValueParser<Value = MaskMode> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(MaskMode::ALL.map(MaskMode::name)).map(|s| s.parse::<MaskMode>().expect("a listed mask mode"))
 }
 
 /// Runs the command line; returns the process exit code.
@@ -157,12 +183,6 @@ fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
-/// The default output path: `<stem>.<suffix>.usda` next to the stage.
-pub fn default_output(stage: &Path, suffix: &str) -> PathBuf {
-    let stem = stage.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "shot".into());
-    stage.with_file_name(format!("{stem}.{suffix}.usda"))
-}
-
 /// Refuses an output that would replace the input, or that cannot be a layer.
 pub fn check_output(stage: &Path, output: &Path) -> Result<(), CliError> {
     let same = match (stage.canonicalize(), output.canonicalize()) {
@@ -188,7 +208,7 @@ pub struct LayerArgs {
     /// exact: each frame's mask at that frame's d_min − ε; smooth: masks jump
     /// forward at once and ease back, never uncovering a violation (applied
     /// across the whole range, also when split across a farm).
-    #[arg(long, value_enum, default_value_t = MaskMode::Exact)]
+    #[arg(long, value_parser = mask_mode_parser(), default_value = "exact")]
     pub mask_mode: MaskMode,
     /// Smooth mode: the most a mask's parallax changes per frame while it
     /// eases back, as a fraction of the screen width.
@@ -205,9 +225,14 @@ impl LayerArgs {
         if !(self.ease_rate.is_finite() && self.ease_rate > 0.0) {
             return Err(CliError::Usage(format!("--ease-rate {} must be a finite number > 0", self.ease_rate)));
         }
-        let output = self.output.clone().unwrap_or_else(|| default_output(stage, "stereo"));
+        let output = self.output.clone().unwrap_or_else(|| crate::shot::default_output(stage, "stereo"));
         check_output(stage, &output)?;
         Ok(output)
+    }
+
+    /// The library's view of these options.
+    pub fn annotate_options(&self) -> AnnotateOptions {
+        AnnotateOptions { mask_mode: self.mask_mode, ease_rate: self.ease_rate, guides: !self.no_guides }
     }
 
     /// These options as command-line arguments (for the finalize hint).
@@ -223,54 +248,12 @@ impl LayerArgs {
     }
 }
 
-/// A shot read and its rig built: what every command starts from.
-pub struct LoadedShot {
-    pub bridge: Bridge,
-    pub scene: Scene,
-    pub rigs: Vec<StereoRig>,
-    pub read_seconds: f64,
-}
-
-pub fn load_shot(shot: &ShotArgs) -> Result<LoadedShot, CliError> {
-    load(shot, true)
-}
-
-/// The shot's stage info and rig only, no geometry: for commands that
-/// generate (city) or merge (finalize) rather than detect.
-pub fn load_rig(shot: &ShotArgs) -> Result<LoadedShot, CliError> {
-    load(shot, false)
-}
-
-fn load(shot: &ShotArgs, geometry: bool) -> Result<LoadedShot, CliError> {
-    let t0 = Instant::now();
-    let env = Environment::locate()?;
-    let mut bridge = Bridge::start(&env)?;
-    let request = SceneRequest { stage: shot.stage.clone(), camera: shot.camera.clone(), frames: shot.frames };
-    let reading = progress::Progress::start(shot, &format!("reading {}", shot.stage.display()), None);
-    let scene = if geometry {
-        let (scene, stats) = bridge.read_scene(&request)?;
-        if shot.verbose {
-            eprintln!("usdstereo: read {} meshes, {} placements ({} triangles placed): {}", scene.meshes.len(), scene.placements.len(), scene.placed_triangle_count(), stats.bridge);
-        }
-        scene
-    } else {
-        bridge.read_rig_only(&request)?
-    };
-    reading.finish();
-    let overrides = ScreenOverrides { screen_width: shot.screen_width, max_positive_parallax: shot.max_parallax };
-    let rigs = rig::build_rigs(&scene.rig, &scene.frames, &overrides)
-        .map_err(|source| CliError::Rig { stage: shot.stage.display().to_string(), source })?;
-    Ok(LoadedShot { bridge, scene, rigs, read_seconds: t0.elapsed().as_secs_f64() })
-}
-
-/// The per-frame mask depths of both sides.
-pub fn mask_series(results: &[FrameResult], rigs: &[StereoRig], mode: MaskMode, ease_rate: f64) -> (Vec<Option<f64>>, Vec<Option<f64>>) {
-    let tol = MaskTolerances::default();
-    let smooth = SmoothParams { ease_rate };
-    (
-        window::mask_depths(results, rigs, Side::Left, mode, &tol, &smooth),
-        window::mask_depths(results, rigs, Side::Right, mode, &tol, &smooth),
-    )
+/// `--verbose`: what the read brought.
+pub fn print_read(args: &ShotArgs, shot: &crate::shot::Shot) {
+    if args.verbose && !shot.read_stats.bridge.is_null() {
+        let scene = &shot.scene;
+        eprintln!("usdstereo: read {} meshes, {} placements ({} triangles placed): {}", scene.meshes.len(), scene.placements.len(), scene.placed_triangle_count(), shot.read_stats.bridge);
+    }
 }
 
 /// Writes JSON atomically (aside, then renamed), like every output.
@@ -282,10 +265,6 @@ pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError
     std::io::Write::write_all(&mut tmp, b"\n").map_err(err)?;
     tmp.persist(path).map_err(|e| err(e.error))?;
     Ok(())
-}
-
-pub fn fmt_frame(f: f64) -> String {
-    if f.fract() == 0.0 { format!("{}", f as i64) } else { format!("{f}") }
 }
 
 #[cfg(test)]
@@ -304,10 +283,5 @@ mod tests {
         assert_eq!(parse_frames("12"), Ok((12.0, 12.0)));
         assert!(parse_frames("a:b").is_err());
         assert!(parse_frames("1:inf").is_err());
-    }
-
-    #[test]
-    fn default_output_is_next_to_the_stage() {
-        assert_eq!(default_output(Path::new("/shots/a/shot.usdc"), "stereo"), PathBuf::from("/shots/a/shot.stereo.usda"));
     }
 }

@@ -3,14 +3,12 @@
 //! pxr's Sdf API; nothing here knows about stereo, and the bridge knows
 //! nothing but this description (see `python_bridge/PROTOCOL.md`).
 //!
-//! The builders that fill it for each command live beside it:
-//! [`annotate`] (floating windows and guides), [`city`] (the generated city).
+//! The modules that own a concept build its prims: `annotate::layer`
+//! (floating windows, guides, eye cameras), `city::layer` (the generated
+//! city); this module depends on nothing of the crate.
 //!
 //! Values are small JSON values (tokens, scalars, short tuples) or typed
 //! binary arrays ([`Data`]); big arrays never become JSON numbers.
-
-pub mod annotate;
-pub mod city;
 
 use glam::{DAffine3, DMat4, DVec3};
 use serde_json::{json, Value as Json};

@@ -447,7 +447,7 @@ pub fn draw(data: &ChartData, c: &mut dyn Canvas) {
     while f <= f1 + 1e-9 {
         let x = x_of(f);
         c.line(&[(x, p_bottom), (x, p_bottom + 5.0)], INK, 1.0, false);
-        c.text(x, p_bottom + 20.0, &crate::cli::fmt_frame(f), 11.0, INK, Anchor::Middle);
+        c.text(x, p_bottom + 20.0, &crate::scene::fmt_frame(f), 11.0, INK, Anchor::Middle);
         f += fstep;
     }
     c.text((left + right) / 2.0, p_bottom + 44.0, "frame", 13.0, INK, Anchor::Middle);

@@ -85,7 +85,7 @@ pub fn to_csv(frames: &[Frame2d], res: &Resolution) -> String {
         let d = |e: &Edge2d| e.depth.map(num).unwrap_or_default();
         out.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{},{}\n",
-            crate::cli::fmt_frame(f.frame),
+            crate::scene::fmt_frame(f.frame),
             res.width,
             res.height,
             d(&f.left),

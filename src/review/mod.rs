@@ -19,6 +19,7 @@ pub mod chart;
 pub mod export;
 pub mod render;
 pub mod report;
+pub mod session;
 
 use std::io::Write;
 use std::path::Path;

@@ -92,7 +92,7 @@ pub fn html(p: &Page) -> String {
         h.push_str("<p>No frame violates: the shot needs no floating window.</p>\n");
     }
     for t in &p.thumbs {
-        let f = crate::cli::fmt_frame(t.frame);
+        let f = crate::scene::fmt_frame(t.frame);
         h.push_str(&format!("<div class=\"pair\" id=\"frame-{f}\"><div><b>Frame {f}</b> ({})</div>\n", esc(&t.sides)));
         for (label, src) in [("before", &t.before), ("after", &t.after)] {
             h.push_str(&format!(
@@ -120,7 +120,7 @@ pub fn html(p: &Page) -> String {
     };
     for r in &p.rows {
         let c = &r.chart;
-        let f = crate::cli::fmt_frame(c.frame);
+        let f = crate::scene::fmt_frame(c.frame);
         let class = if c.violates() { " class=\"violates\"" } else { "" };
         let frame_cell = if c.violates() { format!("<a href=\"#frame-{f}\">{f}</a>") } else { f.clone() };
         h.push_str(&format!(

@@ -35,6 +35,7 @@ fn annotate(stage: &Path, extra: &[&str]) -> Annotated {
 fn matches_reference(shot: &str) {
     let stage = sample(shot);
     let reference = reference(&stage, &[]);
+    matches_golden(shot, &reference);
     let a = annotate(&stage, &["--mask-mode", "exact"]);
     assert_eq!(a.report["camera"], reference["camera"]);
     let (ours, theirs, back) = (a.report["frames"].as_array().unwrap(), reference["frames"].as_array().unwrap(), a.readback["frames"].as_array().unwrap());
@@ -65,6 +66,29 @@ fn matches_reference(shot: &str) {
         }
     }
     assert!(violating > 0, "{shot}: the shot should violate somewhere");
+}
+
+/// The reference's answer is also kept as a golden file
+/// (`tests/support/expected/<stem>.reference.json`), so a change to a sample
+/// stage or to the reference itself shows up as a diff to review, not as a
+/// silently moved target.
+fn matches_golden(shot: &str, reference: &serde_json::Value) {
+    let stem = shot.trim_end_matches(".usda");
+    let path = root().join(format!("tests/support/expected/{stem}.reference.json"));
+    let golden: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let (now, then) = (reference["frames"].as_array().unwrap(), golden["frames"].as_array().unwrap());
+    assert_eq!(now.len(), then.len(), "{}: frame count", path.display());
+    for (n, g) in now.iter().zip(then) {
+        assert_eq!(n["frame"], g["frame"]);
+        for side in ["left", "right"] {
+            assert_eq!(n[side]["prims"], g[side]["prims"], "{} frame {}: {side} prims", path.display(), g["frame"]);
+            match (opt_f64(&n[side]["d_min"]), opt_f64(&g[side]["d_min"])) {
+                (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-9 * b.abs(), "{} frame {}: {side} d_min {a} vs golden {b}", path.display(), g["frame"]),
+                (None, None) => {}
+                (a, b) => panic!("{} frame {}: {side} d_min {a:?} vs golden {b:?}", path.display(), g["frame"]),
+            }
+        }
+    }
 }
 
 #[test]

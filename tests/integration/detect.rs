@@ -2,18 +2,15 @@
 //! exactly the answer of the unoptimised path, on every sample stage and on
 //! a shot with a generated city (big meshes, so the BVH path runs).
 
-use usdstereo::cli::{load_shot, ShotArgs};
 use usdstereo::clip::Tolerances;
 use usdstereo::detect::{detect, Culling};
+use usdstereo::shot::{Read, Shot, ShotOptions};
 
 use crate::util::*;
 
-fn shot(stage: std::path::PathBuf) -> ShotArgs {
-    ShotArgs { stage, camera: None, frames: None, screen_width: None, max_parallax: None, quiet: true, verbose: false, timings: None }
-}
-
 fn same_answer(stage: std::path::PathBuf) {
-    let loaded = load_shot(&shot(stage.clone())).unwrap_or_else(|e| panic!("{}: {e}", stage.display()));
+    let options = ShotOptions { stage: stage.clone(), ..Default::default() };
+    let loaded = Shot::load(options, Read::Geometry).unwrap_or_else(|e| panic!("{}: {e}", stage.display()));
     let tol = Tolerances::default();
     let fast = detect(&loaded.scene, &loaded.rigs, Culling::On, &tol);
     let slow = detect(&loaded.scene, &loaded.rigs, Culling::Off, &tol);

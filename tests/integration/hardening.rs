@@ -14,8 +14,6 @@
 //! answered, not refused. Layers the tool writes must pass pxr's
 //! UsdValidation over their shot and be byte-identical for the same input.
 //! An interrupted write leaves either the old layer or a complete new one.
-//!
-//! Cases that fail today are in `hardening_failing.rs` (not in `main.rs`).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Exact, independent verification of a layer written by `usdstereo city`.
 
-Written from shared/SPEC.md and the issue text only (not from the Rust
+Written from docs/CONTRACT.md only (not from the Rust
 sources); the rig math (eye cameras, frusta, z_MPP) is reference.py's.
 
 Usage:
@@ -9,7 +9,7 @@ Usage:
         [--frames A:B] [--camera P] [--screen-width W] [--max-parallax M]
         [--min-fill R] --json OUT.json
 
-The rule (SPEC "Output contract"): for every frame, every point of the city
+The rule (docs/CONTRACT.md §Output contract): for every frame, every point of the city
 that the stereo frustum F_L u F_R sees lies within that frame's
 Z_sff = [z_min, limit], depth d = -z in the rig centre camera's space, with
 limit = sff * z_MPP, or the far clipping plane (--max-depth when given) when

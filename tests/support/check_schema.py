@@ -29,7 +29,7 @@ TYPE_NAME = "UsdStereoStereoCameraAPI"
 PLUGIN_NAME = "usdStereo"
 
 # name -> (value type, variability, fallback or None, allowedTokens or None)
-# The names are the contract with users' shots (SPEC.md "Stereo camera input"
+# The names are the contract with users' shots (docs/CONTRACT.md §Stereo camera input
 # and "Output contract").
 EXPECTED = {
     "stereo:interaxial": ("float", "varying", None, None),

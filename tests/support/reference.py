@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Independent exact reference for usdstereo's window-violation detection.
 
-Written from shared/SPEC.md only (not from the Rust sources). It is meant to be
+Written from docs/CONTRACT.md only (not from the Rust sources). It is meant to be
 slow but obviously correct: every triangle of every visible render/default
 gprim is clipped (Sutherland-Hodgman) against every half-space of the negative
 retinal-rivalry frusta RF-_L and RF-_R, per frame.

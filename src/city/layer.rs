@@ -10,8 +10,16 @@
 use glam::{DVec2, DVec3};
 use serde_json::{json, Value as Json};
 
-use super::{Attribute, Data, Layer, LayerMetadata, Prim};
+use crate::layer::{Attribute, Data, Layer, LayerMetadata, Prim};
 use crate::city::{City, Solid, Surface};
+
+/// The root prim of every city layer.
+pub const CITY_ROOT: &str = "/City";
+
+/// Whether a prim path lies under [`CITY_ROOT`].
+pub fn is_city_prim(path: &str) -> bool {
+    path.strip_prefix(CITY_ROOT).is_some_and(|rest| rest.starts_with('/'))
+}
 
 /// Points closer than this fraction of a solid's size are the same point.
 pub const WELD_FRACTION: f64 = 1e-9;
@@ -162,6 +170,28 @@ pub fn build(city: &City, mut metadata: LayerMetadata, parameters: Json) -> Laye
         }
     }
     Layer { metadata, prims }
+}
+
+impl City {
+    /// About how many points and triangles the layer holds (boxes of 8
+    /// points and 12 triangles, fanned street and sidewalk faces), for the
+    /// summary line.
+    pub fn approximate_size(&self) -> (usize, usize) {
+        let (mut points, mut triangles) = (0usize, 0usize);
+        for b in &self.blocks {
+            for building in &b.buildings {
+                points += 8 * building.boxes.len();
+                triangles += 12 * building.boxes.len();
+            }
+            for s in b.streets.iter().chain(&b.sidewalks) {
+                for f in &s.faces {
+                    points += f.points.len();
+                    triangles += f.points.len().saturating_sub(2);
+                }
+            }
+        }
+        (points, triangles)
+    }
 }
 
 #[cfg(test)]

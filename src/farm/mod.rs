@@ -26,7 +26,10 @@
 //! an infinite z_MPP): the layer finalize writes must be bit-for-bit the one
 //! a single run writes, and a JSON number does not promise that.
 //!
-//! This module is pure: no files, processes or Python (see `cli::farm`).
+//! This module is pure: no files, processes or Python; [`run`] does the
+//! passes on real files and the Dask driver.
+
+pub mod run;
 
 use std::collections::BTreeMap;
 
@@ -34,6 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::detect::{FrameResult, SideResult, Violation};
 use crate::rig::StereoRig;
+use crate::scene::fmt_frame;
 
 /// The `format` field of every partial.
 pub const FORMAT: &str = "usdstereo-partial";
@@ -249,10 +253,6 @@ pub enum FarmError {
     RigChanged { file: String, frame: String, what: &'static str, found: String, expected: String },
     #[error("{file}: {reason}")]
     Malformed { file: String, reason: String },
-}
-
-fn fmt_frame(f: f64) -> String {
-    if f.fract() == 0.0 && f.abs() < 1e15 { format!("{}", f as i64) } else { format!("{f}") }
 }
 
 fn fmt_opt(v: Option<f64>) -> String {

@@ -1,4 +1,4 @@
-//! The override layer `usdstereo annotate` writes (SPEC "Output contract"):
+//! The override layer `usdstereo annotate` writes (docs/CONTRACT.md §Output contract):
 //! for the rig anchor `P` (the rig camera, or a camera pair's parent),
 //!
 //! * `P/FloatingWindow/Left|Right`: one-quad Meshes, points, extent and
@@ -17,7 +17,8 @@
 use glam::{DAffine3, DVec3};
 use serde_json::{json, Value as Json};
 
-use super::{ancestors, Attribute, Data, Layer, LayerMetadata, Prim};
+use crate::layer::{ancestors, Attribute, Data, Layer, Prim};
+use crate::shot::shot_metadata;
 use crate::frustum::{farther_than, nearer_than, ConvexVolume, Side};
 use crate::rig::StereoRig;
 use crate::scene::Scene;
@@ -107,23 +108,6 @@ impl AnimatedPolygons {
             .attr(Attribute::new("doubleSided", "bool").uniform().default(Data::Json(json!(true))))
             .attr(Attribute::new("primvars:displayColor", "color3f[]").default(Data::Json(json!([color]))).meta("interpolation", json!("constant")))
             .attr(Attribute::new("primvars:displayOpacity", "float[]").default(Data::Json(json!([opacity]))).meta("interpolation", json!("constant")))
-    }
-}
-
-/// The layer metadata shared by every layer the tool writes for a shot.
-pub fn shot_metadata(scene: &Scene, comment: &str, custom: Json) -> LayerMetadata {
-    let frames = &scene.frames;
-    LayerMetadata {
-        up_axis: scene.stage.up_axis.token().into(),
-        meters_per_unit: scene.stage.meters_per_unit,
-        start_time_code: frames.first().copied().unwrap_or(scene.stage.start_time_code),
-        end_time_code: frames.last().copied().unwrap_or(scene.stage.end_time_code),
-        time_codes_per_second: scene.stage.time_codes_per_second,
-        frames_per_second: scene.stage.frames_per_second,
-        default_prim: None,
-        sub_layers: vec![],
-        comment: comment.into(),
-        custom_layer_data: custom,
     }
 }
 
@@ -223,7 +207,10 @@ pub fn build(input: &AnnotateInput) -> Layer {
     }
 }
 
-fn mask_prim(fw: &str, side: Side, depths: &[Option<f64>], rigs: &[StereoRig], times: &[f64], material: &str) -> Prim {
+/// The mask quad of `side` on every frame in the anchor `P`'s space, as the
+/// layer authors it, and whether it shows that frame. Review renders these
+/// same quads.
+pub fn mask_quads(side: Side, depths: &[Option<f64>], rigs: &[StereoRig]) -> Vec<([DVec3; 4], bool)> {
     // The quad on every frame in P's space; on frames without a mask the
     // nearest mask in time is held (invisible), so motion-blur
     // interpolation between samples never sweeps a mask across the frame.
@@ -245,14 +232,17 @@ fn mask_prim(fw: &str, side: Side, depths: &[Option<f64>], rigs: &[StereoRig], t
         let q = mask_quad(rig, side, d).unwrap_or([DVec3::ZERO; 4]);
         q.map(|p| rig.rig_to_anchor().transform_point3(p))
     };
+    quads.iter().enumerate().map(|(i, q)| (q.unwrap_or_else(|| fallback(i)), q.is_some())).collect()
+}
+
+fn mask_prim(fw: &str, side: Side, depths: &[Option<f64>], rigs: &[StereoRig], times: &[f64], material: &str) -> Prim {
     let mut points = Vec::new();
     let mut extents = Vec::new();
     let mut visible = Vec::new();
-    for (i, q) in quads.iter().enumerate() {
-        let quad = q.unwrap_or_else(|| fallback(i));
+    for (quad, shows) in mask_quads(side, depths, rigs) {
         points.push(Data::points(&quad));
         extents.push(extent_of(&quad));
-        visible.push(Data::token(if q.is_some() { "inherited" } else { "invisible" }));
+        visible.push(Data::token(if shows { "inherited" } else { "invisible" }));
     }
     let name = match side {
         Side::Left => "Left",

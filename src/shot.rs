@@ -1,0 +1,193 @@
+//! A loaded shot: what every command starts from.
+//!
+//! [`Shot::load`] starts the pxr bridge, reads the composed stage (the shot,
+//! plus any layers composed over it), and builds the per-frame stereo rigs.
+//! Every pipeline step takes a `Shot`: detection ([`Shot::detect`]), the
+//! annotate layer ([`crate::annotate`]), the farm partial ([`crate::farm`]),
+//! the review pictures ([`crate::review`]), the referee ([`crate::check`])
+//! and the city ([`crate::city`]). The command line only turns its arguments
+//! into [`ShotOptions`] and prints what comes back.
+//!
+//! A shot is read **once** per run: a command that needs more than the
+//! detection (review renders, the 2D export) asks the same loaded shot.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde_json::Value as Json;
+
+use crate::bridge::{Bridge, BridgeError, Environment, ReadStats, SceneOptions, SceneRequest};
+use crate::clip::Tolerances;
+use crate::layer::LayerMetadata;
+use crate::detect::{self, Culling, FrameResult};
+use crate::rig::{self, RigError, ScreenOverrides, StereoRig};
+use crate::scene::{Placement, Scene};
+
+/// What to read, and the screen overrides that change the rig.
+#[derive(Clone, Debug, Default)]
+pub struct ShotOptions {
+    /// The shot's root layer (.usda, .usdc, .usd).
+    pub stage: PathBuf,
+    /// The stereo camera (or the parent of a camera pair); `None`: the only one.
+    pub camera: Option<String>,
+    /// Inclusive frame range; `None`: the stage's start..end time codes.
+    pub frames: Option<(f64, f64)>,
+    /// `--screen-width`, `--max-parallax`.
+    pub screen: ScreenOverrides,
+    /// Layers composed over the shot, strongest first (a city layer, an
+    /// earlier annotate layer). Detection counts their geometry.
+    pub layers: Vec<PathBuf>,
+    /// Also read the floating-window meshes of an annotate layer composed
+    /// over the shot (review draws them). They never count for detection:
+    /// they are kept apart in [`Shot::generated`].
+    pub include_generated: bool,
+}
+
+/// How much of the stage to read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Read {
+    /// The rig and every gprim that counts for detection.
+    Geometry,
+    /// The rig and stage info only: for commands that generate (city) or
+    /// merge (finalize) rather than detect.
+    RigOnly,
+}
+
+/// Why a shot could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ShotError {
+    #[error(transparent)]
+    Bridge(#[from] BridgeError),
+    #[error("{stage}: {source}")]
+    Rig { stage: String, source: RigError },
+    #[error("{stage}: the frame range holds no frame")]
+    NoFrames { stage: String },
+}
+
+/// A shot read and its rigs built.
+pub struct Shot {
+    pub options: ShotOptions,
+    pub bridge: Bridge,
+    pub scene: Scene,
+    /// The rig on every frame of `scene.frames` (never empty).
+    pub rigs: Vec<StereoRig>,
+    /// The tool's own floating-window meshes read with the shot
+    /// ([`ShotOptions::include_generated`]): placements of `scene.meshes`
+    /// kept out of `scene.placements`, so detection never sees them.
+    pub generated: Vec<Placement>,
+    /// One review colour per mesh of `scene` (linear RGB).
+    pub colors: Vec<[f32; 3]>,
+    /// The bridge's own statistics of the read (for `--verbose`).
+    pub read_stats: ReadStats,
+    /// Wall time of starting the bridge, reading and building the rigs.
+    pub read_seconds: f64,
+}
+
+impl ShotOptions {
+    /// The bridge request for this shot (the one place it is built).
+    pub fn request(&self) -> SceneRequest {
+        SceneRequest { stage: self.stage.clone(), camera: self.camera.clone(), frames: self.frames }
+    }
+
+    /// The extra layers as absolute paths (the bridge composes them through
+    /// an anonymous root layer, so relative paths would not resolve).
+    fn absolute_layers(&self) -> Vec<PathBuf> {
+        self.layers.iter().map(|l| std::path::absolute(l).unwrap_or_else(|_| l.clone())).collect()
+    }
+}
+
+impl Shot {
+    /// Starts the bridge and reads the shot.
+    pub fn load(options: ShotOptions, read: Read) -> Result<Shot, ShotError> {
+        let env = Environment::locate()?;
+        Self::load_in(&env, options, read)
+    }
+
+    /// [`Shot::load`] with a located environment.
+    pub fn load_in(env: &Environment, options: ShotOptions, read: Read) -> Result<Shot, ShotError> {
+        let t0 = Instant::now();
+        let mut bridge = Bridge::start(env)?;
+        let request = options.request();
+        let scene_options = SceneOptions { layers: options.absolute_layers(), include_generated: options.include_generated };
+        let (mut scene, colors, read_stats) = match read {
+            Read::Geometry => {
+                let (scene, extras, stats) = bridge.read_scene_with(&request, &scene_options)?;
+                (scene, extras.mesh_colors, stats)
+            }
+            Read::RigOnly => (bridge.read_rig_only(&request)?, vec![], ReadStats::default()),
+        };
+        let stage = options.stage.display().to_string();
+        if scene.frames.is_empty() {
+            return Err(ShotError::NoFrames { stage });
+        }
+        let rigs = rig::build_rigs(&scene.rig, &scene.frames, &options.screen).map_err(|source| ShotError::Rig { stage, source })?;
+        let prefix = floating_window_prefix(scene.rig.anchor_path());
+        let (generated, counted): (Vec<Placement>, Vec<Placement>) = std::mem::take(&mut scene.placements).into_iter().partition(|p| p.label.starts_with(&prefix));
+        scene.placements = counted;
+        Ok(Shot { options, bridge, scene, rigs, generated, colors, read_stats, read_seconds: t0.elapsed().as_secs_f64() })
+    }
+
+    pub fn stage(&self) -> &Path {
+        &self.options.stage
+    }
+
+    /// The rig anchor's path: the rig camera, or a camera pair's parent.
+    pub fn camera(&self) -> &str {
+        self.scene.rig.anchor_path()
+    }
+
+    /// Window violations on every frame (exact; see [`crate::detect`]).
+    /// `on_frame` is called once per frame done, from any thread.
+    pub fn detect(&self, on_frame: &(dyn Fn() + Sync)) -> Vec<FrameResult> {
+        detect::detect_with_progress(&self.scene, &self.rigs, Culling::On, &Tolerances::default(), on_frame)
+    }
+
+    /// The shot's file name without its extension (`shot` for `shot.usda`),
+    /// for the names of files written next to it or into a folder.
+    pub fn stem(&self) -> String {
+        stage_stem(&self.options.stage)
+    }
+}
+
+/// The layer metadata shared by every layer the tool writes for a shot.
+pub fn shot_metadata(scene: &Scene, comment: &str, custom: Json) -> LayerMetadata {
+    let frames = &scene.frames;
+    LayerMetadata {
+        up_axis: scene.stage.up_axis.token().into(),
+        meters_per_unit: scene.stage.meters_per_unit,
+        start_time_code: frames.first().copied().unwrap_or(scene.stage.start_time_code),
+        end_time_code: frames.last().copied().unwrap_or(scene.stage.end_time_code),
+        time_codes_per_second: scene.stage.time_codes_per_second,
+        frames_per_second: scene.stage.frames_per_second,
+        default_prim: None,
+        sub_layers: vec![],
+        comment: comment.into(),
+        custom_layer_data: custom,
+    }
+}
+
+/// The path prefix of the floating-window meshes under the rig anchor.
+pub fn floating_window_prefix(anchor: &str) -> String {
+    format!("{anchor}/FloatingWindow/")
+}
+
+/// `shot` for `/a/shot.usda` (and `shot` when the path has no file name).
+pub fn stage_stem(stage: &Path) -> String {
+    stage.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "shot".into())
+}
+
+/// The default output path: `<stem>.<suffix>.usda` next to the stage.
+pub fn default_output(stage: &Path, suffix: &str) -> PathBuf {
+    stage.with_file_name(format!("{}.{suffix}.usda", stage_stem(stage)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_output_is_next_to_the_stage() {
+        assert_eq!(default_output(Path::new("/shots/a/shot.usdc"), "stereo"), PathBuf::from("/shots/a/shot.stereo.usda"));
+        assert_eq!(stage_stem(Path::new("/")), "shot");
+    }
+}
