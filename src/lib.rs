@@ -36,6 +36,7 @@ pub mod detect;
 pub mod farm;
 pub mod frustum;
 pub mod layer;
+pub mod picture;
 pub mod polytope;
 pub mod review;
 pub mod rig;
