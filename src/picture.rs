@@ -16,7 +16,9 @@ use std::sync::Once;
 
 use base64::Engine as _;
 use plotters::prelude::*;
-use plotters::style::text_anchor::VPos;
+use ab_glyph::{Font as _, ScaleFont as _};
+use plotters::style::text_anchor::{HPos, VPos};
+use plotters::style::FontTransform;
 use plotters_backend::{BackendColor, BackendCoord, BackendStyle, BackendTextStyle, DrawingErrorKind};
 
 /// The font file every picture's text is drawn with.
@@ -77,24 +79,21 @@ pub fn encode_png(width: u32, height: u32, color: png::ColorType, data: &[u8]) -
     Ok(out)
 }
 
-/// How far below plotters' bitmap baseline a browser puts the baseline of
-/// the same text in plotters' SVG, in pixels, for text of plotters size
-/// `size` anchored vertically at `v_pos`.
-///
-/// The SVG back end puts the baseline at `y + dy`, `dy` = 0.76 em (top),
-/// 0.5 ex (centre) or −0.5 ex (bottom). The bitmap back end moves the text
-/// up by 0, ½ or 1 times its layout height (⌊size / 1.24⌋ px) and ab_glyph
-/// then draws the baseline `size / 2` below that.
-pub fn baseline_shift(size: f64, v_pos: VPos) -> f64 {
-    let em = size / PLOTTERS_SIZE_PER_EM;
-    let layout_height = em.floor();
-    let ex = em * font_x_height_em();
-    let (browser, bitmap) = match v_pos {
-        VPos::Top => (0.76 * em, 0.0),
-        VPos::Center => (0.5 * ex, -(layout_height as i32 / 2) as f64),
-        VPos::Bottom => (-0.5 * ex, -layout_height),
-    };
-    browser - (bitmap + size / 2.0)
+/// Where a browser puts the baseline of plotters' SVG `<text>` anchored at
+/// `y` (plotters writes `dy` = 0.76 em for top, 0.5 ex for centre, −0.5 ex
+/// for bottom), as an offset from `y` in pixels, for `em` px per em.
+pub fn svg_baseline_offset(em: f64, v_pos: VPos) -> f64 {
+    match v_pos {
+        VPos::Top => 0.76 * em,
+        VPos::Center => 0.5 * em * font_x_height_em(),
+        VPos::Bottom => -0.5 * em * font_x_height_em(),
+    }
+}
+
+/// [`FONT`] for ab_glyph.
+fn shipped_font() -> &'static ab_glyph::FontRef<'static> {
+    static PARSED: std::sync::OnceLock<ab_glyph::FontRef<'static>> = std::sync::OnceLock::new();
+    PARSED.get_or_init(|| ab_glyph::FontRef::try_from_slice(FONT).expect("the shipped font parses"))
 }
 
 /// The height of the font's "x" in em (what browsers use for `ex` when the
@@ -109,8 +108,11 @@ fn font_x_height_em() -> f64 {
 }
 
 /// Plotters' bitmap back end on an 8-bit RGB buffer (row-major, top row
-/// first), with text on the browser's baseline ([`baseline_shift`]), so a
-/// picture drawn once looks the same here and in the SVG.
+/// first), with its own text: glyphs at their exact (fractional) advances on
+/// the baseline a browser gives the same text in plotters' SVG
+/// ([`svg_baseline_offset`]), so a picture drawn once looks the same here
+/// and in the SVG. (Plotters' bitmap text snaps every glyph to a whole pixel
+/// and puts the baseline ~0.14 em higher.)
 pub struct Raster<'a> {
     inner: BitMapBackend<'a>,
 }
@@ -157,8 +159,40 @@ impl DrawingBackend for Raster<'_> {
         self.inner.fill_polygon(vert, style)
     }
     fn draw_text<T: BackendTextStyle>(&mut self, text: &str, style: &T, pos: BackendCoord) -> RasterResult {
-        let shift = baseline_shift(style.size(), style.anchor().v_pos).round() as i32;
-        self.inner.draw_text(text, style, (pos.0, pos.1 + shift))
+        if !matches!(style.transform(), FontTransform::None) {
+            // Rotated text: the pictures draw none; plotters' own drawing.
+            return self.inner.draw_text(text, style, pos);
+        }
+        let color = style.color();
+        let em = style.size() / PLOTTERS_SIZE_PER_EM;
+        let font = shipped_font();
+        let scale = ab_glyph::PxScale::from((em * font.height_unscaled() as f64 / font.units_per_em().unwrap_or(2048.0) as f64) as f32);
+        let scaled = font.as_scaled(scale);
+        let width: f64 = text.chars().map(|c| scaled.h_advance(scaled.glyph_id(c)) as f64).sum();
+        let x0 = pos.0 as f64
+            - match style.anchor().h_pos {
+                HPos::Left => 0.0,
+                HPos::Center => width / 2.0,
+                HPos::Right => width,
+            };
+        let baseline = pos.1 as f64 + svg_baseline_offset(em, style.anchor().v_pos);
+        let (w, h) = self.get_size();
+        let mut caret = x0;
+        for c in text.chars() {
+            let id = scaled.glyph_id(c);
+            let glyph = id.with_scale_and_position(scale, ab_glyph::point(caret as f32, baseline as f32));
+            caret += scaled.h_advance(id) as f64;
+            let Some(outline) = font.outline_glyph(glyph) else { continue };
+            let bounds = outline.px_bounds();
+            let mut coverage = vec![];
+            outline.draw(|x, y, v| coverage.push((bounds.min.x as i32 + x as i32, bounds.min.y as i32 + y as i32, v)));
+            for (x, y, v) in coverage {
+                if x >= 0 && y >= 0 && (x as u32) < w && (y as u32) < h && v > 0.0 {
+                    self.inner.draw_pixel((x, y), BackendColor { alpha: color.alpha * v.min(1.0) as f64, rgb: color.rgb })?;
+                }
+            }
+        }
+        Ok(())
     }
     fn estimate_text_size<T: BackendTextStyle>(&self, text: &str, style: &T) -> Result<(u32, u32), DrawingErrorKind<Self::ErrorType>> {
         self.inner.estimate_text_size(text, style)
@@ -194,12 +228,12 @@ mod tests {
     }
 
     #[test]
-    fn top_anchored_text_moves_down_to_the_browser_baseline() {
-        // 10 px per em: browser baseline 7.6 px below the anchor, bitmap
-        // baseline 6.2 px (size 12.4 / 2).
-        assert!((baseline_shift(12.4, VPos::Top) - 1.4).abs() < 1e-9);
-        // Bottom: browser −0.5 ex = −2.734375 px; bitmap −10 + 6.2 = −3.8 px.
-        assert!((baseline_shift(12.4, VPos::Bottom) - (3.8 - 2.734375)).abs() < 1e-9);
+    fn baselines_are_where_the_browser_puts_them() {
+        // 10 px per em: 7.6 px below a top anchor; ±0.5 ex = 2.734375 px
+        // (x is 1120 of 2048 units) about a centre or bottom one.
+        assert!((svg_baseline_offset(10.0, VPos::Top) - 7.6).abs() < 1e-12);
+        assert!((svg_baseline_offset(10.0, VPos::Center) - 2.734375).abs() < 1e-12);
+        assert!((svg_baseline_offset(10.0, VPos::Bottom) + 2.734375).abs() < 1e-12);
     }
 
     #[test]
@@ -209,9 +243,10 @@ mod tests {
 
     #[test]
     fn text_lands_inside_its_box_with_the_font() {
-        // "H" 20 px per em, top-left at (4, 4): DejaVu's H is 1493 units
-        // (14.6 px) high with its baseline 0.76 em (15.2 px) below the top,
-        // so ink from row ~5 to row ~19, nothing above or left of the box.
+        // "H" 20 px per em, top-left at (4, 4): baseline 0.76 em = 15.2 px
+        // below, at y = 19.2; DejaVu's H is 1493 units (14.58 px) high, so
+        // ink covers y 4.62..19.2: rows 5 to 18 more than half. Its left stem
+        // starts 201 units (1.96 px) in, at x = 5.96: column 6 first.
         let (w, h) = (40u32, 30u32);
         let mut rgb = vec![255u8; (w * h * 3) as usize];
         draw_text_on(&mut rgb, w, h, (4, 4), "H", 20.0, [0, 0, 0]).unwrap();
@@ -220,7 +255,8 @@ mod tests {
         let cols: Vec<u32> = (0..w).filter(|&x| (0..h).any(|y| dark(x, y))).collect();
         assert!(!rows.is_empty());
         let (top, bottom) = (rows[0], *rows.last().unwrap());
-        assert!((4..=6).contains(&top) && (17..=19).contains(&bottom), "ink rows {top}..{bottom}");
+        assert_eq!((top, bottom), (5, 18), "ink rows");
+        assert_eq!(cols[0], 6, "first ink column");
         assert!(cols[0] >= 4 && *cols.last().unwrap() < 4 + 16, "ink columns {:?}", (cols[0], cols.last()));
     }
 
