@@ -1,12 +1,14 @@
 //! The city seen from above (the left of the paper's fig. 2): building
 //! footprints shaded by height, streets, every frame's seen region of the
 //! ground, the eye frusta of the first and last frames, the limit lines
-//! (`sff · z_MPP`) and the camera path.
+//! (`sff · z_MPP`) and the camera path. Drawn with plotters on an RGB
+//! buffer and encoded by the one PNG encoder ([`crate::picture`]).
 
 use glam::{DVec2, DVec3};
-use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Stroke, Transform};
+use plotters::prelude::*;
 
 use super::{City, Ground};
+use crate::picture::Raster;
 use crate::frustum::{farther_than, nearer_than, ConvexVolume};
 use crate::rig::StereoRig;
 
@@ -27,29 +29,25 @@ struct View {
 }
 
 impl View {
-    fn px(&self, q: DVec2) -> (f32, f32) {
+    fn px(&self, q: DVec2) -> (i32, i32) {
         // Image y grows downward; flip the ground's second axis.
-        (((q.x - self.min.x) * self.scale) as f32, (self.height as f64 - (q.y - self.min.y) * self.scale) as f32)
+        (((q.x - self.min.x) * self.scale).round() as i32, (self.height as f64 - (q.y - self.min.y) * self.scale).round() as i32)
+    }
+
+    fn polygon(&self, pts: &[DVec2]) -> Vec<(i32, i32)> {
+        pts.iter().map(|p| self.px(*p)).collect()
+    }
+
+    /// The outline of a polygon, closed.
+    fn outline(&self, pts: &[DVec2]) -> Vec<(i32, i32)> {
+        let mut ring = self.polygon(pts);
+        ring.extend(ring.first().copied());
+        ring
     }
 }
 
-fn polygon(view: &View, pts: &[DVec2]) -> Option<tiny_skia::Path> {
-    let mut pb = PathBuilder::new();
-    let (x, y) = view.px(*pts.first()?);
-    pb.move_to(x, y);
-    for p in &pts[1..] {
-        let (x, y) = view.px(*p);
-        pb.line_to(x, y);
-    }
-    pb.close();
-    pb.finish()
-}
-
-fn paint(r: u8, g: u8, b: u8, a: u8) -> Paint<'static> {
-    let mut p = Paint::default();
-    p.set_color(Color::from_rgba8(r, g, b, a));
-    p.anti_alias = true;
-    p
+fn rgba(r: u8, g: u8, b: u8, a: u8) -> RGBAColor {
+    RGBAColor(r, g, b, a as f64 / 255.0)
 }
 
 /// A frame's eye frustum (or part of it) cut by the ground plane, on the ground.
@@ -84,26 +82,34 @@ pub fn write(city: &City, rigs: &[StereoRig], path: &std::path::Path) -> Result<
     let scale = WIDTH as f64 / (hi.x - lo.x);
     let height = (((hi.y - lo.y) * scale).ceil() as u32).clamp(200, 4 * WIDTH);
     let view = View { min: lo, scale, height };
-    let mut pm = Pixmap::new(WIDTH, height).ok_or_else(|| err("image too large".into()))?;
-    pm.fill(Color::from_rgba8(250, 250, 247, 255));
-    let id = Transform::identity();
+    let mut rgb = vec![0u8; 3 * WIDTH as usize * height as usize];
+    draw(&view, city, rigs, &seen_polys, &path_pts, Raster::new(&mut rgb, WIDTH, height).into_drawing_area()).map_err(|e| err(e.to_string()))?;
+    let png = crate::picture::encode_png(WIDTH, height, png::ColorType::Rgb, &rgb).map_err(err)?;
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| err(e.to_string()))?;
+    std::io::Write::write_all(&mut tmp, &png).map_err(|e| err(e.to_string()))?;
+    tmp.persist(path).map_err(|e| err(e.error.to_string()))?;
+    Ok(())
+}
 
-    for poly in &seen_polys {
-        if let Some(p) = polygon(&view, poly) {
-            pm.fill_path(&p, &paint(120, 170, 230, 10), FillRule::Winding, id, None);
-        }
+/// Draws the top view: seen regions, streets and sidewalks, buildings, the
+/// first and last frames' eye frusta with their limit lines, the camera path.
+fn draw(view: &View, city: &City, rigs: &[StereoRig], seen_polys: &[Vec<DVec2>], path_pts: &[DVec2], root: DrawingArea<Raster<'_>, plotters::coord::Shift>) -> Result<(), DrawingAreaErrorKind<<Raster<'static> as DrawingBackend>::ErrorType>> {
+    let g = &city.ground;
+    let world = &city.volumes.world;
+    root.fill(&RGBColor(250, 250, 247))?;
+    for poly in seen_polys {
+        root.draw(&Polygon::new(view.polygon(poly), rgba(120, 170, 230, 10).filled()))?;
     }
     // Streets and sidewalks: their faces that look up.
     let up = g.axes().2;
     for b in &city.blocks {
-        for (solids, color) in [(&b.streets, (70, 70, 75)), (&b.sidewalks, (185, 185, 180))] {
+        for (solids, color) in [(&b.streets, RGBColor(70, 70, 75)), (&b.sidewalks, RGBColor(185, 185, 180))] {
             for s in solids.iter() {
                 for f in &s.faces {
                     if face_normal(&f.points).dot(up) > 0.5 {
                         let poly: Vec<DVec2> = f.points.iter().map(|p| g.to_uv(*p)).collect();
-                        if let Some(p) = polygon(&view, &poly) {
-                            pm.fill_path(&p, &paint(color.0, color.1, color.2, 255), FillRule::Winding, id, None);
-                        }
+                        root.draw(&Polygon::new(view.polygon(&poly), color.filled()))?;
                     }
                 }
             }
@@ -117,51 +123,33 @@ pub fn write(city: &City, rigs: &[StereoRig], path: &std::path::Path) -> Result<
         let poly = [DVec2::new(p.x, p.y), DVec2::new(q.x, p.y), DVec2::new(q.x, q.y), DVec2::new(p.x, q.y)];
         let t = (b.height / tallest).sqrt();
         let shade = (200.0 - 150.0 * t) as u8;
-        if let Some(path) = polygon(&view, &poly) {
-            pm.fill_path(&path, &paint(shade, shade, (shade as f64 * 1.05).min(255.0) as u8, 255), FillRule::Winding, id, None);
-        }
+        root.draw(&Polygon::new(view.polygon(&poly), RGBColor(shade, shade, (shade as f64 * 1.05).min(255.0) as u8).filled()))?;
     }
     // First and last frames: eye frusta and the limit line.
-    let stroke = |w: f32| Stroke { width: w, ..Stroke::default() };
     for (k, (rig, lim)) in [(rigs.first(), city.limits.first()), (rigs.last(), city.limits.last())].into_iter().enumerate() {
         let (Some(rig), Some(lim)) = (rig, lim) else { continue };
         let frusta = rig.frusta();
         for (eye, col) in [(frusta.left_eye, (200, 40, 40)), (frusta.right_eye, (20, 150, 170))] {
             let wedge = on_ground(rig, &eye, &[nearer_than(lim.limit)], g, world);
-            if let Some(p) = polygon(&view, &wedge) {
-                pm.stroke_path(&p, &paint(col.0, col.1, col.2, if k == 0 { 230 } else { 120 }), &stroke(1.5), id, None);
+            if wedge.len() >= 3 {
+                root.draw(&PathElement::new(view.outline(&wedge), rgba(col.0, col.1, col.2, if k == 0 { 230 } else { 120 }).stroke_width(2)))?;
             }
             // The limit: the part of the wedge on the plane d = limit.
             let band = on_ground(rig, &eye, &[nearer_than(lim.limit), farther_than(lim.limit * 0.999)], g, world);
-            if let Some(p) = polygon(&view, &band) {
-                pm.fill_path(&p, &paint(230, 30, 30, 255), FillRule::Winding, id, None);
-                pm.stroke_path(&p, &paint(230, 30, 30, 255), &stroke(3.0), id, None);
+            if band.len() >= 3 {
+                root.draw(&Polygon::new(view.polygon(&band), RGBColor(230, 30, 30).filled()))?;
+                root.draw(&PathElement::new(view.outline(&band), RGBColor(230, 30, 30).stroke_width(3)))?;
             }
         }
     }
-    // The camera path.
+    // The camera path, from a dot at its start.
     if path_pts.len() >= 2 {
-        let mut pb = PathBuilder::new();
-        let (x, y) = view.px(path_pts[0]);
-        pb.move_to(x, y);
-        for p in &path_pts[1..] {
-            let (x, y) = view.px(*p);
-            pb.line_to(x, y);
-        }
-        if let Some(p) = pb.finish() {
-            pm.stroke_path(&p, &paint(20, 20, 20, 255), &stroke(3.0), id, None);
-        }
+        root.draw(&PathElement::new(view.polygon(path_pts), RGBColor(20, 20, 20).stroke_width(3)))?;
     }
-    let (x, y) = view.px(path_pts[0]);
-    if let Some(c) = PathBuilder::from_circle(x, y, 6.0) {
-        pm.fill_path(&c, &paint(20, 20, 20, 255), FillRule::Winding, id, None);
+    if let Some(start) = path_pts.first() {
+        root.draw(&Circle::new(view.px(*start), 6, RGBColor(20, 20, 20).filled()))?;
     }
-    let png = pm.encode_png().map_err(|e| err(e.to_string()))?;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| err(e.to_string()))?;
-    std::io::Write::write_all(&mut tmp, &png).map_err(|e| err(e.to_string()))?;
-    tmp.persist(path).map_err(|e| err(e.error.to_string()))?;
-    Ok(())
+    root.present()
 }
 
 fn face_normal(points: &[DVec3]) -> DVec3 {

@@ -36,6 +36,9 @@ pub struct Tile {
 pub fn contact_sheet(tiles: &[Tile], columns: usize) -> Image {
     const GAP: u32 = 8;
     const LABEL: u32 = 14;
+    // Capitals 8 px high (0.73 em), the baseline 8.4 px below the top:
+    // descenders stay inside the label's 14 px.
+    const LABEL_EM: f64 = 11.0;
     let columns = columns.max(1).min(tiles.len().max(1));
     let rows = tiles.len().div_ceil(columns).max(1);
     let tw = tiles.iter().map(|t| t.image.width).max().unwrap_or(1);
@@ -51,7 +54,7 @@ pub fn contact_sheet(tiles: &[Tile], columns: usize) -> Image {
             out.fill_rect(x - 3, y - 3, t.image.width + 6, t.image.height + 6, [220, 40, 40]);
         }
         out.blit(&t.image, x, y);
-        out.text(x, y + th as i64 + 4, &t.label, 1, if t.flagged { [255, 120, 120] } else { [230, 230, 230] });
+        out.text(x, y + th as i64 + 2, &t.label, LABEL_EM, if t.flagged { [255, 120, 120] } else { [230, 230, 230] });
     }
     out
 }

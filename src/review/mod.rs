@@ -85,21 +85,11 @@ impl Image {
         }
     }
 
-    /// Text in the 8x8 bitmap font, `scale` pixels per font pixel, top-left
-    /// at (x, y).
-    pub fn text(&mut self, x: i64, y: i64, s: &str, scale: u32, c: [u8; 3]) {
-        let mut cx = x;
-        for ch in s.chars() {
-            let glyph = glyph(ch);
-            for (row, bits) in glyph.iter().enumerate() {
-                for col in 0..8 {
-                    if bits & (1 << col) != 0 {
-                        self.fill_rect(cx + (col * scale) as i64, y + (row as u32 * scale) as i64, scale, scale, c);
-                    }
-                }
-            }
-            cx += (8 * scale) as i64;
-        }
+    /// Text in the pictures' font ([`crate::picture`]), `em` pixels per em,
+    /// the top of its em box at (x, y).
+    pub fn text(&mut self, x: i64, y: i64, s: &str, em: f64, c: [u8; 3]) {
+        let (w, h) = (self.width, self.height);
+        crate::picture::draw_text_on(&mut self.rgb, w, h, (x as i32, y as i32), s, em, c).expect("drawing text in memory with the shipped font");
     }
 
     /// A box-filtered copy `factor` times smaller on each side.
@@ -159,28 +149,7 @@ impl Image {
     }
 }
 
-/// PNG bytes of raw 8-bit pixels.
-pub fn encode_png(width: u32, height: u32, color: png::ColorType, data: &[u8]) -> Result<Vec<u8>, String> {
-    let mut out = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut out, width, height);
-        enc.set_color(color);
-        enc.set_depth(png::BitDepth::Eight);
-        enc.set_compression(png::Compression::Fast);
-        let mut w = enc.write_header().map_err(|e| e.to_string())?;
-        w.write_image_data(data).map_err(|e| e.to_string())?;
-    }
-    Ok(out)
-}
-
-/// The 8x8 glyph of a character (a box for anything the font lacks).
-fn glyph(c: char) -> [u8; 8] {
-    use font8x8::UnicodeFonts;
-    font8x8::BASIC_FONTS.get(c).or_else(|| font8x8::LATIN_FONTS.get(c)).or_else(|| font8x8::GREEK_FONTS.get(c)).unwrap_or(match c {
-        '∞' => [0x00, 0x00, 0x36, 0x49, 0x49, 0x36, 0x00, 0x00],
-        _ => [0x7e, 0x42, 0x42, 0x42, 0x42, 0x42, 0x7e, 0x00],
-    })
-}
+pub use crate::picture::encode_png;
 
 /// Writes bytes atomically: to a temporary file in the same folder, then
 /// renamed over `path` (an old file survives any failure).

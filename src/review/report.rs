@@ -3,6 +3,7 @@
 //! it works from a file system, a web server or an archive alike.
 
 use super::chart::{short, ChartFrame};
+use crate::picture::escape as esc;
 
 /// One row of the per-frame table.
 #[derive(Clone, Debug)]
@@ -38,10 +39,6 @@ pub struct Page {
     pub files: Vec<(String, String)>,
     pub render_width: u32,
     pub units: String,
-}
-
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
 fn depth(v: Option<f64>) -> String {
