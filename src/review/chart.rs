@@ -14,6 +14,7 @@ use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
 use plotters::coord::types::RangedCoordf64;
 use plotters::element::DashedPathElement;
 use plotters::coord::Shift;
+use plotters::chart::MeshStyle;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -407,6 +408,12 @@ fn legend<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
     Ok(())
 }
 
+/// The grid and axes of both panels: grid lines across at the ticks only,
+/// axes in ink, labels 11 px per em.
+fn panel_mesh<'m, 'a, 'b, X: Ranged, Y: Ranged, DB: DrawingBackend>(mesh: &'m mut MeshStyle<'a, 'b, X, Y, DB>) -> &'m mut MeshStyle<'a, 'b, X, Y, DB> {
+    mesh.disable_x_mesh().bold_line_style(color(GRID)).light_line_style(TRANSPARENT).axis_style(color(INK)).label_style(picture::text_style(11.0, color(INK)))
+}
+
 /// Draws the chart on any plotters drawing area of [`WIDTH`] x [`HEIGHT`]
 /// pixels.
 pub fn draw<DB: DrawingBackend>(data: &ChartData, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
@@ -430,16 +437,7 @@ pub fn draw<DB: DrawingBackend>(data: &ChartData, root: &DrawingArea<DB, Shift>)
         .build_cartesian_2d(x_lo..x_hi, (d_lo..d_hi).log_scale().with_key_points(log_ticks(d_lo, d_hi)))?;
     shade_violations(depth.plotting_area(), frames, (d_lo, d_hi))?;
     let depth_label = |v: &f64| short(*v);
-    depth
-        .configure_mesh()
-        .disable_x_mesh()
-        .disable_x_axis()
-        .bold_line_style(color(GRID))
-        .light_line_style(TRANSPARENT)
-        .axis_style(color(INK))
-        .y_label_style(text(11.0))
-        .y_label_formatter(&depth_label)
-        .draw()?;
+    panel_mesh(&mut depth.configure_mesh()).disable_x_axis().y_label_formatter(&depth_label).draw()?;
     label(root, &format!("depth, {} (log scale)", data.units), (LEFT, DEPTH_TOP - 12), 13.0, INK, HPos::Left)?;
     let area = depth.plotting_area();
     let positive = |v: f64| (v.is_finite() && v > 0.0).then_some(v);
@@ -473,16 +471,7 @@ pub fn draw<DB: DrawingBackend>(data: &ChartData, root: &DrawingArea<DB, Shift>)
     let pct_label = |v: &f64| format!("{}%", short(*v));
     let px_label = |v: &f64| format!("{} px", short(*v));
     let frame_label = |f: &f64| crate::cli::fmt_frame(*f);
-    parallax
-        .configure_mesh()
-        .disable_x_mesh()
-        .bold_line_style(color(GRID))
-        .light_line_style(TRANSPARENT)
-        .axis_style(color(INK))
-        .label_style(text(11.0))
-        .y_label_formatter(&pct_label)
-        .x_label_formatter(&frame_label)
-        .draw()?;
+    panel_mesh(&mut parallax.configure_mesh()).y_label_formatter(&pct_label).x_label_formatter(&frame_label).draw()?;
     parallax.configure_secondary_axes().axis_style(color(INK)).label_style(text(11.0)).y_label_formatter(&px_label).draw()?;
     label(root, "screen parallax, % of screen width", (LEFT, PARALLAX_TOP - 12), 13.0, INK, HPos::Left)?;
     label(root, &format!("px at {} px wide", data.render_width), (RIGHT, PARALLAX_TOP - 12), 13.0, INK, HPos::Right)?;
