@@ -467,3 +467,24 @@ fn the_report_page_loads_in_a_browser_with_every_image() {
     let n: usize = line.split("images=").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
     assert_eq!(n, 1 + 2 * violating.len(), "{line}");
 }
+
+/// Review detects on the stage it draws: a layer composed with `--layer`
+/// that hides the only violating prim of a frame removes that frame's mask
+/// (the detection saw the layer), while the shot alone violates there.
+#[test]
+fn review_detects_on_the_layers_it_composes() {
+    let dir = tempdir();
+    let hide = dir.path().join("hide_sign.usda");
+    std::fs::write(&hide, "#usda 1.0\n\nover \"World\"\n{\n    over \"Props\"\n    {\n        over \"PopUpSign\"\n        {\n            token visibility = \"invisible\"\n        }\n    }\n}\n").unwrap();
+    let stage = sample("street_offaxis.usda");
+    let right_d_min = |extra: &[String]| {
+        let out = dir.path().join(format!("report{}", extra.len()));
+        let mut args: Vec<String> = ["report", &s(&stage), "--frames", "1010:1010", "--width", "320", "--thumb-width", "64", "--depth-width", "64", "-q", "-o", &s(&out)].map(String::from).to_vec();
+        args.extend_from_slice(extra);
+        usdstereo(&args).ok();
+        let report = read_json(&out.join("detection.json"));
+        opt_f64(&report["frames"][0]["right"]["d_min"])
+    };
+    assert!(right_d_min(&[]).is_some(), "frame 1010 of the street violates on the right (the pop-up sign)");
+    assert_eq!(right_d_min(&["--layer".into(), s(&hide)]), None, "the mask ignores the layer that hides the sign");
+}
