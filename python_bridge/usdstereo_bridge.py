@@ -19,6 +19,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 
+import composition  # noqa: E402
 import protocol  # noqa: E402
 
 from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdRender, UsdShade, Vt  # noqa: E402
@@ -55,15 +56,35 @@ def open_stage(path):
     if not os.access(path, os.R_OK):
         raise BridgeError("stage", f"{path}: cannot be read (permission denied)")
     try:
-        stage = Usd.Stage.Open(path, Usd.Stage.LoadAll)
+        stage = composition.open_with_options(path)
     except Tf.ErrorException as e:
         raise BridgeError("stage", f"{path}: not a readable USD stage ({_first_line(e)})")
     if stage is None:
         raise BridgeError("stage", f"{path}: not a readable USD stage")
-    missing = _unresolved_layers(stage)
-    if missing:
-        raise BridgeError("stage", f"{path}: {missing}")
+    _check_composition(stage, path)
     return stage
+
+
+def _check_composition(stage, what):
+    """A composition error stops the read only with `--strict` (today's
+    one line); otherwise it is reported, sorted, in `stage_info`. A
+    `--variant` that names no variant of the stage is an error."""
+    failure = composition.strict_failure(stage)
+    if failure:
+        raise BridgeError("stage", f"{what}: {failure}")
+    try:
+        composition.check_variants(stage)
+    except composition.OptionsError as e:
+        raise BridgeError("stage", str(e))
+
+
+def stage_options(out, request):
+    """The session's resolution options (composition.configure)."""
+    try:
+        composition.configure(request.get("asset_paths") or [], request.get("variants") or [], request.get("strict"))
+    except composition.OptionsError as e:
+        raise BridgeError("request", str(e))
+    protocol.send(out, {"type": "done"})
 
 
 def _first_line(e):
@@ -76,17 +97,6 @@ def _first_line(e):
         if line and not line.startswith("Error in"):
             return line.rstrip(".").strip()
     return type(e).__name__
-
-
-def _unresolved_layers(stage):
-    """A sublayer, reference or payload that does not resolve is an error:
-    the shot would compose without part of itself."""
-    errors = stage.GetCompositionErrors()
-    if not errors:
-        return None
-    more = f" (and {len(errors) - 1} more composition errors)" if len(errors) > 1 else ""
-    first = str(errors[0]).strip().splitlines()[0].rstrip(".")
-    return first.replace("; skipping", "") + more
 
 
 def frame_list(stage, path, frames):
@@ -710,12 +720,10 @@ def compose_with_layers(base, path, layers):
     if shot.HasFramesPerSecond():
         root.framesPerSecond = shot.framesPerSecond
     try:
-        stage = Usd.Stage.Open(root, Usd.Stage.LoadAll)
+        stage = composition.open_with_options(root)
     except Tf.ErrorException as e:
         raise BridgeError("stage", f"{layers[0]}: cannot be composed over {path} ({_first_line(e)})")
-    missing = _unresolved_layers(stage)
-    if missing:
-        raise BridgeError("stage", f"{path} with {', '.join(layers)}: {missing}")
+    _check_composition(stage, f"{path} with {', '.join(layers)}")
     return stage
 
 
@@ -763,6 +771,7 @@ def read_scene(out, request):
         "time_codes_per_second": stage.GetTimeCodesPerSecond(),
         "frames_per_second": stage.GetFramesPerSecond(),
         "frames": times,
+        "composition": composition.sort_errors(stage),
     }
     w = protocol.Writer()
     rig, rig_prims = read_rig(w, stage, path, request.get("camera"), times)
@@ -1020,6 +1029,8 @@ def main():
                 validate(out, header)
             elif kind == "layer_info":
                 layer_info(out, header)
+            elif kind == "stage_options":
+                stage_options(out, header)
             else:
                 raise BridgeError("request", f"unknown request {kind!r}")
         except BridgeError as e:

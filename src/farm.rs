@@ -95,6 +95,12 @@ pub struct Fingerprint {
     pub root_layer_sha256: String,
     /// The rig anchor: the rig camera, or a camera pair's parent.
     pub camera: String,
+    /// Every asset that did not compose when the partial was made
+    /// ([`crate::composition::Composition::unresolved_assets`]): a partial
+    /// made while an asset was missing is not merged with one made after it
+    /// appeared.
+    #[serde(default)]
+    pub unresolved_assets: Vec<String>,
 }
 
 /// The options that change detection's answer. (Mask mode, ease rate and
@@ -105,6 +111,12 @@ pub struct Parameters {
     pub screen_width: Option<f64>,
     #[serde(with = "exact::opt")]
     pub max_parallax: Option<f64>,
+    /// `--variant` selections, as given (they change what is drawn).
+    #[serde(default)]
+    pub variants: Vec<String>,
+    /// `--asset-path` folders, absolute (they change what resolves).
+    #[serde(default)]
+    pub asset_paths: Vec<String>,
 }
 
 /// The rig values of one frame, to check that the shot is still the one the
@@ -344,6 +356,14 @@ fn check_shot(file: &str, p: &Partial, e: &Expected) -> Result<(), FarmError> {
     if p.shot.camera != e.shot.camera {
         return other("rig camera", &p.shot.camera, &e.shot.camera);
     }
+    if p.shot.unresolved_assets != e.shot.unresolved_assets {
+        return other("set of unresolved assets", &list_or_none(&p.shot.unresolved_assets), &list_or_none(&e.shot.unresolved_assets));
+    }
+    for (what, found, expected) in [("--variant", &p.parameters.variants, &e.parameters.variants), ("--asset-path", &p.parameters.asset_paths, &e.parameters.asset_paths)] {
+        if found != expected {
+            return Err(FarmError::OtherParameters { file: file.into(), what, found: list_or_unset(found), expected: list_or_unset(expected) });
+        }
+    }
     let params = |what: &'static str, found: Option<f64>, expected: Option<f64>| -> Result<(), FarmError> {
         let equal = match (found, expected) {
             (Some(a), Some(b)) => same(a, b),
@@ -359,6 +379,14 @@ fn check_shot(file: &str, p: &Partial, e: &Expected) -> Result<(), FarmError> {
     params("--screen-width", p.parameters.screen_width, e.parameters.screen_width)?;
     params("--max-parallax", p.parameters.max_parallax, e.parameters.max_parallax)?;
     Ok(())
+}
+
+fn list_or_none(v: &[String]) -> String {
+    if v.is_empty() { "none".into() } else { format!("[{}]", v.join(", ")) }
+}
+
+fn list_or_unset(v: &[String]) -> String {
+    if v.is_empty() { "unset".into() } else { v.join(" ") }
 }
 
 fn short(hash: &str) -> &str {
@@ -414,7 +442,7 @@ mod tests {
     use super::*;
 
     fn shot() -> Fingerprint {
-        Fingerprint { stage: "/shots/a/shot.usda".into(), root_layer_sha256: "ab".repeat(32), camera: "/World/Cam".into() }
+        Fingerprint { stage: "/shots/a/shot.usda".into(), root_layer_sha256: "ab".repeat(32), camera: "/World/Cam".into(), unresolved_assets: vec![] }
     }
 
     fn rig_at(f: f64) -> RigValues {
@@ -526,6 +554,28 @@ mod tests {
         p.parameters.max_parallax = Some(0.05);
         let e = merge(&named(vec![p]), &expected(&f)).unwrap_err();
         assert_eq!(e.to_string(), "p0.usdstereo: made with other parameters: --max-parallax 0.05, this run has unset");
+    }
+
+    #[test]
+    fn refuses_partials_made_while_other_assets_were_unresolved() {
+        let f = frames(1001, 1010);
+        let mut p = part(1001, 1010);
+        p.shot.unresolved_assets = vec!["/World/Chair: @/s/chair.usda@ (payload)".into()];
+        let e = merge(&named(vec![p]), &expected(&f)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "p0.usdstereo: made from another shot: its set of unresolved assets is [/World/Chair: @/s/chair.usda@ (payload)], this shot's is none"
+        );
+        let mut p = part(1001, 1010);
+        p.parameters.variants = vec!["/World/Set:look=red".into()];
+        let e = merge(&named(vec![p]), &expected(&f)).unwrap_err();
+        assert_eq!(e.to_string(), "p0.usdstereo: made with other parameters: --variant /World/Set:look=red, this run has unset");
+        // A partial written before the field existed reads as "none".
+        let mut v = part(1001, 1010).to_json();
+        v["shot"].as_object_mut().unwrap().remove("unresolved_assets");
+        let back = Partial::parse("old", &v.to_string()).unwrap();
+        assert!(back.shot.unresolved_assets.is_empty());
+        assert_eq!(merge(&[("old".into(), back)], &expected(&f)).unwrap().len(), 10);
     }
 
     #[test]

@@ -32,6 +32,7 @@ pub mod check;
 pub mod city;
 pub mod clip;
 pub mod cli;
+pub mod composition;
 pub mod detect;
 pub mod farm;
 pub mod frustum;

@@ -56,6 +56,9 @@ pub struct StageInfo {
     pub end_time_code: f64,
     pub time_codes_per_second: f64,
     pub frames_per_second: f64,
+    /// What did not compose (looks, payloads, sublayers), sorted by what it
+    /// can hide; empty for a shot that composed cleanly.
+    pub composition: crate::composition::Composition,
 }
 
 /// A value that is either the same on every frame or given per frame.
@@ -310,6 +313,7 @@ pub(crate) fn test_scene(mesh: Mesh, placements: Vec<DAffine3>) -> Scene {
             end_time_code: 1.0,
             time_codes_per_second: 24.0,
             frames_per_second: 24.0,
+            composition: Default::default(),
         },
         frames: vec![1.0],
         rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },

@@ -19,6 +19,7 @@ use glam::{DAffine3, DMat4, Vec3};
 use rayon::prelude::*;
 use serde_json::{json, Value as Json};
 
+use crate::composition::{Composition, StageOptions};
 use crate::layer::Layer;
 use crate::scene::*;
 use crate::shapes::{self, Shape};
@@ -266,6 +267,13 @@ impl Bridge {
         }
     }
 
+    /// Sets how every stage this bridge opens resolves and composes
+    /// (`stage_options`: search paths, variant selections, strict mode).
+    pub fn set_stage_options(&mut self, options: &StageOptions) -> Result<(), BridgeError> {
+        self.send(&Message::new(options.request()))?;
+        self.expect_done()
+    }
+
     /// Reads the composed stage: stage info, rig samples, geometry.
     pub fn read_scene(&mut self, req: &SceneRequest) -> Result<(Scene, ReadStats), BridgeError> {
         self.read_scene_with(req, &SceneOptions::default()).map(|(scene, _, stats)| (scene, stats))
@@ -435,6 +443,7 @@ fn decode_stage_info(info: &Message, path: &Path) -> (StageInfo, Vec<f64>) {
         end_time_code: info.get("end_time_code").as_f64().unwrap_or(0.0),
         time_codes_per_second: info.get("time_codes_per_second").as_f64().unwrap_or(24.0),
         frames_per_second: info.get("frames_per_second").as_f64().unwrap_or(24.0),
+        composition: Composition::from_json(info.get("composition")),
     };
     (stage, frames)
 }

@@ -115,6 +115,11 @@ pub fn layer_parameters(shot: &ShotArgs, scene: &Scene, mask_mode: MaskMode, eas
         "screenWidth": shot.screen_width,
         "maxParallax": shot.max_parallax,
         "guides": guides,
+        // What did not compose, and how the run resolved the shot (absent
+        // when the shot composed cleanly and no option was given).
+        "composition": scene.stage.composition.layer_record(),
+        "variants": shot.resolve.options().variant_record(),
+        "assetPaths": shot.resolve.options().asset_path_record(),
     })
 }
 
@@ -142,7 +147,7 @@ pub fn detection_report(scene: &Scene, rigs: &[StereoRig], results: &[FrameResul
             })
         })
         .collect();
-    json!({"stage": scene.stage.path.to_string_lossy(), "camera": scene.rig.anchor_path(), "frames": frames})
+    json!({"stage": scene.stage.path.to_string_lossy(), "camera": scene.rig.anchor_path(), "composition": scene.stage.composition.report(), "frames": frames})
 }
 
 /// A review stage: nothing but subLayers (strongest first), paths relative to it.
@@ -200,6 +205,9 @@ pub fn print_summary(output: &Path, scene: &Scene, results: &[FrameResult], left
     );
     println!("  left:  {} violating frames, {}", violating(Side::Left), span(left));
     println!("  right: {} violating frames, {}", violating(Side::Right), span(right));
+    if let Some(line) = scene.stage.composition.summary() {
+        println!("  {line}");
+    }
 }
 
 

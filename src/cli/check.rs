@@ -55,10 +55,15 @@ pub fn referee_and_report(
     let referee = Referee::start(&env.python)?;
     let verdict: CheckReport = check::check(scene, rigs, results, Some(masks), &referee, &CheckTolerances::default())?;
     if let Some(path) = report {
-        write_json(path, &serde_json::to_value(&verdict).expect("report serialises"))?;
+        let mut v = serde_json::to_value(&verdict).expect("report serialises");
+        v["composition"] = scene.stage.composition.report();
+        write_json(path, &v)?;
     }
     if !quiet || verdict.disagreements > 0 {
         print!("{}", verdict.summary());
+    }
+    if let Some(line) = scene.stage.composition.summary().filter(|_| !quiet) {
+        println!("  {line}");
     }
     Ok(if verdict.disagreements == 0 { EXIT_OK } else { EXIT_DISAGREEMENT })
 }
@@ -108,13 +113,14 @@ fn city_parameters(bridge: &mut Bridge, layer: &Path) -> Result<(f64, ZMin, Opti
 fn run_city(a: &CheckArgs, city_layer: &Path) -> Result<u8, CliError> {
     let t0 = Instant::now();
     let env = Environment::locate()?;
-    let mut bridge = Bridge::start(&env)?;
+    let mut bridge = super::start_bridge(&a.shot)?;
     let (sff, zmin, max_depth, frames) = city_parameters(&mut bridge, city_layer)?;
     let shot = ShotArgs { frames: a.shot.frames.or(frames), ..a.shot.clone() };
     let request = SceneRequest { stage: shot.stage.clone(), camera: shot.camera.clone(), frames: shot.frames };
     let layers = vec![std::path::absolute(city_layer).unwrap_or_else(|_| city_layer.to_path_buf())];
     let (scene, _, _) = bridge.read_scene_with(&request, &SceneOptions { layers, include_generated: false })?;
     let read_s = t0.elapsed().as_secs_f64();
+    super::report_composition(&shot, &scene.stage.composition);
     let overrides = ScreenOverrides { screen_width: shot.screen_width, max_positive_parallax: shot.max_parallax };
     let rigs = rig::build_rigs(&scene.rig, &scene.frames, &overrides).map_err(|source| CliError::Rig { stage: shot.stage.display().to_string(), source })?;
     let limits = limits::frame_limits(&rigs, sff, zmin, max_depth, scene.rig.anchor_path()).map_err(|e| CliError::Usage(e.to_string()))?;
@@ -142,6 +148,7 @@ fn run_city(a: &CheckArgs, city_layer: &Path) -> Result<u8, CliError> {
             if verdict.disagreements.is_empty() { "all cuts agree".to_string() } else { format!("{} disagreements", verdict.disagreements.len()) }
         );
     }
+    super::print_composition_summary(&shot, &scene.stage.composition);
     let timings = Timings { read_s, detect_s: 0.0, write_s: 0.0, extra: vec![("referee_s", t_referee.elapsed().as_secs_f64())] };
     progress::report(&shot, Some(&bridge), t0, &timings)?;
     Ok(if verdict.disagreements.is_empty() { EXIT_OK } else { EXIT_DISAGREEMENT })

@@ -145,6 +145,9 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         "parameters": params,
         "screenWidth": a.shot.screen_width,
         "maxParallax": a.shot.max_parallax,
+        "composition": scene.stage.composition.layer_record(),
+        "variants": a.shot.resolve.options().variant_record(),
+        "assetPaths": a.shot.resolve.options().asset_path_record(),
     });
     let metadata = shot_metadata(&scene, "A procedural city that fills the stereo frustum, by usdstereo city.", json!({}));
     let t_write = Instant::now();
@@ -204,6 +207,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
             println!("  top view: {}", png.display());
         }
     }
+    super::print_composition_summary(&a.shot, &scene.stage.composition);
     progress::report(&a.shot, Some(&bridge), t0, &timings)?;
     Ok(EXIT_OK)
 }

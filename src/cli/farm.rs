@@ -94,7 +94,7 @@ pub fn annotate_partial(shot: &ShotArgs, partial: &Path) -> Result<u8, CliError>
     let t_detect = Instant::now();
     let results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
     let detect_s = t_detect.elapsed().as_secs_f64();
-    let fingerprint = fingerprint(&shot.stage, scene.rig.anchor_path())?;
+    let fingerprint = Fingerprint { unresolved_assets: scene.stage.composition.unresolved_assets(), ..fingerprint(&shot.stage, scene.rig.anchor_path())? };
     let p = Partial::new(fingerprint, parameters(shot), &results, &rigs, |i| scene.placements[i as usize].label.clone());
     write_json(partial, &p.to_json())?;
     if !shot.quiet {
@@ -113,20 +113,35 @@ pub fn annotate_partial(shot: &ShotArgs, partial: &Path) -> Result<u8, CliError>
 }
 
 fn parameters(shot: &ShotArgs) -> Parameters {
-    Parameters { screen_width: shot.screen_width, max_parallax: shot.max_parallax }
+    Parameters {
+        screen_width: shot.screen_width,
+        max_parallax: shot.max_parallax,
+        variants: shot.resolve.variants.iter().map(ToString::to_string).collect(),
+        asset_paths: shot.resolve.asset_paths.iter().map(|p| absolute(p).to_string_lossy().into_owned()).collect(),
+    }
+}
+
+fn absolute(p: &Path) -> PathBuf {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
     matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
 }
 
-/// The absolute stage path and the SHA-256 of its root layer file.
+/// The absolute stage path and the SHA-256 of its root layer file (the
+/// unresolved assets are the caller's to fill in).
 fn fingerprint(stage: &Path, anchor: &str) -> Result<Fingerprint, CliError> {
     let abs = stage.canonicalize().or_else(|_| std::path::absolute(stage)).unwrap_or_else(|_| stage.to_path_buf());
     let bytes = std::fs::read(stage).map_err(|e| CliError::Usage(format!("{}: cannot be read: {e}", stage.display())))?;
     let hash = Sha256::digest(&bytes);
     let hex: String = hash.iter().map(|b| format!("{b:02x}")).collect();
-    Ok(Fingerprint { stage: abs.to_string_lossy().into_owned(), root_layer_sha256: hex, camera: anchor.into() })
+    Ok(Fingerprint {
+        stage: abs.to_string_lossy().into_owned(),
+        root_layer_sha256: hex,
+        camera: anchor.into(),
+        unresolved_assets: vec![],
+    })
 }
 
 // ------------------------------------------------------------------ pass 2
@@ -186,7 +201,7 @@ fn read_partials(files: &[PathBuf]) -> Result<Vec<(String, Partial)>, CliError> 
 fn finalize(shot: &ShotArgs, layer: &LayerArgs, output: &Path, partials: &[(String, Partial)], rig_only: LoadedShot) -> Result<Vec<FrameResult>, CliError> {
     let LoadedShot { mut bridge, scene, rigs, .. } = rig_only;
     let expected = Expected {
-        shot: fingerprint(&shot.stage, scene.rig.anchor_path())?,
+        shot: Fingerprint { unresolved_assets: scene.stage.composition.unresolved_assets(), ..fingerprint(&shot.stage, scene.rig.anchor_path())? },
         parameters: parameters(shot),
         frames: &scene.frames,
         rigs: rigs.iter().map(RigValues::of).collect(),
@@ -338,6 +353,16 @@ fn shot_args(shot: &ShotArgs) -> Vec<String> {
     }
     if let Some(m) = shot.max_parallax {
         v.push(format!("--max-parallax={}", exact(m)));
+    }
+    // Workers run elsewhere: search paths are made absolute.
+    for d in &shot.resolve.asset_paths {
+        v.push(format!("--asset-path={}", absolute(d).display()));
+    }
+    for s in &shot.resolve.variants {
+        v.push(format!("--variant={s}"));
+    }
+    if shot.resolve.strict {
+        v.push("--strict".into());
     }
     v
 }

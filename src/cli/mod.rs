@@ -20,6 +20,7 @@ use std::time::Instant;
 use clap::{Args, Parser, Subcommand};
 
 use crate::bridge::{Bridge, BridgeError, Environment, SceneRequest};
+use crate::composition::{Composition, StageOptions, VariantSelection};
 use crate::detect::FrameResult;
 use crate::frustum::Side;
 use crate::rig::{self, RigError, ScreenOverrides, StereoRig};
@@ -61,7 +62,7 @@ enum Command {
 /// The shot and rig options every command shares.
 #[derive(Args, Debug, Clone)]
 pub struct ShotArgs {
-    /// The shot: a USD stage (.usda, .usdc, .usd).
+    /// The shot: a USD stage (.usda, .usdc, .usd, or a .usdz package).
     pub stage: PathBuf,
     /// The stereo camera: a Camera with StereoCameraAPI attributes, or the
     /// parent of a stereoRole left/right pair. Needed when the stage has
@@ -88,6 +89,33 @@ pub struct ShotArgs {
     /// peak_rss_mb (this process and the USD bridge).
     #[arg(long)]
     pub timings: Option<PathBuf>,
+    #[command(flatten)]
+    pub resolve: ResolveArgs,
+}
+
+/// How the shot resolves and composes; every command takes the same.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ResolveArgs {
+    /// Refuse a shot with any composition error (exit 2, one line). Without
+    /// it a reference, payload or sublayer that does not compose is a note
+    /// (a look, light or render setting: counted, listed with -v) or a
+    /// warning (geometry may be missing: on stderr and in the layer).
+    #[arg(long)]
+    pub strict: bool,
+    /// A folder searched for search-path asset paths (@props/chair.usd@),
+    /// before PXR_AR_DEFAULT_SEARCH_PATH's (repeatable, in order).
+    #[arg(long = "asset-path", value_name = "DIR")]
+    pub asset_paths: Vec<PathBuf>,
+    /// Select another variant for the run (repeatable), e.g.
+    /// /World/Chess:shadingVariant=Marble; recorded in the layer.
+    #[arg(long = "variant", value_name = "PRIM:SET=NAME")]
+    pub variants: Vec<VariantSelection>,
+}
+
+impl ResolveArgs {
+    pub fn options(&self) -> StageOptions {
+        StageOptions { asset_paths: self.asset_paths.clone(), variants: self.variants.clone(), strict: self.strict }
+    }
 }
 
 fn parse_frames(s: &str) -> Result<(f64, f64), String> {
@@ -243,8 +271,7 @@ pub fn load_rig(shot: &ShotArgs) -> Result<LoadedShot, CliError> {
 
 fn load(shot: &ShotArgs, geometry: bool) -> Result<LoadedShot, CliError> {
     let t0 = Instant::now();
-    let env = Environment::locate()?;
-    let mut bridge = Bridge::start(&env)?;
+    let mut bridge = start_bridge(shot)?;
     let request = SceneRequest { stage: shot.stage.clone(), camera: shot.camera.clone(), frames: shot.frames };
     let reading = progress::Progress::start(shot, &format!("reading {}", shot.stage.display()), None);
     let scene = if geometry {
@@ -257,10 +284,42 @@ fn load(shot: &ShotArgs, geometry: bool) -> Result<LoadedShot, CliError> {
         bridge.read_rig_only(&request)?
     };
     reading.finish();
+    report_composition(shot, &scene.stage.composition);
     let overrides = ScreenOverrides { screen_width: shot.screen_width, max_positive_parallax: shot.max_parallax };
     let rigs = rig::build_rigs(&scene.rig, &scene.frames, &overrides)
         .map_err(|source| CliError::Rig { stage: shot.stage.display().to_string(), source })?;
     Ok(LoadedShot { bridge, scene, rigs, read_seconds: t0.elapsed().as_secs_f64() })
+}
+
+/// A bridge whose every stage resolves and composes as the shot options say.
+pub fn start_bridge(shot: &ShotArgs) -> Result<Bridge, CliError> {
+    let env = Environment::locate()?;
+    let mut bridge = Bridge::start(&env)?;
+    bridge.set_stage_options(&shot.resolve.options())?;
+    Ok(bridge)
+}
+
+/// Tells what did not compose: each warning on stderr (unless --quiet), each
+/// note with --verbose.
+pub fn report_composition(shot: &ShotArgs, composition: &Composition) {
+    if shot.quiet {
+        return;
+    }
+    for w in composition.warnings() {
+        eprintln!("usdstereo: warning: {}", w.line());
+    }
+    if shot.verbose {
+        for n in composition.notes() {
+            eprintln!("usdstereo: note: {}", n.line());
+        }
+    }
+}
+
+/// The composition counts for a command's summary (nothing for a clean shot).
+pub fn print_composition_summary(shot: &ShotArgs, composition: &Composition) {
+    if let Some(line) = composition.summary().filter(|_| !shot.quiet) {
+        println!("  {line}");
+    }
 }
 
 /// The per-frame mask depths of both sides.

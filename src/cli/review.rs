@@ -273,6 +273,7 @@ pub fn run_preview(a: PreviewArgs) -> Result<u8, CliError> {
             t0.elapsed().as_secs_f64()
         );
     }
+    super::print_composition_summary(&a.shot, &rv.scene.stage.composition);
     rv.report_timings(&a.shot, t0)?;
     Ok(EXIT_OK)
 }
@@ -432,6 +433,7 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
             ("sff".into(), format!("{}", a.sff)),
             ("left window".into(), format!("{} violating frames", count(Side::Left))),
             ("right window".into(), format!("{} violating frames", count(Side::Right))),
+            ("composition".into(), rv.scene.stage.composition.summary().map(|s| s.trim_start_matches("composition: ").to_string()).unwrap_or_else(|| "clean".into())),
             ("layers composed".into(), std::iter::once(layer_name.clone()).chain(a.render.layers.iter().map(|p| p.display().to_string())).collect::<Vec<_>>().join(", ")),
         ],
         chart_svg: "depth_chart.svg".into(),
@@ -465,6 +467,7 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
             t0.elapsed().as_secs_f64()
         );
     }
+    super::print_composition_summary(&a.shot, &rv.scene.stage.composition);
     rv.report_timings(&a.shot, t0)?;
     Ok(EXIT_OK)
 }

@@ -32,8 +32,10 @@ fn missing_and_unreadable_stages() {
     refused(Path::new("/nonexistent/shot.usda"), &[], &["/nonexistent/shot.usda", "no such file"]);
     refused(&bad_stage("malformed.usda"), &[], &["malformed.usda", "not a readable USD stage"]);
     refused(&bad_stage("not_usd.usda"), &[], &["not_usd.usda", "not a readable USD stage"]);
-    refused(&bad_stage("missing_sublayer.usda"), &[], &["does_not_exist.usda"]);
-    refused(&bad_stage("missing_reference.usda"), &[], &["no_such_asset.usda"]);
+    // A shot that does not compose is refused as such with --strict (without
+    // it the run goes on: tests/integration/composition.rs).
+    refused(&bad_stage("missing_sublayer.usda"), &["--strict"], &["does_not_exist.usda"]);
+    refused(&bad_stage("missing_reference.usda"), &["--strict"], &["no_such_asset.usda"]);
 }
 
 #[test]

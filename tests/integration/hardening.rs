@@ -179,10 +179,16 @@ fn unreadable_files() {
 
 #[test]
 fn broken_composition() {
-    refused_named("missing_sublayer.usda", &["does_not_exist.usda"]);
-    refused_named("missing_reference.usda", &["no_such_asset.usda"]);
-    refused_named("missing_payload.usda", &["no_such_payload.usdc"]);
-    refused_named("sublayer_cycle.usda", &["cycle"]);
+    // --strict refuses any composition error; without it these are warnings
+    // and the run goes on (tests/integration/composition.rs).
+    for (name, expect) in [
+        ("missing_sublayer.usda", "does_not_exist.usda"),
+        ("missing_reference.usda", "no_such_asset.usda"),
+        ("missing_payload.usda", "no_such_payload.usdc"),
+        ("sublayer_cycle.usda", "cycle"),
+    ] {
+        refused(&bad_stage(name), &["--strict"], &[name, expect]);
+    }
 }
 
 #[test]

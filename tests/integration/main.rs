@@ -8,6 +8,7 @@ mod annotate;
 mod city;
 mod bad_input;
 mod check;
+mod composition;
 mod detect;
 mod farm;
 mod hardening;

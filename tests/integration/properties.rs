@@ -226,6 +226,7 @@ fn scene(triangles: &[[Vec3; 3]]) -> Scene {
             end_time_code: 1.0,
             time_codes_per_second: 24.0,
             frames_per_second: 24.0,
+            composition: Default::default(),
         },
         frames: vec![1.0],
         rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },

@@ -1,0 +1,290 @@
+//! Shots as studios deliver them: a look that does not compose must not stop
+//! a stereo check, geometry that may be missing is a warning recorded in the
+//! layer, `--strict` refuses as before, and `--asset-path`, `--variant` and
+//! `.usdz` packages resolve as a pipeline expects. Every stage is made with
+//! pxr by `tests/support/make_studio_shot.py`; detection is compared frame
+//! by frame with the exact reference (`tests/support/reference.py`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+use crate::util::*;
+
+/// Relative agreement of the tool's d_min with the reference's.
+const D_MIN_TOLERANCE: f64 = 1e-5;
+
+struct Shots {
+    dir: tempfile::TempDir,
+    shot: PathBuf,
+    side_right: PathBuf,
+    usdz_shot: PathBuf,
+    search: PathBuf,
+}
+
+fn shots() -> Shots {
+    let dir = tempdir();
+    let v = py_json("tests/support/make_studio_shot.py", [dir.path()]);
+    let p = |k: &str| PathBuf::from(v[k].as_str().unwrap());
+    Shots { shot: p("shot"), side_right: p("side_right"), usdz_shot: p("usdz_shot"), search: p("search"), dir }
+}
+
+/// Writes the chair payload the shot references (it was missing).
+fn write_chair(s: &Shots) {
+    let r = py("tests/support/make_studio_shot.py", [s.dir.path().as_os_str(), "--chair".as_ref()]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+}
+
+fn s(p: &Path) -> String {
+    p.to_string_lossy().into_owned()
+}
+
+/// `annotate STAGE -o OUT --report REPORT EXTRA...`: the run, the report.
+fn annotate(stage: &Path, out: &Path, extra: &[&str]) -> (Run, Value) {
+    let report = out.with_extension("report.json");
+    let mut args = vec!["annotate".to_string(), s(stage), "-o".into(), s(out), "--report".into(), s(&report)];
+    args.extend(extra.iter().map(|a| a.to_string()));
+    let r = usdstereo(&args);
+    r.ok();
+    let v = read_json(&report);
+    (r, v)
+}
+
+/// The reference's answer, with `search` as the default resolver's search
+/// path when given (as `--asset-path` gives it to the tool).
+fn reference_with(stage: &Path, search: Option<&Path>) -> Value {
+    let dir = tempdir();
+    let out = dir.path().join("ref.json");
+    let mut cmd = Command::new(python());
+    cmd.arg(root().join("tests/support/reference.py")).arg(stage).arg("--json").arg(&out).current_dir(root());
+    if let Some(p) = search {
+        cmd.env("PXR_AR_DEFAULT_SEARCH_PATH", p);
+    }
+    let o = cmd.output().unwrap();
+    assert!(o.status.success(), "reference failed: {}", String::from_utf8_lossy(&o.stderr));
+    read_json(&out)
+}
+
+/// Every frame and side: the same d_min (within the tolerance) and the same
+/// violating prims as the reference.
+#[track_caller]
+fn assert_matches(report: &Value, reference: &Value, what: &str) {
+    let (ours, theirs) = (report["frames"].as_array().unwrap(), reference["frames"].as_array().unwrap());
+    assert_eq!(ours.len(), theirs.len(), "{what}: frame count");
+    for (o, r) in ours.iter().zip(theirs) {
+        for side in ["left", "right"] {
+            let frame = &r["frame"];
+            match (o[side]["d_min"].as_f64(), r[side]["d_min"].as_f64()) {
+                (Some(a), Some(b)) => assert!((a - b).abs() / b < D_MIN_TOLERANCE, "{what} frame {frame} {side}: d_min {a} vs the reference's {b}"),
+                (None, None) => {}
+                (a, b) => panic!("{what} frame {frame} {side}: d_min {a:?} vs the reference's {b:?}"),
+            }
+            assert_eq!(o[side]["prims"], r[side]["prims"], "{what} frame {frame} {side}: violating prims");
+        }
+    }
+}
+
+/// The violating prims of `side` on every frame (the shots are static).
+fn prims(report: &Value, side: &str) -> Vec<String> {
+    let frames = report["frames"].as_array().unwrap();
+    let first = &frames[0][side]["prims"];
+    assert!(frames.iter().all(|f| &f[side]["prims"] == first), "the shot is static: {side} prims should not change");
+    first.as_array().unwrap().iter().map(|p| p.as_str().unwrap().to_string()).collect()
+}
+
+/// The `usdstereo` dictionary of a layer's customLayerData, read with pxr.
+fn recorded(layer: &Path) -> Value {
+    let code = "import json, sys\nfrom pxr import Sdf\nd = Sdf.Layer.FindOrOpen(sys.argv[1]).customLayerData.get('usdstereo', {})\n\
+                def plain(v):\n    if isinstance(v, dict): return {k: plain(x) for k, x in v.items()}\n    if isinstance(v, (str, int, float, bool)): return v\n    return [plain(x) for x in v]\nprint(json.dumps(plain(dict(d))))";
+    let o = Command::new(python()).args(["-c", code]).arg(layer).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+fn warning_lines(stderr: &str) -> Vec<&str> {
+    stderr.lines().filter(|l| l.starts_with("usdstereo: warning: ")).collect()
+}
+
+fn issue_prims(report: &Value, key: &str) -> Vec<String> {
+    report["composition"][key].as_array().unwrap().iter().map(|i| i["prim"].as_str().unwrap().to_string()).collect()
+}
+
+#[test]
+fn missing_looks_are_notes_missing_models_are_warnings_and_the_check_goes_on() {
+    let shots = shots();
+    let out = shots.dir.path().join("shot.stereo.usda");
+    let (r, report) = annotate(&shots.shot, &out, &[]);
+    // Warnings on stderr, each naming the prim and the asset; notes only counted.
+    let warnings = warning_lines(&r.stderr);
+    assert_eq!(warnings.len(), 3, "{}", r.stderr);
+    for (prim, asset) in [("/World/Chair", "chair_payload.usda"), ("/World/Mystery", "mystery.usda"), ("/World/Table", "@props/table.usda@")] {
+        assert!(warnings.iter().any(|w| w.contains(&format!("{prim}: ")) && w.contains(asset)), "no warning naming {prim} and {asset}: {}", r.stderr);
+    }
+    assert!(!r.stderr.contains("note:") && !r.stderr.contains("mtlx"), "notes are listed with -v only: {}", r.stderr);
+    assert!(r.stdout.contains("composition: 3 warnings") && r.stdout.contains("3 notes"), "{}", r.stdout);
+    // The report lists both; the MaterialX file exists but usd-core cannot open it.
+    assert_eq!(issue_prims(&report, "notes"), ["/World/Key", "/World/Looks/Mat", "/World/Looks/MatX"]);
+    assert_eq!(issue_prims(&report, "warnings"), ["/World/Chair", "/World/Mystery", "/World/Table"]);
+    let notes = report["composition"]["notes"].as_array().unwrap();
+    assert!(notes[2]["asset"].as_str().unwrap().ends_with("looks/King_mat.mtlx") && shots.dir.path().join("looks/King_mat.mtlx").is_file());
+    assert!(notes[1]["asset"].as_str().unwrap().ends_with("looks/missing_look.usda"));
+    // The layer records what the check could not see.
+    let rec = recorded(&out);
+    let w: Vec<&str> = rec["composition"]["warnings"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert_eq!(w.len(), 3);
+    assert!(w[0].starts_with("/World/Chair: @") && w[0].ends_with("chair_payload.usda@ (payload)"), "{w:?}");
+    assert_eq!(rec["composition"]["notes"].as_array().unwrap().len(), 3);
+    // -v lists the notes, naming prim and asset.
+    let verbose = usdstereo(["annotate", &s(&shots.shot), "-o", &s(&out), "-v"]);
+    verbose.ok();
+    let note_lines: Vec<&str> = verbose.stderr.lines().filter(|l| l.starts_with("usdstereo: note: ")).collect();
+    assert_eq!(note_lines.len(), 3, "{}", verbose.stderr);
+    assert!(note_lines.iter().any(|l| l.contains("/World/Looks/MatX: reference @") && l.contains("King_mat.mtlx")), "{note_lines:?}");
+    // What composed is checked exactly: the referenced .usdz prop and the
+    // authored variant (left) violate on the left.
+    assert_matches(&report, &reference_with(&shots.shot, None), "shot.usda");
+    assert_eq!(prims(&report, "left"), ["/World/Packaged/Body", "/World/Switch/Box"]);
+    assert!(prims(&report, "right").is_empty());
+}
+
+#[test]
+fn strict_refuses_any_composition_error_with_one_line() {
+    let shots = shots();
+    let out = shots.dir.path().join("strict.stereo.usda");
+    let (shot, o) = (s(&shots.shot), s(&out));
+    for args in [vec!["annotate", &shot, "--strict", "-o", &o], vec!["city", &shot, "--strict", "-o", &o], vec!["check", &shot, "--strict"]] {
+        let command = args[0];
+        let r = usdstereo(&args);
+        assert_eq!(r.code, 2, "{command} --strict: {} {}", r.stdout, r.stderr);
+        let lines: Vec<&str> = r.stderr.lines().collect();
+        assert_eq!(lines.len(), 1, "{command}: one line, got {}", r.stderr);
+        assert!(lines[0].starts_with("usdstereo: error: ") && lines[0].contains("Could not open asset @") && lines[0].ends_with("(and 5 more composition errors)"), "{}", lines[0]);
+        assert!(!out.exists());
+    }
+    // A shot that composes cleanly passes --strict.
+    let (r, report) = annotate(&bad_stage("good_rig.usda"), &out, &["--strict"]);
+    assert!(warning_lines(&r.stderr).is_empty() && report["composition"]["notes"].as_array().unwrap().is_empty());
+}
+
+#[test]
+fn search_paths_resolve_as_the_default_resolver_does() {
+    let shots = shots();
+    let out = shots.dir.path().join("search.stereo.usda");
+    let (r, report) = annotate(&shots.shot, &out, &["--asset-path", &s(&shots.search)]);
+    assert!(!r.stderr.contains("/World/Table"), "the table resolves through the search path: {}", r.stderr);
+    assert_eq!(warning_lines(&r.stderr).len(), 2, "{}", r.stderr);
+    assert_eq!(prims(&report, "right"), ["/World/Table/Top"]);
+    assert_matches(&report, &reference_with(&shots.shot, Some(&shots.search)), "shot.usda with the search path");
+    assert_eq!(recorded(&out)["assetPaths"], serde_json::json!([s(&shots.search)]));
+    // A search path that is not a folder is an error naming it.
+    let r = usdstereo(["annotate", &s(&shots.shot), "-o", &s(&out), "--asset-path", "/no/such/folder"]);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.trim() == "usdstereo: error: --asset-path /no/such/folder: no such folder", "{}", r.stderr);
+}
+
+#[test]
+fn a_variant_selection_changes_which_geometry_violates() {
+    let shots = shots();
+    let out = shots.dir.path().join("variant.stereo.usda");
+    let (_, authored) = annotate(&shots.shot, &out, &[]);
+    assert!(prims(&authored, "left").contains(&"/World/Switch/Box".to_string()));
+    assert!(recorded(&out)["variants"].is_null(), "no --variant, nothing recorded");
+    let (_, right) = annotate(&shots.shot, &out, &["--variant", "/World/Switch:side=right"]);
+    assert_eq!(prims(&right, "left"), ["/World/Packaged/Body"]);
+    assert_eq!(prims(&right, "right"), ["/World/Switch/Box"]);
+    // The reference on a stage that authors the same selection.
+    assert_matches(&right, &reference_with(&shots.side_right, None), "shot.usda with side=right");
+    assert_eq!(recorded(&out)["variants"], serde_json::json!(["/World/Switch:side=right"]));
+    for (bad, expect) in [
+        ("/World/Switch:side=up", "variant set side of /World/Switch has no variant up (its variants: left, right)"),
+        ("/World/Switch:colour=red", "/World/Switch has no variant set colour (its variant sets: side)"),
+        ("/World/Nope:side=left", "no prim at /World/Nope"),
+    ] {
+        let r = usdstereo(["annotate", &s(&shots.shot), "-o", &s(&out), "--variant", bad]);
+        assert_eq!(r.code, 2, "{bad}");
+        let last = r.stderr.lines().last().unwrap();
+        assert_eq!(last, format!("usdstereo: error: --variant {bad}: {expect}"));
+    }
+}
+
+#[test]
+fn usdz_packages_work_as_the_shot_and_as_referenced_assets() {
+    let shots = shots();
+    let default_out = shots.usdz_shot.with_file_name("shot_pkg.stereo.usda");
+    let r = usdstereo(["annotate", &s(&shots.usdz_shot), "--report", &s(&shots.dir.path().join("pkg.json"))]);
+    r.ok();
+    assert!(default_out.is_file(), "the layer goes next to the package");
+    let report = read_json(&shots.dir.path().join("pkg.json"));
+    assert_eq!(prims(&report, "left"), ["/World/Near"]);
+    assert_eq!(prims(&report, "right"), ["/World/Part/Box"], "a reference inside the package resolves");
+    assert_eq!(issue_prims(&report, "notes"), ["/World/Looks/Mat"], "a MaterialX file the package lacks is a note");
+    assert!(warning_lines(&r.stderr).is_empty(), "{}", r.stderr);
+    assert_matches(&report, &reference_with(&shots.usdz_shot, None), "shot_pkg.usdz");
+}
+
+#[test]
+fn every_command_goes_on_and_warns_the_same() {
+    let shots = shots();
+    let d = shots.dir.path();
+    let shot = s(&shots.shot);
+    let chair = |r: &Run, command: &str| {
+        r.ok();
+        assert!(warning_lines(&r.stderr).iter().any(|w| w.starts_with("usdstereo: warning: /World/Chair: payload @")), "{command}: {}", r.stderr);
+    };
+    let city = d.join("shot.city.usda");
+    let r = usdstereo(["city", &shot, "-o", &s(&city)]);
+    chair(&r, "city");
+    assert!(r.stdout.contains("composition: 3 warnings"), "{}", r.stdout);
+    assert_eq!(recorded(&city)["composition"]["warnings"].as_array().unwrap().len(), 3);
+    chair(&usdstereo(["check", &shot]), "check");
+    chair(&usdstereo(["check", &shot, "--city", &s(&city)]), "check --city");
+    chair(&usdstereo(["preview", &shot, "--frame", "1", "-o", &s(&d.join("preview")), "--width", "64"]), "preview");
+    let r = usdstereo(["report", &shot, "-o", &s(&d.join("report")), "--width", "64", "--thumb-width", "32", "--depth-width", "32"]);
+    chair(&r, "report");
+    assert_eq!(issue_prims(&read_json(&d.join("report/detection.json")), "warnings"), ["/World/Chair", "/World/Mystery", "/World/Table"]);
+    // The farm passes the options on to every chunk (search paths absolute).
+    let r = usdstereo(["farm", &shot, "--chunk", "2", "--print-tasks", "--asset-path", &s(&shots.search), "--variant", "/World/Switch:side=right", "-o", &s(&d.join("farm.usda"))]);
+    r.ok();
+    let tasks: Vec<&str> = r.stdout.lines().collect();
+    assert_eq!(tasks.len(), 2);
+    for t in &tasks {
+        assert!(t.contains(&format!("--asset-path={}", s(&shots.search))) && t.contains("--variant=/World/Switch:side=right"), "{t}");
+    }
+}
+
+#[test]
+fn a_partial_made_while_a_payload_was_missing_is_not_merged_with_one_made_after() {
+    let shots = shots();
+    let d = shots.dir.path();
+    let shot = s(&shots.shot);
+    let opts = ["--asset-path", &s(&shots.search), "--variant", "/World/Switch:side=right"];
+    let partial = |name: &str, frames: &str| {
+        let mut args = vec!["annotate".to_string(), shot.clone(), format!("--frames={frames}"), "--partial".into(), s(&d.join("parts").join(name))];
+        args.extend(opts.iter().map(|a| a.to_string()));
+        usdstereo(&args).ok();
+    };
+    let finalize = |out: &Path| {
+        let mut args = vec!["finalize".to_string(), shot.clone(), s(&d.join("parts")), "-o".into(), s(out)];
+        args.extend(opts.iter().map(|a| a.to_string()));
+        usdstereo(&args)
+    };
+    partial("1_1.usdstereo", "1:1");
+    // The payload appears between the chunks: its geometry now counts.
+    write_chair(&shots);
+    partial("2_3.usdstereo", "2:3");
+    let r = finalize(&d.join("farm.stereo.usda"));
+    assert_eq!(r.code, 2, "{}", r.stdout);
+    let last = r.stderr.lines().last().unwrap();
+    assert!(last.contains("1_1.usdstereo: made from another shot: its set of unresolved assets is [/World/Chair: @") && last.contains("this shot's is [/World/Key"), "{last}");
+    // The chunk made again: the merge is the layer a single run writes.
+    partial("1_1.usdstereo", "1:1");
+    finalize(&d.join("farm.stereo.usda")).ok();
+    let single = d.join("single.stereo.usda");
+    let (r, report) = annotate(&shots.shot, &single, &opts);
+    assert!(!r.stderr.contains("/World/Chair"), "{}", r.stderr);
+    assert!(prims(&report, "left").contains(&"/World/Chair/Seat".to_string()), "the payload's geometry violates");
+    assert_eq!(std::fs::read(d.join("farm.stereo.usda")).unwrap(), std::fs::read(&single).unwrap(), "finalize and a single run write the same layer");
+    let rec = recorded(&single);
+    assert_eq!(rec["composition"]["warnings"], serde_json::json!([format!("/World/Mystery: @{}@ (reference)", s(&d.join("mystery.usda")))]));
+}
