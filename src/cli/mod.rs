@@ -299,19 +299,29 @@ pub fn start_bridge(shot: &ShotArgs) -> Result<Bridge, CliError> {
     Ok(bridge)
 }
 
-/// Tells what did not compose: each warning on stderr (unless --quiet), each
-/// note with --verbose.
+/// How many warnings (and, with --verbose, notes) are listed on stderr; the
+/// rest are counted there and all are in the layer and in --report. A shot
+/// whose every asset is unreachable (a facility's resolver URIs) must not
+/// bury the run's output under thousands of lines.
+pub const COMPOSITION_LINES: usize = 20;
+
+/// Tells what did not compose: the warnings on stderr (unless --quiet), the
+/// notes with --verbose.
 pub fn report_composition(shot: &ShotArgs, composition: &Composition) {
     if shot.quiet {
         return;
     }
-    for w in composition.warnings() {
-        eprintln!("usdstereo: warning: {}", w.line());
-    }
-    if shot.verbose {
-        for n in composition.notes() {
-            eprintln!("usdstereo: note: {}", n.line());
+    let list = |label: &str, issues: Vec<&crate::composition::Issue>| {
+        for i in issues.iter().take(COMPOSITION_LINES) {
+            eprintln!("usdstereo: {label}: {}", i.line());
         }
+        if issues.len() > COMPOSITION_LINES {
+            eprintln!("usdstereo: {label}: ... and {} more (all are in the layer's customLayerData and in --report)", issues.len() - COMPOSITION_LINES);
+        }
+    };
+    list("warning", composition.warnings().collect());
+    if shot.verbose {
+        list("note", composition.notes().collect());
     }
 }
 
