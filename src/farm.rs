@@ -19,8 +19,9 @@
 //!
 //! A JSON object: `format` (`"usdstereo-partial"`), `format_version`,
 //! `tool_version`, `shot` (the absolute stage path, the SHA-256 of the
-//! stage's root layer file, the rig anchor path), `parameters` (the options
-//! that change detection: `screen_width`, `max_parallax`), and `frames`, one
+//! stage's root layer file, the rig anchor path, the `unresolved_assets`),
+//! `parameters` (the options that change detection: `screen_width`,
+//! `max_parallax`, `variants`, `asset_paths`), and `frames`, one
 //! entry per frame in time order. Every floating-point number is written as
 //! a decimal *string* that parses back to the identical `f64` (`"inf"` for
 //! an infinite z_MPP): the layer finalize writes must be bit-for-bit the one

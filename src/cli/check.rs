@@ -62,9 +62,6 @@ pub fn referee_and_report(
     if !quiet || verdict.disagreements > 0 {
         print!("{}", verdict.summary());
     }
-    if let Some(line) = scene.stage.composition.summary().filter(|_| !quiet) {
-        println!("  {line}");
-    }
     Ok(if verdict.disagreements == 0 { EXIT_OK } else { EXIT_DISAGREEMENT })
 }
 
@@ -85,6 +82,7 @@ pub fn run(a: CheckArgs) -> Result<u8, CliError> {
     let refereeing = Progress::start(&a.shot, "refereeing with manifold3d", None);
     let code = referee_and_report(&scene, &rigs, &results, (&left, &right), a.report.as_ref(), a.shot.quiet)?;
     refereeing.finish();
+    super::print_composition_summary(&a.shot, &scene.stage.composition);
     let timings = Timings { read_s: read_seconds, detect_s, write_s: 0.0, extra: vec![("referee_s", t_referee.elapsed().as_secs_f64())] };
     progress::report(&a.shot, Some(&bridge), t0, &timings)?;
     Ok(code)
