@@ -122,24 +122,25 @@ fn missing_looks_are_notes_missing_models_are_warnings_and_the_check_goes_on() {
         assert!(warnings.iter().any(|w| w.contains(&format!("{prim}: ")) && w.contains(asset)), "no warning naming {prim} and {asset}: {}", r.stderr);
     }
     assert!(!r.stderr.contains("note:") && !r.stderr.contains("mtlx"), "notes are listed with -v only: {}", r.stderr);
-    assert!(r.stdout.contains("composition: 3 warnings") && r.stdout.contains("3 notes"), "{}", r.stdout);
+    assert!(r.stdout.contains("composition: 3 warnings") && r.stdout.contains("4 notes"), "{}", r.stdout);
     // The report lists both; the MaterialX file exists but usd-core cannot open it.
-    assert_eq!(issue_prims(&report, "notes"), ["/World/Key", "/World/Looks/Mat", "/World/Looks/MatX"]);
+    // The OpenChessSet's pattern: an empty Scope referencing a MaterialX file.
+    assert_eq!(issue_prims(&report, "notes"), ["/World/Key", "/World/King/Materials", "/World/Looks/Mat", "/World/Looks/MatX"]);
     assert_eq!(issue_prims(&report, "warnings"), ["/World/Chair", "/World/Mystery", "/World/Table"]);
     let notes = report["composition"]["notes"].as_array().unwrap();
-    assert!(notes[2]["asset"].as_str().unwrap().ends_with("looks/King_mat.mtlx") && shots.dir.path().join("looks/King_mat.mtlx").is_file());
-    assert!(notes[1]["asset"].as_str().unwrap().ends_with("looks/missing_look.usda"));
+    assert!(notes[3]["asset"].as_str().unwrap().ends_with("looks/King_mat.mtlx") && shots.dir.path().join("looks/King_mat.mtlx").is_file());
+    assert!(notes[2]["asset"].as_str().unwrap().ends_with("looks/missing_look.usda"));
     // The layer records what the check could not see.
     let rec = recorded(&out);
     let w: Vec<&str> = rec["composition"]["warnings"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
     assert_eq!(w.len(), 3);
     assert!(w[0].starts_with("/World/Chair: @") && w[0].ends_with("chair_payload.usda@ (payload)"), "{w:?}");
-    assert_eq!(rec["composition"]["notes"].as_array().unwrap().len(), 3);
+    assert_eq!(rec["composition"]["notes"].as_array().unwrap().len(), 4);
     // -v lists the notes, naming prim and asset.
     let verbose = usdstereo(["annotate", &s(&shots.shot), "-o", &s(&out), "-v"]);
     verbose.ok();
     let note_lines: Vec<&str> = verbose.stderr.lines().filter(|l| l.starts_with("usdstereo: note: ")).collect();
-    assert_eq!(note_lines.len(), 3, "{}", verbose.stderr);
+    assert_eq!(note_lines.len(), 4, "{}", verbose.stderr);
     assert!(note_lines.iter().any(|l| l.contains("/World/Looks/MatX: reference @") && l.contains("King_mat.mtlx")), "{note_lines:?}");
     // What composed is checked exactly: the referenced .usdz prop and the
     // authored variant (left) violate on the left.
@@ -159,7 +160,7 @@ fn strict_refuses_any_composition_error_with_one_line() {
         assert_eq!(r.code, 2, "{command} --strict: {} {}", r.stdout, r.stderr);
         let lines: Vec<&str> = r.stderr.lines().collect();
         assert_eq!(lines.len(), 1, "{command}: one line, got {}", r.stderr);
-        assert!(lines[0].starts_with("usdstereo: error: ") && lines[0].contains("Could not open asset @") && lines[0].ends_with("(and 5 more composition errors)"), "{}", lines[0]);
+        assert!(lines[0].starts_with("usdstereo: error: ") && lines[0].contains("Could not open asset @") && lines[0].ends_with("(and 6 more composition errors)"), "{}", lines[0]);
         assert!(!out.exists());
     }
     // A shot that composes cleanly passes --strict.

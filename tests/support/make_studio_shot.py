@@ -9,6 +9,9 @@ camera of tests/bad_stages/good_rig.usda) over
 - /World/Looks (Scope): Mat references a look file that is missing, MatX a
   MaterialX file that exists but usd-core cannot open (notes);
 - /World/Key: a DistantLight whose light rig reference is missing (a note);
+- /World/King: a component as the OpenChessSet authors its pieces: Geom, and
+  an empty Scope Materials referencing </MaterialX/Materials> of the .mtlx
+  file, bound per shadingVariant (a note: a MaterialX file holds looks only);
 - /World/Chair (Xform): a payload that is missing (a warning); write it with
   `python make_studio_shot.py OUTDIR --chair` and the chair (a box at the
   left frame edge) appears;
@@ -118,6 +121,19 @@ def main(out, chair):
     UsdShade.Material.Define(s, "/World/Looks/MatX").GetPrim().GetReferences().AddReference(
         "./looks/King_mat.mtlx", "/MaterialX/Materials/King_mat")
     UsdLux.DistantLight.Define(s, "/World/Key").GetPrim().GetReferences().AddReference("./lights/key_rig.usda")
+    king = UsdGeom.Xform.Define(s, "/World/King").GetPrim()
+    Usd.ModelAPI(king).SetKind("component")
+    render = UsdGeom.Cube.Define(s, "/World/King/Geom/Render")
+    UsdGeom.XformCommonAPI(render).SetTranslate(Gf.Vec3d(0.0, 0.0, -10.0))
+    UsdGeom.Scope.Define(s, "/World/King/Materials").GetPrim().GetReferences().AddReference(
+        "./looks/King_mat.mtlx", "/MaterialX/Materials")
+    shading = king.GetVariantSets().AddVariantSet("shadingVariant")
+    for name in ("Black", "White"):
+        shading.AddVariant(name)
+        shading.SetVariantSelection(name)
+        with shading.GetVariantEditContext():
+            UsdShade.MaterialBindingAPI.Apply(render.GetPrim()).GetDirectBindingRel().SetTargets([f"/World/King/Materials/M_King_{name[0]}"])
+    shading.SetVariantSelection("Black")
     UsdGeom.Xform.Define(s, "/World/Chair").GetPrim().GetPayloads().AddPayload("./chair_payload.usda")
     UsdGeom.Xform.Define(s, "/World/Table").GetPrim().GetReferences().AddReference("props/table.usda")
     s.DefinePrim("/World/Mystery").GetReferences().AddReference("./mystery.usda")
