@@ -834,6 +834,8 @@ def author_layer(layer, desc, blobs):
                 spec.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=p["apiSchemas"]))
             if p.get("customData"):
                 spec.SetInfo("customData", _plain(p["customData"]))
+            for vset, name in sorted((p.get("variantSelections") or {}).items()):
+                spec.variantSelections[vset] = name
             for a in p.get("attributes", []):
                 what = f"{p['path']}.{a['name']}"
                 vtn = Sdf.ValueTypeNames.Find(a["type"])

@@ -224,6 +224,19 @@ impl StageOptions {
         (!self.variants.is_empty()).then(|| self.variants.iter().map(ToString::to_string).collect())
     }
 
+    /// The `--variant` selections as `over`s for an override layer, so the
+    /// layer over the shot composes what the run checked.
+    pub fn selection_prims(&self) -> Vec<crate::layer::Prim> {
+        self.variants
+            .iter()
+            .map(|v| {
+                let mut p = crate::layer::Prim::over(&v.prim);
+                p.variant_selections.push((v.set.clone(), v.name.clone()));
+                p
+            })
+            .collect()
+    }
+
     /// The search paths as given, or `None` without any (for layers).
     pub fn asset_path_record(&self) -> Option<Vec<String>> {
         (!self.asset_paths.is_empty()).then(|| self.asset_paths.iter().map(|p| p.to_string_lossy().into_owned()).collect())

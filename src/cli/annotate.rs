@@ -67,7 +67,7 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     let detect_seconds = t_detect.elapsed().as_secs_f64();
     let (left, right) = mask_series(&results, &rigs, a.layer.mask_mode, a.layer.ease_rate);
     let parameters = layer_parameters(&a.shot, &scene, a.layer.mask_mode, a.layer.ease_rate, !a.layer.no_guides);
-    let layer = annotate::build(&annotate::AnnotateInput {
+    let mut layer = annotate::build(&annotate::AnnotateInput {
         scene: &scene,
         rigs: &rigs,
         left_depths: &left,
@@ -75,6 +75,7 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
         guides: !a.layer.no_guides,
         parameters,
     });
+    layer.prims.extend(a.shot.resolve.options().selection_prims());
     let t_write = Instant::now();
     let writing = Progress::start(&a.shot, &format!("writing {}", output.display()), None);
     bridge.write_layer(&output, &layer)?;

@@ -208,7 +208,7 @@ fn finalize(shot: &ShotArgs, layer: &LayerArgs, output: &Path, partials: &[(Stri
     };
     let results = farm::merge(partials, &expected).map_err(|e| CliError::Usage(e.to_string()))?;
     let (left, right) = mask_series(&results, &rigs, layer.mask_mode, layer.ease_rate);
-    let built = annotate_layer::build(&annotate_layer::AnnotateInput {
+    let mut built = annotate_layer::build(&annotate_layer::AnnotateInput {
         scene: &scene,
         rigs: &rigs,
         left_depths: &left,
@@ -216,6 +216,7 @@ fn finalize(shot: &ShotArgs, layer: &LayerArgs, output: &Path, partials: &[(Stri
         guides: !layer.no_guides,
         parameters: annotate::layer_parameters(shot, &scene, layer.mask_mode, layer.ease_rate, !layer.no_guides),
     });
+    built.prims.extend(shot.resolve.options().selection_prims());
     bridge.write_layer(output, &built)?;
     if shot.verbose {
         eprint!("{}", bridge.diagnostics());

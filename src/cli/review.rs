@@ -175,7 +175,8 @@ fn prepare(shot: &ShotArgs, r: &RenderArgs, write_masks: bool) -> Result<Reviewe
         let stem = shot.stage.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "shot".into());
         let path = std::path::absolute(r.output.join(format!("{stem}.stereo.usda"))).unwrap_or_else(|_| r.output.join(format!("{stem}.stereo.usda")));
         let parameters = super::annotate::layer_parameters(shot, &scene, r.mask_mode, r.ease_rate, false);
-        let layer = annotate::build(&annotate::AnnotateInput { scene: &scene, rigs: &rigs, left_depths: &left, right_depths: &right, guides: false, parameters });
+        let mut layer = annotate::build(&annotate::AnnotateInput { scene: &scene, rigs: &rigs, left_depths: &left, right_depths: &right, guides: false, parameters });
+        layer.prims.extend(shot.resolve.options().selection_prims());
         bridge.write_layer(&path, &layer)?;
         layers.push(path.clone());
         annotate_layer = Some(path);

@@ -154,6 +154,8 @@ pub struct Prim {
     pub custom_data: Json,
     pub attributes: Vec<Attribute>,
     pub relationships: Vec<(String, Vec<String>)>,
+    /// Variant selections (set, variant) authored on the prim.
+    pub variant_selections: Vec<(String, String)>,
 }
 
 impl Prim {
@@ -167,6 +169,7 @@ impl Prim {
             custom_data: json!({}),
             attributes: vec![],
             relationships: vec![],
+            variant_selections: vec![],
         }
     }
 
@@ -289,6 +292,7 @@ fn encode_prim(p: &Prim, blobs: &mut Vec<Vec<u8>>) -> Json {
         "customData": p.custom_data,
         "attributes": attributes,
         "relationships": p.relationships.iter().map(|(n, t)| json!({"name": n, "targets": t})).collect::<Vec<_>>(),
+        "variantSelections": p.variant_selections.iter().map(|(s, v)| (s.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
     })
 }
 

@@ -102,6 +102,15 @@ fn recorded(layer: &Path) -> Value {
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
+/// The `side` variant selection of /World/Switch on a stage of `layer` over `shot`.
+fn selection_over_shot(layer: &Path, shot: &Path) -> String {
+    let code = "import sys\nfrom pxr import Sdf, Usd\nroot = Sdf.Layer.CreateAnonymous('.usda')\nroot.subLayerPaths = sys.argv[1:3]\n\
+                stage = Usd.Stage.Open(root)\nprint(stage.GetPrimAtPath('/World/Switch').GetVariantSet('side').GetVariantSelection())";
+    let o = Command::new(python()).args(["-c", code]).arg(layer).arg(shot).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).trim().to_string()
+}
+
 fn warning_lines(stderr: &str) -> Vec<&str> {
     stderr.lines().filter(|l| l.starts_with("usdstereo: warning: ")).collect()
 }
@@ -197,6 +206,10 @@ fn a_variant_selection_changes_which_geometry_violates() {
     // The reference on a stage that authors the same selection.
     assert_matches(&right, &reference_with(&shots.side_right, None), "shot.usda with side=right");
     assert_eq!(recorded(&out)["variants"], serde_json::json!(["/World/Switch:side=right"]));
+    // The layer authors the selection: over the shot it composes what was checked.
+    assert_eq!(selection_over_shot(&out, &shots.shot), "right");
+    annotate(&shots.shot, &out, &[]);
+    assert_eq!(selection_over_shot(&out, &shots.shot), "left");
     for (bad, expect) in [
         ("/World/Switch:side=up", "variant set side of /World/Switch has no variant up (its variants: left, right)"),
         ("/World/Switch:colour=red", "/World/Switch has no variant set colour (its variant sets: side)"),
