@@ -59,6 +59,9 @@ pub struct StageInfo {
     /// The shot's `defaultPrim` (a root prim's name), when it names one that
     /// exists; every layer the tool writes names it too.
     pub default_prim: Option<String>,
+    /// What did not compose (looks, payloads, sublayers), sorted by what it
+    /// can hide; empty for a shot that composed cleanly.
+    pub composition: crate::composition::Composition,
 }
 
 /// A time code as people write it: `1001` for whole frames, `1001.5`
@@ -320,6 +323,7 @@ pub(crate) fn test_scene(mesh: Mesh, placements: Vec<DAffine3>) -> Scene {
             time_codes_per_second: 24.0,
             frames_per_second: 24.0,
             default_prim: None,
+            composition: Default::default(),
         },
         frames: vec![1.0],
         rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },

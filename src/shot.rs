@@ -18,6 +18,7 @@ use serde_json::Value as Json;
 
 use crate::bridge::{Bridge, BridgeError, Environment, ReadStats, SceneOptions, SceneRequest};
 use crate::clip::Tolerances;
+use crate::composition::StageOptions;
 use crate::layer::LayerMetadata;
 use crate::detect::{self, Culling, FrameResult};
 use crate::rig::{self, RigError, ScreenOverrides, StereoRig};
@@ -41,6 +42,9 @@ pub struct ShotOptions {
     /// over the shot (review draws them). They never count for detection:
     /// they are kept apart in [`Shot::generated`].
     pub include_generated: bool,
+    /// How the stage resolves and composes: search paths, variant
+    /// selections, strict mode (`crate::composition`).
+    pub resolve: StageOptions,
 }
 
 /// How much of the stage to read.
@@ -107,6 +111,7 @@ impl Shot {
     pub fn load_in(env: &Environment, options: ShotOptions, read: Read) -> Result<Shot, ShotError> {
         let t0 = Instant::now();
         let mut bridge = Bridge::start(env)?;
+        bridge.set_stage_options(&options.resolve)?;
         let request = options.request();
         let scene_options = SceneOptions { layers: options.absolute_layers(), include_generated: options.include_generated };
         let (mut scene, colors, read_stats) = match read {

@@ -83,6 +83,11 @@ pub struct LayerParameters {
     pub screen_width: Option<f64>,
     pub max_parallax: Option<f64>,
     pub guides: bool,
+    /// What did not compose, and how the run resolved the shot (`None` when
+    /// the shot composed cleanly and no option was given).
+    pub composition: Option<serde_json::Value>,
+    pub variants: Option<Vec<String>>,
+    pub asset_paths: Option<Vec<String>>,
 }
 
 impl LayerParameters {
@@ -99,6 +104,9 @@ impl LayerParameters {
             screen_width: options.screen.screen_width,
             max_parallax: options.screen.max_positive_parallax,
             guides: annotate.guides,
+            composition: scene.stage.composition.layer_record(),
+            variants: options.resolve.variant_record(),
+            asset_paths: options.resolve.asset_path_record(),
         }
     }
 }
@@ -106,14 +114,18 @@ impl LayerParameters {
 /// The annotate layer of `scene` with `annotation`'s masks.
 pub fn build_layer(options: &ShotOptions, scene: &Scene, rigs: &[StereoRig], annotation: &Annotation, annotate: &AnnotateOptions) -> Layer {
     let parameters = serde_json::to_value(LayerParameters::new(options, scene, annotate)).expect("layer parameters serialise");
-    layer::build(&layer::AnnotateInput {
+    let mut built = layer::build(&layer::AnnotateInput {
         scene,
         rigs,
         left_depths: &annotation.masks.left,
         right_depths: &annotation.masks.right,
         guides: annotate.guides,
         parameters,
-    })
+    });
+    // `--variant` selections as overs, so the layer over the shot shows what
+    // was checked.
+    built.prims.extend(options.resolve.selection_prims());
+    built
 }
 
 /// One side of one frame in the detection report.
@@ -143,6 +155,8 @@ pub struct FrameReport {
 pub struct DetectionReport {
     pub stage: String,
     pub camera: String,
+    /// Every composition error of the shot, sorted (`crate::composition`).
+    pub composition: serde_json::Value,
     pub frames: Vec<FrameReport>,
 }
 
@@ -174,7 +188,12 @@ impl DetectionReport {
                 }
             })
             .collect();
-        DetectionReport { stage: scene.stage.path.to_string_lossy().into_owned(), camera: scene.rig.anchor_path().to_string(), frames }
+        DetectionReport {
+            stage: scene.stage.path.to_string_lossy().into_owned(),
+            camera: scene.rig.anchor_path().to_string(),
+            composition: scene.stage.composition.report(),
+            frames,
+        }
     }
 }
 
@@ -222,8 +241,9 @@ pub fn summary(output: &Path, scene: &Scene, annotation: &Annotation) -> String 
             format!("mask on {} frames at depth {lo:.4}..{hi:.4}", v.len())
         }
     };
+    let composition = scene.stage.composition.summary().map(|line| format!("  {line}\n")).unwrap_or_default();
     format!(
-        "usdstereo: wrote {} ({} frames {}..{}, camera {})\n  left:  {} violating frames, {}\n  right: {} violating frames, {}\n",
+        "usdstereo: wrote {} ({} frames {}..{}, camera {})\n  left:  {} violating frames, {}\n  right: {} violating frames, {}\n{composition}",
         output.display(),
         frames.len(),
         fmt_frame(frames.first().copied().unwrap_or(0.0)),

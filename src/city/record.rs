@@ -6,6 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::limits::ZMin;
+use crate::composition::{Composition, StageOptions};
 use super::{City, CityParams};
 
 /// The `usdstereo` entry of a city layer's `customLayerData`.
@@ -32,6 +33,14 @@ pub struct CityRecord {
     pub parameters: serde_json::Value,
     pub screen_width: Option<f64>,
     pub max_parallax: Option<f64>,
+    /// What did not compose, and how the run resolved the shot (`None` when
+    /// the shot composed cleanly and no option was given).
+    #[serde(default)]
+    pub composition: Option<serde_json::Value>,
+    #[serde(default)]
+    pub variants: Option<Vec<String>>,
+    #[serde(default)]
+    pub asset_paths: Option<Vec<String>>,
 }
 
 /// Why a layer's record cannot be used.
@@ -52,6 +61,8 @@ pub struct RunInputs<'a> {
     pub max_depth: Option<f64>,
     pub screen_width: Option<f64>,
     pub max_parallax: Option<f64>,
+    pub composition: &'a Composition,
+    pub resolve: &'a StageOptions,
 }
 
 fn range(values: impl Iterator<Item = f64> + Clone) -> [f64; 2] {
@@ -75,6 +86,9 @@ impl CityRecord {
             parameters: serde_json::to_value(params).expect("city parameters serialise"),
             screen_width: run.screen_width,
             max_parallax: run.max_parallax,
+            composition: run.composition.layer_record(),
+            variants: run.resolve.variant_record(),
+            asset_paths: run.resolve.asset_path_record(),
         }
     }
 

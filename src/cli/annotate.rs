@@ -10,7 +10,7 @@ use super::progress::{self, Progress, Timings};
 use super::{check_output, write_json, CliError, LayerArgs, ShotArgs, EXIT_OK};
 use crate::annotate::{self, Annotation, DetectionReport};
 use crate::review::session::export_2d;
-use crate::shot::{Read, Shot};
+use crate::shot::Read;
 
 #[derive(Args, Debug)]
 pub struct AnnotateArgs {
@@ -59,10 +59,7 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     }
     let options = a.layer.annotate_options();
     let t0 = Instant::now();
-    let reading = Progress::start(&a.shot, &format!("reading {}", a.shot.stage.display()), None);
-    let mut shot = Shot::load(a.shot.options(), Read::Geometry)?;
-    reading.finish();
-    super::print_read(&a.shot, &shot);
+    let mut shot = super::load_shot(&a.shot, a.shot.options(), Read::Geometry)?;
     let t_detect = Instant::now();
     let detecting = Progress::start(&a.shot, "detecting window violations", Some(shot.rigs.len() as u64));
     let annotation = Annotation::of(&shot, &options, &|| detecting.inc());

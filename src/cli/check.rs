@@ -51,7 +51,9 @@ pub fn referee_and_report(shot: &Shot, annotation: &Annotation, report: Option<&
     let masks = (annotation.masks.left.as_slice(), annotation.masks.right.as_slice());
     let verdict: CheckReport = check::check(&shot.scene, &shot.rigs, &annotation.results, Some(masks), &referee, &CheckTolerances::default())?;
     if let Some(path) = report {
-        write_json(path, &serde_json::to_value(&verdict).expect("report serialises"))?;
+        let mut v = serde_json::to_value(&verdict).expect("report serialises");
+        v["composition"] = shot.scene.stage.composition.report();
+        write_json(path, &v)?;
     }
     if !quiet || verdict.disagreements > 0 {
         print!("{}", verdict.summary());
@@ -64,7 +66,7 @@ pub fn run(a: CheckArgs) -> Result<u8, CliError> {
         return run_city(&a, city);
     }
     let t0 = Instant::now();
-    let shot = Shot::load(a.shot.options(), Read::Geometry)?;
+    let shot = super::load_shot(&a.shot, a.shot.options(), Read::Geometry)?;
     let t_detect = Instant::now();
     let mut results = shot.detect(&|| {});
     let detect_s = t_detect.elapsed().as_secs_f64();
@@ -77,6 +79,7 @@ pub fn run(a: CheckArgs) -> Result<u8, CliError> {
     let refereeing = Progress::start(&a.shot, "refereeing with manifold3d", None);
     let code = referee_and_report(&shot, &annotation, a.report.as_ref(), a.shot.quiet)?;
     refereeing.finish();
+    super::print_composition_summary(&a.shot, &shot.scene.stage.composition);
     let timings = Timings { read_s: shot.read_seconds, detect_s, write_s: 0.0, extra: vec![("referee_s", t_referee.elapsed().as_secs_f64())] };
     progress::report(&a.shot, Some(&shot.bridge), t0, &timings)?;
     Ok(code)
@@ -87,12 +90,14 @@ fn run_city(a: &CheckArgs, city_layer: &Path) -> Result<u8, CliError> {
     let env = Environment::locate()?;
     let record = {
         let mut bridge = Bridge::start(&env)?;
+        bridge.set_stage_options(&a.shot.options().resolve)?;
         let (data, _) = bridge.layer_info(city_layer)?;
         CityRecord::from_layer_data(&city_layer.display().to_string(), &data).map_err(|e| CliError::Usage(e.to_string()))?
     };
     let zmin = record.z_min().map_err(CliError::Usage)?;
     let options = ShotOptions { frames: a.shot.frames.or(record.frame_range()), layers: vec![city_layer.to_path_buf()], ..a.shot.options() };
     let shot = Shot::load_in(&env, options, Read::Geometry)?;
+    super::report_composition(&a.shot, &shot.scene.stage.composition);
     let frame_limits = limits::frame_limits(&shot.rigs, record.sff, zmin, record.max_depth, shot.camera()).map_err(|e| CliError::Usage(e.to_string()))?;
     let is_city: Vec<bool> = shot.scene.placements.iter().map(|p| crate::city::layer::is_city_prim(&p.label)).collect();
     if !is_city.iter().any(|c| *c) {
@@ -118,6 +123,7 @@ fn run_city(a: &CheckArgs, city_layer: &Path) -> Result<u8, CliError> {
             if verdict.disagreements.is_empty() { "all cuts agree".to_string() } else { format!("{} disagreements", verdict.disagreements.len()) }
         );
     }
+    super::print_composition_summary(&a.shot, &shot.scene.stage.composition);
     let timings = Timings { read_s: shot.read_seconds, detect_s: 0.0, write_s: 0.0, extra: vec![("referee_s", t_referee.elapsed().as_secs_f64())] };
     progress::report(&a.shot, Some(&shot.bridge), t0, &timings)?;
     Ok(if verdict.disagreements.is_empty() { EXIT_OK } else { EXIT_DISAGREEMENT })

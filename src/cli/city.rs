@@ -105,9 +105,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         return Err(bad(limits::LimitError::BadSff(a.sff)));
     }
     let t0 = Instant::now();
-    let reading = Progress::start(&a.shot, &format!("reading {}", a.shot.stage.display()), None);
-    let Shot { mut bridge, scene, rigs, read_seconds, .. } = Shot::load(a.shot.options(), Read::RigOnly)?;
-    reading.finish();
+    let Shot { mut bridge, scene, rigs, read_seconds, options, .. } = super::load_shot(&a.shot, a.shot.options(), Read::RigOnly)?;
     let camera = scene.rig.anchor_path().to_string();
     let frame_limits = limits::frame_limits(&rigs, a.sff, a.zmin, a.max_depth, &camera).map_err(bad)?;
     params.scale = match a.scale {
@@ -133,6 +131,8 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
             max_depth: a.max_depth,
             screen_width: a.shot.screen_width,
             max_parallax: a.shot.max_parallax,
+            composition: &scene.stage.composition,
+            resolve: &options.resolve,
         },
     );
     let parameters = serde_json::to_value(&record).expect("the city record serialises");
@@ -182,6 +182,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
             println!("  top view: {}", png.display());
         }
     }
+    super::print_composition_summary(&a.shot, &scene.stage.composition);
     progress::report(&a.shot, Some(&bridge), t0, &timings)?;
     Ok(EXIT_OK)
 }

@@ -88,7 +88,7 @@ pub fn annotate_partial(args: &ShotArgs, partial: &Path) -> Result<u8, CliError>
         std::fs::create_dir_all(dir).map_err(|e| CliError::Usage(format!("{}: cannot create the folder: {e}", dir.display())))?;
     }
     let t0 = Instant::now();
-    let shot = Shot::load(args.options(), Read::Geometry)?;
+    let shot = super::load_shot(args, args.options(), Read::Geometry)?;
     let t_detect = Instant::now();
     let results = shot.detect(&|| {});
     let detect_s = t_detect.elapsed().as_secs_f64();
@@ -121,7 +121,7 @@ pub fn run_finalize(a: FinalizeArgs) -> Result<u8, CliError> {
     let files = passes::partial_files(&a.parts)?;
     let partials = passes::read_partials(&files)?;
     let t0 = Instant::now();
-    let shot = Shot::load(a.shot.options(), Read::RigOnly)?;
+    let shot = super::load_shot(&a.shot, a.shot.options(), Read::RigOnly)?;
     let read_s = shot.read_seconds;
     let t_write = Instant::now();
     finalize(&a.shot, &a.layer, &output, &partials, shot)?;
@@ -172,7 +172,7 @@ pub fn run_farm(a: FarmArgs) -> Result<u8, CliError> {
         return Err(CliError::Usage(format!("{}: --parts must be a folder", parts.display())));
     }
     // Read the rig first: a bad shot fails here, before anything is submitted.
-    let rig_only = Shot::load(a.shot.options(), Read::RigOnly)?;
+    let rig_only = super::load_shot(&a.shot, a.shot.options(), Read::RigOnly)?;
     std::fs::create_dir_all(&parts).map_err(|e| CliError::Usage(format!("{}: cannot create the partials folder: {e}", parts.display())))?;
     let parts = parts.canonicalize().unwrap_or(parts);
     let tool = match &a.tool {

@@ -22,6 +22,7 @@ use clap::{Args, Parser, Subcommand};
 
 use crate::annotate::AnnotateOptions;
 use crate::bridge::BridgeError;
+use crate::composition::{Composition, StageOptions, VariantSelection};
 use crate::farm::run::FarmRunError;
 use crate::review::session::ReviewError;
 use crate::rig::ScreenOverrides;
@@ -63,7 +64,7 @@ enum Command {
 /// The shot and rig options every command shares.
 #[derive(Args, Debug, Clone)]
 pub struct ShotArgs {
-    /// The shot: a USD stage (.usda, .usdc, .usd).
+    /// The shot: a USD stage (.usda, .usdc, .usd, or a .usdz package).
     pub stage: PathBuf,
     /// The stereo camera: a Camera with StereoCameraAPI attributes, or the
     /// parent of a stereoRole left/right pair. Needed when the stage has
@@ -90,6 +91,33 @@ pub struct ShotArgs {
     /// peak_rss_mb (this process and the USD bridge).
     #[arg(long)]
     pub timings: Option<PathBuf>,
+    #[command(flatten)]
+    pub resolve: ResolveArgs,
+}
+
+/// How the shot resolves and composes; every command takes the same.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ResolveArgs {
+    /// Refuse a shot with any composition error (exit 2, one line). Without
+    /// it a reference, payload or sublayer that does not compose is a note
+    /// (a look, light or render setting: counted, listed with -v) or a
+    /// warning (geometry may be missing: on stderr and in the layer).
+    #[arg(long)]
+    pub strict: bool,
+    /// A folder searched for search-path asset paths (@props/chair.usd@),
+    /// before PXR_AR_DEFAULT_SEARCH_PATH's (repeatable, in order).
+    #[arg(long = "asset-path", value_name = "DIR")]
+    pub asset_paths: Vec<PathBuf>,
+    /// Select another variant for the run (repeatable), e.g.
+    /// /World/Chess:shadingVariant=Marble; recorded in the layer.
+    #[arg(long = "variant", value_name = "PRIM:SET=NAME")]
+    pub variants: Vec<VariantSelection>,
+}
+
+impl ResolveArgs {
+    pub fn options(&self) -> StageOptions {
+        StageOptions { asset_paths: self.asset_paths.clone(), variants: self.variants.clone(), strict: self.strict }
+    }
 }
 
 impl ShotArgs {
@@ -102,6 +130,7 @@ impl ShotArgs {
             screen: ScreenOverrides { screen_width: self.screen_width, max_positive_parallax: self.max_parallax },
             layers: vec![],
             include_generated: false,
+            resolve: self.resolve.options(),
         }
     }
 }
@@ -246,6 +275,50 @@ impl LayerArgs {
         }
         v
     }
+}
+
+/// How many warnings (and, with --verbose, notes) are listed on stderr; the
+/// rest are counted there and all are in the layer and in --report. A shot
+/// whose every asset is unreachable (a facility's resolver URIs) must not
+/// bury the run's output under thousands of lines.
+pub const COMPOSITION_LINES: usize = 20;
+
+/// Tells what did not compose: the warnings on stderr (unless --quiet), the
+/// notes with --verbose.
+pub fn report_composition(args: &ShotArgs, composition: &Composition) {
+    if args.quiet {
+        return;
+    }
+    let list = |label: &str, issues: Vec<&crate::composition::Issue>| {
+        for i in issues.iter().take(COMPOSITION_LINES) {
+            eprintln!("usdstereo: {label}: {}", i.line());
+        }
+        if issues.len() > COMPOSITION_LINES {
+            eprintln!("usdstereo: {label}: ... and {} more (all are in the layer's customLayerData and in --report)", issues.len() - COMPOSITION_LINES);
+        }
+    };
+    list("warning", composition.warnings().collect());
+    if args.verbose {
+        list("note", composition.notes().collect());
+    }
+}
+
+/// The composition counts for a command's summary (nothing for a clean shot).
+pub fn print_composition_summary(args: &ShotArgs, composition: &Composition) {
+    if let Some(line) = composition.summary().filter(|_| !args.quiet) {
+        println!("  {line}");
+    }
+}
+
+/// Loads the shot with a progress bar, then says what the read brought
+/// (`--verbose`) and what did not compose.
+pub fn load_shot(args: &ShotArgs, options: crate::shot::ShotOptions, read: crate::shot::Read) -> Result<crate::shot::Shot, CliError> {
+    let reading = progress::Progress::start(args, &format!("reading {}", args.stage.display()), None);
+    let shot = crate::shot::Shot::load(options, read)?;
+    reading.finish();
+    print_read(args, &shot);
+    report_composition(args, &shot.scene.stage.composition);
+    Ok(shot)
 }
 
 /// `--verbose`: what the read brought.

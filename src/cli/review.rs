@@ -9,11 +9,11 @@ use std::time::Instant;
 
 use clap::Args;
 
-use super::progress::{self, Progress, Timings};
+use super::progress::{self, Timings};
 use super::{mask_mode_parser, CliError, ShotArgs, EXIT_OK};
 use crate::review::session::{self, PreviewOptions, ReportOptions, Review, ReviewOptions};
 use crate::scene::fmt_frame;
-use crate::shot::{Read, Shot};
+use crate::shot::Read;
 use crate::window::{MaskMode, SmoothParams};
 
 /// Options both commands share.
@@ -125,10 +125,7 @@ fn prepare(args: &ShotArgs, r: &RenderArgs, masks: bool) -> Result<Review, CliEr
     let mut options = args.options();
     options.layers = r.layers.clone();
     options.include_generated = true;
-    let reading = Progress::start(args, &format!("reading {}", args.stage.display()), None);
-    let shot = Shot::load(options, Read::Geometry)?;
-    reading.finish();
-    super::print_read(args, &shot);
+    let shot = super::load_shot(args, options, Read::Geometry)?;
     let review = Review::prepare(shot, ReviewOptions { mask_mode: r.mask_mode, ease_rate: r.ease_rate, width: r.width, masks, folder: r.output.clone() })?;
     if args.verbose {
         let scene = &review.shot.scene;
@@ -179,6 +176,7 @@ pub fn run_preview(a: PreviewArgs) -> Result<u8, CliError> {
             t0.elapsed().as_secs_f64()
         );
     }
+    super::print_composition_summary(&a.shot, &rv.shot.scene.stage.composition);
     report_timings(&a.shot, &rv, t0)?;
     Ok(EXIT_OK)
 }
@@ -208,6 +206,7 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
             t0.elapsed().as_secs_f64()
         );
     }
+    super::print_composition_summary(&a.shot, &rv.shot.scene.stage.composition);
     report_timings(&a.shot, &rv, t0)?;
     Ok(EXIT_OK)
 }

@@ -36,21 +36,37 @@ fn file_error(path: &Path, message: impl std::fmt::Display) -> FarmRunError {
 
 /// The options of a shot that change detection, as a partial records them.
 pub fn parameters(options: &ShotOptions) -> Parameters {
-    Parameters { screen_width: options.screen.screen_width, max_parallax: options.screen.max_positive_parallax }
+    Parameters {
+        screen_width: options.screen.screen_width,
+        max_parallax: options.screen.max_positive_parallax,
+        variants: options.resolve.variants.iter().map(ToString::to_string).collect(),
+        asset_paths: options.resolve.asset_paths.iter().map(|p| absolute(p).to_string_lossy().into_owned()).collect(),
+    }
 }
 
-/// The absolute stage path and the SHA-256 of its root layer file.
+fn absolute(p: &Path) -> PathBuf {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
+}
+
+/// The shot's fingerprint: its root layer's hash, the rig anchor and every
+/// asset that did not compose.
+pub fn shot_fingerprint(shot: &Shot) -> Result<Fingerprint, FarmRunError> {
+    Ok(Fingerprint { unresolved_assets: shot.scene.stage.composition.unresolved_assets(), ..fingerprint(shot.stage(), shot.camera())? })
+}
+
+/// The absolute stage path and the SHA-256 of its root layer file (the
+/// unresolved assets are [`shot_fingerprint`]'s to fill in).
 pub fn fingerprint(stage: &Path, anchor: &str) -> Result<Fingerprint, FarmRunError> {
     let abs = stage.canonicalize().or_else(|_| std::path::absolute(stage)).unwrap_or_else(|_| stage.to_path_buf());
     let bytes = std::fs::read(stage).map_err(|e| file_error(stage, format!("cannot be read: {e}")))?;
     let hash = Sha256::digest(&bytes);
     let hex: String = hash.iter().map(|b| format!("{b:02x}")).collect();
-    Ok(Fingerprint { stage: abs.to_string_lossy().into_owned(), root_layer_sha256: hex, camera: anchor.into() })
+    Ok(Fingerprint { stage: abs.to_string_lossy().into_owned(), root_layer_sha256: hex, camera: anchor.into(), unresolved_assets: vec![] })
 }
 
 /// Pass 1: the partial result of `shot`'s detection.
 pub fn partial(shot: &Shot, results: &[FrameResult]) -> Result<Partial, FarmRunError> {
-    let fingerprint = fingerprint(shot.stage(), shot.camera())?;
+    let fingerprint = shot_fingerprint(shot)?;
     Ok(Partial::new(fingerprint, parameters(&shot.options), results, &shot.rigs, |i| shot.scene.placements[i as usize].label.clone()))
 }
 
@@ -58,7 +74,7 @@ pub fn partial(shot: &Shot, results: &[FrameResult]) -> Result<Partial, FarmRunE
 /// into the annotation a single run over the whole range makes.
 pub fn finalize(shot: &Shot, partials: &[(String, Partial)], options: &AnnotateOptions) -> Result<Annotation, FarmRunError> {
     let expected = Expected {
-        shot: fingerprint(shot.stage(), shot.camera())?,
+        shot: shot_fingerprint(shot)?,
         parameters: parameters(&shot.options),
         frames: &shot.scene.frames,
         rigs: shot.rigs.iter().map(RigValues::of).collect(),
@@ -131,6 +147,16 @@ pub fn shot_argv(options: &ShotOptions) -> Vec<String> {
     }
     if let Some(m) = options.screen.max_positive_parallax {
         v.push(format!("--max-parallax={}", exact(m)));
+    }
+    // Workers run elsewhere: search paths are made absolute.
+    for d in &options.resolve.asset_paths {
+        v.push(format!("--asset-path={}", absolute(d).display()));
+    }
+    for s in &options.resolve.variants {
+        v.push(format!("--variant={s}"));
+    }
+    if options.resolve.strict {
+        v.push("--strict".into());
     }
     v
 }

@@ -367,6 +367,7 @@ pub fn report(rv: &Review, options: &ReportOptions, extra_layers: &[PathBuf]) ->
             ("sff".into(), format!("{}", options.sff)),
             ("left window".into(), format!("{} violating frames", rv.annotation.violating_frames(Side::Left))),
             ("right window".into(), format!("{} violating frames", rv.annotation.violating_frames(Side::Right))),
+            ("composition".into(), scene.stage.composition.summary().map(|s| s.trim_start_matches("composition: ").to_string()).unwrap_or_else(|| "clean".into())),
             ("layers composed".into(), std::iter::once(layer_name.clone()).chain(extra_layers.iter().map(|p| p.display().to_string())).collect::<Vec<_>>().join(", ")),
         ],
         chart_svg: "depth_chart.svg".into(),

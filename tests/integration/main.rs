@@ -9,6 +9,7 @@ mod city;
 mod bad_input;
 mod blender;
 mod check;
+mod composition;
 mod detect;
 mod farm;
 mod hardening;

@@ -227,6 +227,7 @@ fn scene(triangles: &[[Vec3; 3]]) -> Scene {
             time_codes_per_second: 24.0,
             frames_per_second: 24.0,
             default_prim: None,
+            composition: Default::default(),
         },
         frames: vec![1.0],
         rig: RigInput::Api { camera: CameraSamples::default(), attributes: StereoAttributes::default() },
