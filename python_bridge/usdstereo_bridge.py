@@ -21,7 +21,10 @@ import numpy as np  # noqa: E402
 
 import protocol  # noqa: E402
 
-from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdRender, UsdShade, Vt  # noqa: E402
+from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdRender, UsdShade, UsdSkel, Vt  # noqa: E402
+
+import drawn  # noqa: E402
+import skinning  # noqa: E402
 
 GENERATED_KEY = "usdstereo:generated"
 STEREO_ATTRS = {
@@ -332,6 +335,7 @@ class SceneReader:
         self.placements = []
         self.stats = {"meshes": 0, "shapes": 0, "placements": 0, "prototypes": 0}
         self.include_generated = False
+        self.skinning = skinning.SkinnedPrims(times)
         self._new_batch()
 
     def _in_excluded(self, prim):
@@ -433,9 +437,14 @@ class SceneReader:
                 for mesh, rel, v, sub in self.prototype_items(prim.GetPrototype()):
                     items.append((mesh, compose(rel, xf), both(v, vis), suffix + sub))
             elif prim.IsA(UsdGeom.Gprim):
-                mesh = self.add_gprim(prim)
-                if mesh is not None:
-                    items.append((mesh, self.transform(prim, rel_root), vis, suffix))
+                # One gprim may draw several meshes (one per topology over
+                # the range), each on its own frames, or travel with its
+                # skeleton instead of its own transform (UsdSkel).
+                for mesh, xf, frames in self.add_gprim(prim, in_prototype):
+                    items.append((mesh, xf if xf is not None else self.transform(prim, rel_root),
+                                  vis if frames is None else both(vis, frames), suffix))
+            elif prim.IsA(UsdSkel.Root) and not in_prototype:
+                self.skinning.add_root(prim)
         return items
 
     @staticmethod
@@ -505,29 +514,177 @@ class SceneReader:
 
     # -- geometry
 
-    def add_gprim(self, prim):
-        t0 = Usd.TimeCode(self.times[0])
+    def add_gprim(self, prim, in_prototype=False):
+        """The meshes a gprim draws, as [(mesh id, transform Track or None
+        for the prim's own, frames Track or None for every frame)].
+
+        A skinned prim (UsdSkel) is drawn in its skeleton's space: its
+        deformed points, or its own geometry moved by its rigid skinning
+        transform, then the Skeleton prim's local-to-world."""
         path = str(prim.GetPath())
+        if not in_prototype and self.skinning.is_skinned(prim):
+            deformed = self.skinning.deform(prim)
+            if deformed is not None:
+                skel_to_world = self.transform(self.skinning.skeleton_prim(prim), None)
+                kind, value = deformed
+                self.stats["skinned"] = self.stats.get("skinned", 0) + 1
+                if kind == "rigid":
+                    rigid = Track(value) if value.ndim == 2 else Track(frames=value)
+                    return [(m, compose(rigid, skel_to_world), f) for m, _, f in self.add_geometry(prim, path, None)]
+                return [(m, skel_to_world, f) for m, _, f in self.add_geometry(prim, path, value)]
+        return self.add_geometry(prim, path, None)
+
+    def add_geometry(self, prim, path, points):
+        """`points` replaces the prim's own points (skinned: one [n,3] array,
+        [F,n,3], or a list of per-frame arrays)."""
         if prim.IsA(UsdGeom.Mesh):
-            return self.add_mesh(prim, path, t0)
-        shape = self.shape_params(prim, t0)
-        if shape is None:
-            return None  # curves, points, volumes: not surfaces
-        shape["path"] = path
-        shape["display_color"] = display_color(prim)
-        self.flush_batch()
-        self.shapes.append(shape)
-        self.stats["shapes"] += 1
+            return self.add_mesh(prim, path, points)
+        if drawn.draws_as_triangles(prim):
+            return self.add_drawn(prim, path, points)
+        return self.add_shape(prim, path)
+
+    def _per_frame(self, attrs, points):
+        """The frame indices to read a gprim on: all of them when any of
+        `attrs` or the given points vary, else the first only."""
+        if points is not None and (isinstance(points, list) or points.ndim == 3):
+            return list(range(len(self.times)))
+        if any(a and a.ValueMightBeTimeVarying() for a in attrs):
+            return list(range(len(self.times)))
+        return [0]
+
+    @staticmethod
+    def _points_at(points, i):
+        if points is None:
+            return None
+        if isinstance(points, list) or points.ndim == 3:
+            return points[i]
+        return points
+
+    def add_mesh(self, prim, path, points=None):
+        mesh = UsdGeom.Mesh(prim)
+        attrs = (mesh.GetPointsAttr(), mesh.GetFaceVertexCountsAttr(), mesh.GetFaceVertexIndicesAttr(), mesh.GetHoleIndicesAttr())
+
+        def read(i):
+            t = Usd.TimeCode(self.times[i])
+            given = self._points_at(points, i)
+            pts = given if given is not None else attrs[0].Get(t)
+            counts, indices, holes = (a.Get(t) for a in attrs[1:])
+            if pts is None or counts is None or indices is None or len(pts) == 0 or len(counts) == 0:
+                return None
+            return (np.asarray(pts, dtype=np.float32).reshape(-1, 3), np.asarray(counts, dtype=np.int32),
+                    np.asarray(indices, dtype=np.int32), np.asarray(holes if holes is not None else [], dtype=np.int32))
+        frames = [read(i) for i in self._per_frame(attrs, points)]
+        left_handed = mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded
+        return self.emit_frames(path, display_color(prim), left_handed, frames)
+
+    def add_drawn(self, prim, path, points=None):
+        """Curves, points and NURBS, as the closed triangle meshes of
+        `drawn` (tubes, spheres, control hulls)."""
+        def read(i):
+            t = Usd.TimeCode(self.times[i])
+            got = drawn.triangles(prim, t, self._points_at(points, i))
+            if got is None:
+                return None
+            pts, tris = got
+            return (pts, np.full(len(tris), 3, dtype=np.int32), tris.reshape(-1).astype(np.int32), np.zeros(0, np.int32))
+        frames = [read(i) for i in self._per_frame(drawn.varying_attributes(prim), points)]
+        self.stats["drawn"] = self.stats.get("drawn", 0) + 1
+        return self.emit_frames(path, display_color(prim), False, frames)
+
+    def emit_frames(self, path, color, left_handed, frames):
+        """Sends the meshes of a gprim read on one frame (static) or on every
+        frame (`frames[i]` = (points, counts, indices, holes) or None when it
+        draws nothing then). Constant topology is one mesh (its points per
+        frame only if they move); a topology or point count that changes
+        gives one static mesh per run of identical frames, drawn on those
+        frames only."""
+        if len(frames) == 1:
+            if frames[0] is None:
+                return []
+            return [(self._emit_mesh(path, color, left_handed, frames[0], None), None, None)]
+        first = frames[0]
+
+        def same_topology(f):
+            return f is not None and f[0].shape == first[0].shape and all(np.array_equal(a, b) for a, b in zip(f[1:], first[1:]))
+        if first is not None and all(same_topology(f) for f in frames[1:]):
+            if all(np.array_equal(f[0], first[0]) for f in frames[1:]):
+                return [(self._emit_mesh(path, color, left_handed, first, None), None, None)]
+            return [(self._emit_mesh(path, color, left_handed, first, np.stack([f[0] for f in frames])), None, None)]
+        out, run = [], None
+        for i, f in enumerate(frames):
+            if f is None:
+                run = None
+                continue
+            if run is not None and all(np.array_equal(a, b) for a, b in zip(f, frames[i - 1])) and f[0].shape == frames[i - 1][0].shape:
+                run[i] = True
+                continue
+            run = np.zeros(len(frames), dtype=bool)
+            run[i] = True
+            out.append((self._emit_mesh(path, color, left_handed, f, None), None, Track(frames=run)))
+        self.stats["topology_changes"] = self.stats.get("topology_changes", 0) + 1
+        return out
+
+    def _emit_mesh(self, path, color, left_handed, data, animated):
+        # Mesh ids are the order of arrival: shapes read before this mesh
+        # must be sent before it (a shape flushes pending meshes likewise).
+        if self.shapes:
+            self.flush_batch()
+        pts, counts, indices, holes = data
+        b = self.batch
+        b["paths"].append(path)
+        b["colors"].append(color)
+        b["left_handed"].append(left_handed)
+        b["points"].append(pts)
+        b["counts"].append(counts)
+        b["indices"].append(indices)
+        b["holes"].append(holes)
+        b["bytes"] += pts.nbytes + 4 * (len(counts) + len(indices))
+        if animated is not None:
+            b["animated"].append((len(b["paths"]) - 1, animated))
+            b["bytes"] += animated.nbytes
+        self.stats["meshes"] += 1
         mid = self.mesh_count
         self.mesh_count += 1
+        if b["bytes"] > BATCH_BYTES:
+            self.flush_batch()
         return mid
+
+    SHAPE_ATTRIBUTES = ("size", "radius", "radiusTop", "radiusBottom", "height", "width", "length", "axis")
+
+    def add_shape(self, prim, path):
+        """An implicit shape; animated parameters give one shape per distinct
+        set of parameters, drawn on the frames that have it."""
+        attrs = [prim.GetAttribute(n) for n in self.SHAPE_ATTRIBUTES]
+        frames = self._per_frame(attrs, None)
+        params = [self.shape_params(prim, Usd.TimeCode(self.times[i])) for i in frames]
+        if params[0] is None:
+            return []  # volumes and other gprims that are not surfaces
+        color = display_color(prim)
+        groups = {}
+        for i, p in enumerate(params):
+            groups.setdefault(tuple(sorted(p.items())), []).append(i)
+        out = []
+        for key, on in groups.items():
+            shape = dict(key)
+            shape["path"] = path
+            shape["display_color"] = color
+            self.flush_batch()
+            self.shapes.append(shape)
+            self.stats["shapes"] += 1
+            mid = self.mesh_count
+            self.mesh_count += 1
+            if len(groups) == 1:
+                out.append((mid, None, None))
+            else:
+                mask = np.zeros(len(self.times), dtype=bool)
+                mask[on] = True
+                out.append((mid, None, Track(frames=mask)))
+        return out
 
     def shape_params(self, prim, t):
         def get(name):
             a = prim.GetAttribute(name)
             v = a.Get(t) if a else None
-            if a and a.ValueMightBeTimeVarying():
-                raise BridgeError("geometry", f"{prim.GetPath()}: {name} is animated; animated implicit-shape parameters are not supported (convert to a Mesh)")
             return float(v) if v is not None else None
 
         def axis():
@@ -551,51 +708,6 @@ class SceneReader:
         if tn == "Plane":
             return {"type": "Plane", "width": get("width"), "length": get("length"), "axis": axis()}
         return None
-
-    def add_mesh(self, prim, path, t0):
-        # Mesh ids are the order of arrival: shapes read before this mesh
-        # must be sent before it (a shape flushes pending meshes likewise).
-        if self.shapes:
-            self.flush_batch()
-        mesh = UsdGeom.Mesh(prim)
-        pts_attr = mesh.GetPointsAttr()
-        pts = pts_attr.Get(t0)
-        counts = mesh.GetFaceVertexCountsAttr().Get(t0)
-        indices = mesh.GetFaceVertexIndicesAttr().Get(t0)
-        if pts is None or counts is None or indices is None or len(pts) == 0 or len(counts) == 0:
-            return None
-        for a, name in ((mesh.GetFaceVertexCountsAttr(), "faceVertexCounts"), (mesh.GetFaceVertexIndicesAttr(), "faceVertexIndices")):
-            if a.ValueMightBeTimeVarying() and len(a.GetTimeSamples()) > 1:
-                vals = [np.asarray(a.Get(Usd.TimeCode(t))) for t in self.times]
-                if any(not np.array_equal(v, vals[0]) for v in vals):
-                    raise BridgeError("geometry", f"{path}: {name} changes over the frame range (animated topology is not supported)")
-        holes = mesh.GetHoleIndicesAttr().Get(t0)
-        b = self.batch
-        b["paths"].append(path)
-        b["colors"].append(display_color(prim))
-        b["left_handed"].append(mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded)
-        p = np.asarray(pts, dtype=np.float32).reshape(-1, 3)
-        b["points"].append(p)
-        b["counts"].append(np.asarray(counts, dtype=np.int32))
-        b["indices"].append(np.asarray(indices, dtype=np.int32))
-        b["holes"].append(np.asarray(holes if holes is not None else [], dtype=np.int32))
-        b["bytes"] += p.nbytes + 4 * (len(counts) + len(indices))
-        if pts_attr.ValueMightBeTimeVarying():
-            frames = []
-            for t in self.times:
-                v = pts_attr.Get(Usd.TimeCode(t))
-                a = np.asarray(v if v is not None else [], dtype=np.float32).reshape(-1, 3)
-                if a.shape != p.shape:
-                    raise BridgeError("geometry", f"{path}: points has {len(a)} entries at frame {_fmt(t)} but {len(p)} at frame {_fmt(self.times[0])} (animated topology is not supported)")
-                frames.append(a)
-            b["animated"].append((len(b["paths"]) - 1, np.stack(frames)))
-            b["bytes"] += p.nbytes * len(self.times)
-        self.stats["meshes"] += 1
-        mid = self.mesh_count
-        self.mesh_count += 1
-        if b["bytes"] > BATCH_BYTES:
-            self.flush_batch()
-        return mid
 
     def _new_batch(self):
         self.batch = {"paths": [], "left_handed": [], "points": [], "counts": [], "indices": [],

@@ -27,6 +27,12 @@ import sys
 
 import numpy as np
 
+import reference_drawn
+
+# How round tubes and balls (BasisCurves, Points) are tessellated: "inner"
+# (inscribed) or "outer" (circumscribed); the exact d_min lies between.
+ROUND_MODE = "inner"
+
 # --------------------------------------------------------------------------
 # Pure math (no pxr needed)
 # --------------------------------------------------------------------------
@@ -501,8 +507,10 @@ def _skip(prim):
     return False
 
 
-def collect_triangles(stage, time):
-    """World-space triangles (N,3,3) and names for every counted gprim."""
+def collect_triangles(stage, time, balls=None):
+    """World-space triangles (N,3,3) and names for every counted gprim.
+    Curves and points (round tubes, balls) go to `balls` as (world centres,
+    radii, spacing, name) instead."""
     from pxr import Usd, UsdGeom
     out_tris, out_names = [], []
 
@@ -543,6 +551,14 @@ def collect_triangles(stage, time):
             if not visible(prim, vis_root):
                 continue
             if UsdGeom.Imageable(prim).ComputePurpose() not in (UsdGeom.Tokens.default_, UsdGeom.Tokens.render):
+                continue
+            round_ = reference_drawn.round_balls(prim, time)
+            if round_ is not None:
+                if balls is not None and len(round_[0]):
+                    M = prefix_fn(prim, _m4(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time)))
+                    k = abs(np.linalg.det(M[:3, :3])) ** (1.0 / 3.0)  # the tests scale uniformly
+                    centres = (np.hstack([round_[0], np.ones((len(round_[0]), 1))]) @ M)[:, :3]
+                    balls.append((centres, round_[1] * k, round_[2] * k, fixed_name or str(prim.GetPath())))
                 continue
             geo = _local_tris(prim, time)
             if geo is None:
@@ -612,6 +628,7 @@ def run(stage_path, camera=None, frames=None, diag=False):
     stage = Usd.Stage.Open(stage_path)
     if stage is None:
         raise RefError("%s: cannot open stage" % stage_path)
+    reference_drawn.bake_skinning(stage)
     rig = find_rig(stage, camera)
     result = {"camera": None, "frames": []}
     for f in frame_range(stage, frames):
@@ -619,7 +636,8 @@ def run(stage_path, camera=None, frames=None, diag=False):
         rf = rig_at(rig, time)
         result["camera"] = rf.path
         result["mode"] = rf.mode
-        tris_w, names = collect_triangles(stage, time)
+        balls = []
+        tris_w, names = collect_triangles(stage, time, balls)
         inv = np.linalg.inv(rf.rig_to_world)
         if len(tris_w):
             flat = tris_w.reshape(-1, 3)
@@ -634,6 +652,13 @@ def run(stage_path, camera=None, frames=None, diag=False):
         for side, planes in (("left", rf_l), ("right", rf_r)):
             dg = [] if diag else None
             d, prims = detect(tris, names, planes, dg)
+            for centres, radii, gaps, name in balls:
+                in_rig = (np.hstack([centres, np.ones((len(centres), 1))]) @ inv)[:, :3]
+                r = radii if ROUND_MODE == "inner" else reference_drawn.widen(radii, gaps)
+                near = float(np.min(reference_drawn.ball_min_depth(in_rig, r, planes)))
+                if math.isfinite(near):
+                    d = near if d is None else min(d, near)
+                    prims = sorted(set(prims) | {name})
             fr[side] = {"d_min": d, "prims": prims}
             if diag:
                 fr[side]["min_area"] = min((a for _, a, _ in dg), default=None)
@@ -863,7 +888,11 @@ def main(argv=None):
     ap.add_argument("--json")
     ap.add_argument("--selftest", action="store_true")
     ap.add_argument("--diag", action="store_true", help="add min clip area per side (for tuning)")
+    ap.add_argument("--round", choices=("inner", "outer"), default="inner",
+                    help="tubes and balls inscribed (d_min >= exact) or circumscribed (d_min <= exact)")
     a = ap.parse_args(argv)
+    global ROUND_MODE
+    ROUND_MODE = a.round
     if a.selftest:
         return selftest()
     if not a.stage or not a.json:

@@ -1,0 +1,137 @@
+"""UsdSkel deformation for the bridge: skinned prims as pxr's UsdSkel draws them.
+
+The bridge does not skin anything itself: every number here comes from pxr's
+UsdSkel (`UsdSkel.Cache`, `SkeletonQuery.ComputeSkinningTransforms`,
+`BlendShapeQuery`, `SkinningQuery.ComputeSkinnedPoints` /
+`ComputeSkinnedTransform`), which applies the geomBindTransform, the joint
+influences (constant or per point, with joint-order subsets), and the
+skinning method (`classicLinear` or `dualQuaternion`), exactly as
+`UsdSkel.BakeSkinning` does.
+
+Data contract (what `SkinnedPrims.deform` returns for a skinned prim):
+
+* The result lives in the **skeleton's space**: the placement that draws it
+  uses the Skeleton prim's local-to-world on each frame, not the gprim's own
+  transform (UsdSkel ignores the gprim's transform for skinned prims).
+* `("rigid", matrices [F,4,4] or [4,4])`: the prim is rigidly bound (one
+  joint, constant influence, no blend shapes); its own local geometry
+  travels by this transform (row-vector layout), so nothing is sent per
+  frame beyond one matrix.
+* `("points", array [F,n,3] or [n,3])`: the deformed points of a PointBased
+  prim per frame (blend shapes and inbetweens first, then skinning); a
+  single array when no frame differs from the first (nothing animates).
+
+Prims inside instance prototypes are not skinned (UsdSkel does not populate
+through instancing); they are read in their authored pose.
+"""
+import numpy as np
+
+from pxr import Usd, UsdGeom, UsdSkel, Vt
+
+
+class SkinnedPrims:
+    """The skinning targets under every SkelRoot the traversal meets."""
+
+    def __init__(self, times):
+        self.times = times
+        self.cache = UsdSkel.Cache()
+        # prim path -> (SkeletonQuery, SkinningQuery)
+        self.targets = {}
+
+    def add_root(self, root_prim):
+        """Registers the skinned prims of one SkelRoot (called as the
+        traversal enters it, before its descendants)."""
+        root = UsdSkel.Root(root_prim)
+        self.cache.Populate(root, Usd.PrimDefaultPredicate)
+        for binding in self.cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate):
+            skel_query = self.cache.GetSkelQuery(binding.GetSkeleton())
+            if not skel_query:
+                continue
+            for query in binding.GetSkinningTargets():
+                self.targets[query.GetPrim().GetPath()] = (skel_query, query)
+
+    def is_skinned(self, prim):
+        return prim.GetPath() in self.targets
+
+    def skeleton_prim(self, prim):
+        return self.targets[prim.GetPath()][0].GetPrim()
+
+    def _skinning_transforms(self, skel_query):
+        """Per frame, the skeleton's skinning transforms (or None when the
+        skeleton cannot compute them on that frame)."""
+        return [skel_query.ComputeSkinningTransforms(Usd.TimeCode(t)) for t in self.times]
+
+    def deform(self, prim):
+        """See the module docs. `None` when UsdSkel cannot skin the prim (no
+        valid influences): it is then read as authored."""
+        skel_query, query = self.targets[prim.GetPath()]
+        if not query.HasJointInfluences() and not query.HasBlendShapes():
+            return None
+        xforms = self._skinning_transforms(skel_query)
+        if query.IsRigidlyDeformed() and not query.HasBlendShapes():
+            mats = []
+            for i, t in enumerate(self.times):
+                m = query.ComputeSkinnedTransform(xforms[i], Usd.TimeCode(t)) if xforms[i] is not None else None
+                if m is None:
+                    m = query.GetGeomBindTransform(Usd.TimeCode(t))
+                mats.append(np.asarray(m, dtype=np.float64))
+            mats = np.array(mats)
+            return ("rigid", mats[0] if np.all(mats == mats[0]) else mats)
+        if not prim.IsA(UsdGeom.PointBased):
+            return None
+        return ("points", self._skinned_points(prim, skel_query, query, xforms))
+
+    def _skinned_points(self, prim, skel_query, query, xforms):
+        points_attr = UsdGeom.PointBased(prim).GetPointsAttr()
+        blend = _BlendShapes(prim, skel_query, query) if query.HasBlendShapes() else None
+        frames = []
+        for i, t in enumerate(self.times):
+            tc = Usd.TimeCode(t)
+            pts = points_attr.Get(tc)
+            pts = Vt.Vec3fArray(pts) if pts is not None else Vt.Vec3fArray()
+            if blend is not None:
+                blend.apply(pts, tc)
+            if query.HasJointInfluences() and xforms[i] is not None:
+                query.ComputeSkinnedPoints(xforms[i], pts, tc)
+            elif query.HasJointInfluences():
+                # No skinning transforms on this frame: UsdSkel leaves the
+                # points in their geomBind pose.
+                pts = Vt.Vec3fArray.FromNumpy(_transform(np.asarray(pts), query.GetGeomBindTransform(tc)))
+            frames.append(np.asarray(pts, dtype=np.float32).reshape(-1, 3).copy())
+        if all(f.shape == frames[0].shape and np.array_equal(f, frames[0]) for f in frames[1:]):
+            return frames[0]
+        if any(f.shape != frames[0].shape for f in frames):
+            return frames  # the point count changes: the caller reads per frame
+        return np.stack(frames)
+
+
+class _BlendShapes:
+    """A mesh's blend shapes and inbetweens, driven by the skeleton's
+    animation (weights remapped from the animation's order to the mesh's)."""
+
+    def __init__(self, prim, skel_query, query):
+        self.query = UsdSkel.BlendShapeQuery(UsdSkel.BindingAPI(prim))
+        self.anim = skel_query.GetAnimQuery()
+        self.mapper = query.GetBlendShapeMapper()
+        self.count = len(query.GetBlendShapeOrder() or [])
+        self.point_indices = self.query.ComputeBlendShapePointIndices()
+        self.offsets = self.query.ComputeSubShapePointOffsets()
+
+    def apply(self, points, tc):
+        if not self.anim:
+            return
+        weights = self.anim.ComputeBlendShapeWeights(tc)
+        if weights is None:
+            return
+        if self.mapper is not None and not self.mapper.IsNull():
+            weights = self.mapper.Remap(weights, Vt.FloatArray(self.count))
+        sub_weights, shape_indices, sub_indices = self.query.ComputeSubShapeWeights(weights)
+        self.query.ComputeDeformedPoints(sub_weights, shape_indices, sub_indices,
+                                         self.point_indices, self.offsets, points)
+
+
+def _transform(points, matrix):
+    """Row-vector points times a 4x4 row-vector matrix."""
+    m = np.asarray(matrix, dtype=np.float64)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return (p @ m[:3, :3] + m[3, :3]).astype(np.float32)
