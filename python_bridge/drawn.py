@@ -153,13 +153,18 @@ def capsules(a, b, radius):
 # ---------------------------------------------------------------- curves
 
 
-def _widths(prim, t, n_points, counts):
-    """(values, interpolation) of the widths, primvar interpolation honoured."""
+def _widths(prim, t):
+    """(values, interpolation) of the widths: a `primvars:widths` primvar
+    when authored (indexed ones flattened), else the `widths` attribute with
+    its interpolation metadata; FALLBACK_WIDTH when neither has a value."""
     pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar("widths")
-    values = pv.ComputeFlattened(t) if pv and pv.HasValue() else None
+    if pv and pv.HasValue():
+        values, interp = pv.ComputeFlattened(t), pv.GetInterpolation()
+    else:
+        gprim = UsdGeom.Points(prim) if prim.IsA(UsdGeom.Points) else UsdGeom.Curves(prim)
+        values, interp = gprim.GetWidthsAttr().Get(t), gprim.GetWidthsInterpolation()
     if values is None or len(values) == 0:
         return np.array([FALLBACK_WIDTH]), "constant"
-    interp = pv.GetInterpolation()
     return np.abs(np.asarray(values, dtype=np.float64)), interp
 
 
@@ -356,7 +361,7 @@ def triangles(prim, t, points=None):
     if not np.all(np.isfinite(pts)):
         return (pts.astype(np.float32), np.zeros((0, 3), np.int32))  # the tool names the bad points
     if prim.IsA(UsdGeom.Points):
-        widths, interp = _widths(prim, t, len(pts), None)
+        widths, interp = _widths(prim, t)
         half = (widths if interp in ("vertex", "varying") and len(widths) == len(pts) else np.full(len(pts), widths.max())) / 2
         got = capsules(pts, pts, half)
     elif prim.IsA(UsdGeom.BasisCurves):
@@ -364,7 +369,7 @@ def triangles(prim, t, points=None):
         counts = c.GetCurveVertexCountsAttr().Get(t)
         if counts is None or len(counts) == 0:
             return None
-        widths, interp = _widths(prim, t, len(pts), counts)
+        widths, interp = _widths(prim, t)
         tubes = basis_curve_tubes(pts, counts, str(c.GetTypeAttr().Get(t)), str(c.GetBasisAttr().Get(t)),
                                   str(c.GetWrapAttr().Get(t)), widths, interp)
         if tubes is None:
@@ -375,7 +380,7 @@ def triangles(prim, t, points=None):
         counts = c.GetCurveVertexCountsAttr().Get(t)
         if counts is None or len(counts) == 0:
             return None
-        widths, interp = _widths(prim, t, len(pts), counts)
+        widths, interp = _widths(prim, t)
         orders = np.asarray(c.GetOrderAttr().Get(t) or [], dtype=np.int64)
         got = nurbs_curve_hulls(pts, counts, orders, widths, interp)
     else:

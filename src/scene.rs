@@ -10,6 +10,11 @@
 //!   triangle is counter-clockwise seen from its front. Hole faces are dropped.
 //! * Topology never changes over the frame range; points may
 //!   ([`PointsTrack::PerFrame`], one array per frame, all the same length).
+//!   A prim whose topology does change (an FX cache) arrives as several
+//!   meshes, each drawn by a placement visible only on its own frames.
+//! * Meshes are what a renderer draws (python_bridge/PROTOCOL.md): skinned
+//!   poses from UsdSkel, curves and points as closed meshes holding their
+//!   round tubes and spheres, NURBS as control hulls.
 //! * A mesh is drawn by one or more [`Placement`]s: a label (the prim path a
 //!   person recognises, `"/World/Trees[17]"` for a point-instancer instance), a
 //!   local-to-world transform per frame and a visibility per frame. Instancing

@@ -17,7 +17,7 @@ use crate::city::limits::FrameLimit;
 use crate::clip::{Clipper, HalfSpace, Tolerances};
 use crate::frustum::{ConvexVolume, Side};
 use crate::rig::StereoRig;
-use crate::scene::{Scene, Track};
+use crate::scene::Scene;
 
 /// Meshes whose depth range comes within this fraction of `z_min` or of
 /// the limit are refereed.
@@ -106,10 +106,7 @@ pub fn check_city(
                 if !close {
                     continue;
                 }
-                let key = match mesh.points {
-                    Track::Static(_) => p.mesh as u64,
-                    Track::PerFrame(_) => ((p.mesh as u64) << 32) | fi as u64,
-                };
+                let key = super::referee_key(p.mesh, mesh, fi);
                 if registered.insert(key) {
                     let pts: Vec<glam::DVec3> = mesh.points.at(fi).iter().map(|v| v.as_dvec3()).collect();
                     let shell = tol.shell_fraction * bounds.half_extent().length() * 2.0;

@@ -174,10 +174,7 @@ pub fn check(
                 if !touches && tool_d.is_none() {
                     continue;
                 }
-                let key = match mesh.points {
-                    Track::Static(_) => p.mesh as u64,
-                    Track::PerFrame(_) => ((p.mesh as u64) << 32) | fi as u64,
-                };
+                let key = referee_key(p.mesh, mesh, fi);
                 let note = match registered.get(&key) {
                     Some(n) => n.clone(),
                     None => {
@@ -324,5 +321,33 @@ fn describe(d: &Disagreement) -> String {
         Disagreement::NotFoundByReferee { prim, tool_d_min } => format!("the tool reports {prim} at {tool_d_min}; manifold3d finds no intersection"),
         Disagreement::DMin { prim, tool, referee, .. } => format!("{prim}: d_min {tool} (tool) vs {referee} (manifold3d)"),
         Disagreement::Mask { depth, detail, .. } => format!("mask at {depth}: {detail}"),
+    }
+}
+
+/// The referee's key for `mesh` (id `id`) on frame `fi`: a static mesh is
+/// registered once, a mesh with per-frame points once per frame. Static keys
+/// carry bit 63 so that mesh 0 on frame 3 is never mistaken for mesh 3.
+pub(crate) fn referee_key(id: u32, mesh: &crate::scene::Mesh, fi: usize) -> u64 {
+    match mesh.points {
+        Track::Static(_) => (1u64 << 63) | id as u64,
+        Track::PerFrame(_) => ((id as u64) << 32) | fi as u64,
+    }
+}
+
+#[cfg(test)]
+mod key_tests {
+    use super::*;
+    use crate::scene::Mesh;
+    use glam::Vec3;
+
+    #[test]
+    fn static_and_per_frame_keys_never_collide() {
+        let tri = vec![[0, 1, 2]];
+        let pts = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
+        let moving = Mesh::from_triangles("/m".into(), Track::PerFrame(vec![pts.clone(); 4]), tri.clone()).unwrap();
+        let still = Mesh::from_triangles("/s".into(), Track::Static(pts), tri).unwrap();
+        assert_ne!(referee_key(0, &moving, 3), referee_key(3, &still, 0));
+        assert_eq!(referee_key(3, &still, 0), referee_key(3, &still, 2));
+        assert_ne!(referee_key(0, &moving, 1), referee_key(0, &moving, 2));
     }
 }

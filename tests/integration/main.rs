@@ -9,6 +9,7 @@ mod city;
 mod bad_input;
 mod check;
 mod detect;
+mod drawn;
 mod farm;
 mod hardening;
 mod properties;

@@ -58,7 +58,7 @@ def xform(stage, path, translate):
 
 
 def skel(stage, frames):
-    root_xf = xform(stage, "/World/Char", at_edge(3.0, 0.1))
+    root_xf = xform(stage, "/World/Char", at_edge(3.0, 0.1) + Gf.Vec3d(0, -0.8, 0))
     root = UsdSkel.Root.Define(stage, "/World/Char/Root")
     skel = UsdSkel.Skeleton.Define(stage, "/World/Char/Root/Skel")
     UsdGeom.Xformable(skel).AddRotateYOp().Set(10.0)
@@ -188,7 +188,7 @@ def curves(stage, frames):
             segs = c.ComputeSegmentCounts(Usd.TimeCode(frames[0]))[0] if hasattr(c, "ComputeSegmentCounts") else n
         count = {"constant": 1, "uniform": 1, "vertex": n,
                  "varying": c.ComputeVaryingDataSize(Usd.TimeCode(frames[0]))}[interp]
-        c.GetWidthsAttr().Set(Vt.FloatArray([0.02 + 0.01 * (j % 3) for j in range(count)]))
+        c.GetWidthsAttr().Set(Vt.FloatArray([0.04 + 0.02 * (j % 3) for j in range(count)]))
         c.SetWidthsInterpolation(interp)
 
 
@@ -261,7 +261,7 @@ def main():
     stage.SetFramesPerSecond(24)
     stage.SetDefaultPrim(UsdGeom.Xform.Define(stage, "/World").GetPrim())
     camera(stage, frames)
-    for part in a.parts.split(","):
+    for part in filter(None, a.parts.split(",")):
         PARTS[part](stage, frames)
     stage.GetRootLayer().Save()
 

@@ -46,12 +46,18 @@ def bake_skinning(stage):
 
 
 def _widths(prim, time):
+    """The widths and their interpolation: `primvars:widths` if authored,
+    else the `widths` attribute (1 when neither is)."""
     from pxr import UsdGeom
     pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar("widths")
-    v = pv.ComputeFlattened(time) if pv and pv.HasValue() else None
+    if pv and pv.HasValue():
+        v, interp = pv.ComputeFlattened(time), pv.GetInterpolation()
+    else:
+        g = UsdGeom.Points(prim) if prim.IsA(UsdGeom.Points) else UsdGeom.Curves(prim)
+        v, interp = g.GetWidthsAttr().Get(time), g.GetWidthsInterpolation()
     if v is None or len(v) == 0:
         return np.array([1.0]), "constant"
-    return np.abs(np.array(v, float)), pv.GetInterpolation()
+    return np.abs(np.array(v, float)), interp
 
 
 def curve_samples(points, counts, kind, basis, wrap, widths, interp):

@@ -1,0 +1,229 @@
+//! Every prim a renderer draws, as it draws it (issue 13): skinned
+//! characters (UsdSkel), meshes whose topology changes per frame, animated
+//! implicit shapes, BasisCurves as round tubes, Points as spheres, NURBS by
+//! their control hulls and subdivision meshes by their cage. The stages are
+//! built with pxr (`tests/support/make_drawn_shot.py`) and every answer is
+//! compared with the independent reference (`tests/support/reference.py`,
+//! which bakes skinning with `UsdSkel.BakeSkinning` and solves balls
+//! exactly).
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+use crate::util::*;
+
+/// The accuracy the issue asks of tubes and spheres: d_min within 0.5 % of
+/// the exact one.
+const ROUND_ACCURACY: f64 = 5e-3;
+/// Meshes read exactly (skinned, per-frame topology): the points travel as
+/// f32, so depths agree to about 1e-7.
+const EXACT: f64 = 1e-5;
+/// Implicit shapes: both sides tessellate (the tool 96 segments, the
+/// reference 128), within 0.05 % of the radius.
+const TESSELLATED: f64 = 1e-3;
+
+fn s(p: &Path) -> String {
+    p.to_string_lossy().into_owned()
+}
+
+/// A shot of the given parts (see make_drawn_shot.py) with `frames` frames.
+fn shot(dir: &Path, parts: &str, frames: u32) -> PathBuf {
+    let out = dir.join(format!("{}.usda", if parts.is_empty() { "empty" } else { parts }.replace(',', "_")));
+    let r = py("tests/support/make_drawn_shot.py", [s(&out), "--parts".into(), parts.into(), "--frames".into(), frames.to_string()]);
+    assert_eq!(r.code, 0, "make_drawn_shot {parts}: {}", r.stderr);
+    out
+}
+
+/// `annotate --report` on a stage: the report's frames.
+fn detection(stage: &Path) -> Vec<Value> {
+    let dir = tempdir();
+    let report = dir.path().join("report.json");
+    usdstereo(["annotate", &s(stage), "-o", &s(&dir.path().join("out.stereo.usda")), "--report", &s(&report), "-q"]).ok();
+    read_json(&report)["frames"].as_array().unwrap().clone()
+}
+
+fn frames_of(v: &Value) -> Vec<Value> {
+    v["frames"].as_array().unwrap().clone()
+}
+
+/// The tool agrees with the reference on every frame and side within `tol`
+/// (relative), with the same violating prims; returns the violating d_mins.
+fn agrees(stage: &Path, tol: f64) -> Vec<f64> {
+    let ours = detection(stage);
+    let theirs = frames_of(&reference(stage, &[]));
+    assert_eq!(ours.len(), theirs.len());
+    let mut depths = Vec::new();
+    for (o, r) in ours.iter().zip(&theirs) {
+        for side in ["left", "right"] {
+            let (a, b) = (o[side]["d_min"].as_f64(), r[side]["d_min"].as_f64());
+            assert_eq!(a.is_some(), b.is_some(), "{} frame {} {side}: tool {a:?}, reference {b:?}", stage.display(), r["frame"]);
+            if let (Some(a), Some(b)) = (a, b) {
+                assert!((a - b).abs() / b < tol, "{} frame {} {side}: d_min {a} vs reference {b}", stage.display(), r["frame"]);
+                depths.push(a);
+            }
+            assert_eq!(o[side]["prims"], r[side]["prims"], "{} frame {} {side}: violating prims", stage.display(), r["frame"]);
+        }
+    }
+    depths
+}
+
+fn prims_seen(frames: &[Value]) -> Vec<String> {
+    let mut all: Vec<String> = frames
+        .iter()
+        .flat_map(|f| ["left", "right"].map(|s| f[s]["prims"].as_array().unwrap().clone()))
+        .flatten()
+        .map(|p| p.as_str().unwrap().to_string())
+        .collect();
+    all.sort();
+    all.dedup();
+    all
+}
+
+fn varies(depths: &[f64]) -> bool {
+    depths.iter().any(|d| (d - depths[0]).abs() > 1e-6 * depths[0])
+}
+
+#[test]
+fn skinned_points_are_those_of_bake_skinning() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "skel", 6);
+    let v = py_json("tests/support/check_skinning.py", [&stage]);
+    assert_eq!(v["prims"], serde_json::json!(["/World/Char/Root/Arm", "/World/Char/Root/Body", "/World/Char/Root/Hat"]));
+    assert_eq!(v["kinds"]["/World/Char/Root/Hat"], "rigid", "a rigid binding travels as a transform");
+    assert_eq!(v["kinds"]["/World/Char/Root/Body"], "points");
+    assert!(v["moved"].as_f64().unwrap() > 0.5, "the animation should deform the character: {v}");
+    assert!(v["max_error"].as_f64().unwrap() < 1e-5, "the bridge's skinning differs from UsdSkel.BakeSkinning: {v}");
+}
+
+#[test]
+fn a_skinned_character_is_detected_as_deformed_on_every_frame() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "skel", 6);
+    let depths = agrees(&stage, EXACT);
+    assert!(depths.len() >= 6 && varies(&depths), "the masks must follow the deformation: {depths:?}");
+    let seen = prims_seen(&detection(&stage));
+    for p in ["/World/Char/Root/Arm", "/World/Char/Root/Body", "/World/Char/Root/Hat"] {
+        assert!(seen.contains(&p.to_string()), "{p} (linear, dual-quaternion, rigid) never violates: {seen:?}");
+    }
+}
+
+#[test]
+fn a_mesh_whose_topology_changes_every_frame_is_read_per_frame() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "fx", 6);
+    let depths = agrees(&stage, EXACT);
+    assert!(depths.len() >= 6 && varies(&depths), "{depths:?}");
+}
+
+#[test]
+fn an_animated_sphere_radius_is_read_per_frame() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "shapes", 4);
+    let depths = agrees(&stage, TESSELLATED);
+    assert!(depths.len() == 4 && varies(&depths), "{depths:?}");
+}
+
+/// Tubes and spheres: the tool's d_min is never deeper than the exact one
+/// (the reference's `outer` model, which holds the exact tube, bounds it
+/// from below) and within 0.5 % of it (the `inner` model bounds it from
+/// above).
+#[test]
+fn curves_and_points_count_as_round_tubes_and_spheres() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "curves,points", 4);
+    let ours = detection(&stage);
+    let inner = frames_of(&reference(&stage, &["--round", "inner"]));
+    let outer = frames_of(&reference(&stage, &["--round", "outer"]));
+    let mut checked = 0;
+    for ((o, i), x) in ours.iter().zip(&inner).zip(&outer) {
+        for side in ["left", "right"] {
+            let (t, hi, lo) = (o[side]["d_min"].as_f64(), i[side]["d_min"].as_f64(), x[side]["d_min"].as_f64());
+            let Some(lo) = lo else {
+                assert!(t.is_none(), "frame {} {side}: the tool violates where no tube does", i["frame"]);
+                continue;
+            };
+            let t = t.unwrap_or_else(|| panic!("frame {} {side}: a tube violates and the tool misses it", i["frame"]));
+            let hi = hi.unwrap();
+            assert!(t <= lo, "frame {} {side}: d_min {t} is deeper than the drawn tube's nearest point {lo}", i["frame"]);
+            assert!((hi - t) / hi < ROUND_ACCURACY, "frame {} {side}: d_min {t} vs exact within [{lo}, {hi}]", i["frame"]);
+            assert_eq!(o[side]["prims"], i[side]["prims"], "frame {} {side}", i["frame"]);
+            checked += 1;
+        }
+    }
+    let seen = prims_seen(&ours);
+    assert!(checked >= 4 && seen.len() >= 8, "too little was tested: {seen:?}");
+    assert!(seen.contains(&"/World/Spray/Drops".to_string()), "{seen:?}");
+}
+
+/// The cage of a convex Catmull-Clark mesh stands in front of its surface:
+/// its d_min is never deeper than that of a finely refined mesh.
+#[test]
+fn a_subdivision_cage_is_on_the_safe_side_of_its_refined_surface() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "subdiv", 2);
+    let fine = dir.path().join("fine.usda");
+    let r = py("tests/support/refine_subdiv.py", [s(&stage), s(&fine), "--levels".into(), "5".into()]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let ours = detection(&stage);
+    let refined = frames_of(&reference(&fine, &[]));
+    for (o, f) in ours.iter().zip(&refined) {
+        let (cage, limit) = (o["left"]["d_min"].as_f64().unwrap(), f["left"]["d_min"].as_f64().unwrap());
+        assert!(cage <= limit, "cage {cage} behind the refined surface {limit}");
+        assert!((limit - cage) / limit < 0.05, "cage {cage} far in front of {limit}");
+    }
+}
+
+/// NURBS count by their control hulls: never deeper than the evaluated
+/// surface and curve.
+#[test]
+fn nurbs_count_by_their_control_hulls() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "nurbs", 2);
+    let evaluated = dir.path().join("evaluated.usda");
+    let r = py("tests/support/evaluate_nurbs.py", [s(&stage), s(&evaluated)]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let ours = detection(&stage);
+    let exact = frames_of(&reference(&evaluated, &["--round", "outer"]));
+    for (o, e) in ours.iter().zip(&exact) {
+        let (hull, surface) = (o["left"]["d_min"].as_f64().unwrap(), e["left"]["d_min"].as_f64().unwrap());
+        assert!(hull <= surface, "hull {hull} behind the evaluated NURBS {surface}");
+        assert_eq!(o["left"]["prims"], e["left"]["prims"]);
+    }
+}
+
+/// The manifold3d referee, the farm and the review renders see the same
+/// geometry.
+#[test]
+fn check_farm_and_preview_cover_the_new_geometry() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "skel,fx,curves,points,shapes,nurbs,subdiv", 6);
+    let report = dir.path().join("check.json");
+    let r = usdstereo(["check", &s(&stage), "--report", &s(&report)]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    let v = read_json(&report);
+    assert_eq!(v["disagreements"], 0);
+    assert!(v["refereed"].as_u64().unwrap() >= 6, "{v}");
+
+    // Two partials and finalize: the single run's bytes.
+    let single = dir.path().join("single.stereo.usda");
+    usdstereo(["annotate", &s(&stage), "-o", &s(&single), "-q"]).ok();
+    let parts = dir.path().join("parts");
+    std::fs::create_dir(&parts).unwrap();
+    for (a, b) in [("1", "2"), ("3", "6")] {
+        usdstereo(["annotate", &s(&stage), "--frames", &format!("{a}:{b}"), "--partial", &s(&parts.join(format!("{a}.usdstereo"))), "-q"]).ok();
+    }
+    let merged = dir.path().join("merged.stereo.usda");
+    usdstereo(["finalize", &s(&stage), &s(&parts), "-o", &s(&merged), "-q"]).ok();
+    assert!(std::fs::read(&single).unwrap() == std::fs::read(&merged).unwrap(), "finalize differs from a single run");
+
+    // preview draws the curves and points: the picture differs from the
+    // same camera over an empty stage.
+    let empty = shot(dir.path(), "", 6);
+    let (with, without) = (dir.path().join("with"), dir.path().join("without"));
+    for (st, out) in [(&stage, &with), (&empty, &without)] {
+        usdstereo(["preview", &s(st), "--frame", "1", "-o", &s(out), "--width", "320"]).ok();
+    }
+    let (a, b) = (std::fs::read(with.join("left.png")).unwrap(), std::fs::read(without.join("left.png")).unwrap());
+    assert!(a != b, "preview drew nothing of the new geometry");
+}
