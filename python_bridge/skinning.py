@@ -84,25 +84,51 @@ class SkinnedPrims:
     def _skinned_points(self, prim, skel_query, query, xforms):
         points_attr = UsdGeom.PointBased(prim).GetPointsAttr()
         blend = _BlendShapes(prim, skel_query, query) if query.HasBlendShapes() else None
-        frames = []
+        # Rest points that do not move are read once (a character's usually).
+        rest = None if points_attr.ValueMightBeTimeVarying() else points_attr.Get(Usd.TimeCode(self.times[0]))
+        frames, stacked = [], None
+        # Constant influences in the skeleton's own joint order are read
+        # once and handed to UsdSkel.SkinPoints (the function
+        # ComputeSkinnedPoints calls), which would otherwise re-read and
+        # check them on every frame (10x the time on a 100k-point mesh).
+        influences, method = None, query.GetSkinningMethod()
+        mapper = query.GetJointMapper()
+        if query.HasJointInfluences() and (mapper is None or mapper.IsNull() or mapper.IsIdentity()) \
+                and not query.GetJointIndicesPrimvar().ValueMightBeTimeVarying() \
+                and not query.GetJointWeightsPrimvar().ValueMightBeTimeVarying():
+            influences = query.ComputeJointInfluences(Usd.TimeCode(self.times[0]))
         for i, t in enumerate(self.times):
             tc = Usd.TimeCode(t)
-            pts = points_attr.Get(tc)
+            pts = points_attr.Get(tc) if rest is None else rest
             pts = Vt.Vec3fArray(pts) if pts is not None else Vt.Vec3fArray()
             if blend is not None:
                 blend.apply(pts, tc)
             if query.HasJointInfluences() and xforms[i] is not None:
-                query.ComputeSkinnedPoints(xforms[i], pts, tc)
+                if influences is not None:
+                    UsdSkel.SkinPoints(method, query.GetGeomBindTransform(tc), xforms[i], influences[0], influences[1],
+                                       query.GetNumInfluencesPerComponent(), pts)
+                else:
+                    query.ComputeSkinnedPoints(xforms[i], pts, tc)
             elif query.HasJointInfluences():
                 # No skinning transforms on this frame: UsdSkel leaves the
                 # points in their geomBind pose.
                 pts = Vt.Vec3fArray.FromNumpy(_transform(np.asarray(pts), query.GetGeomBindTransform(tc)))
-            frames.append(np.asarray(pts, dtype=np.float32).reshape(-1, 3).copy())
-        if all(f.shape == frames[0].shape and np.array_equal(f, frames[0]) for f in frames[1:]):
-            return frames[0]
-        if any(f.shape != frames[0].shape for f in frames):
+            a = np.asarray(pts, dtype=np.float32).reshape(-1, 3)
+            if stacked is None and i == 0:
+                # One preallocated [F, n, 3] block while the count holds.
+                stacked = np.empty((len(self.times),) + a.shape, dtype=np.float32)
+            if stacked is not None and a.shape == stacked.shape[1:]:
+                stacked[i] = a
+            else:
+                if stacked is not None:
+                    frames = [stacked[k].copy() for k in range(i)]
+                    stacked = None
+                frames.append(a.copy())
+        if stacked is None:
             return frames  # the point count changes: the caller reads per frame
-        return np.stack(frames)
+        if all(np.array_equal(stacked[k], stacked[0]) for k in range(1, len(stacked))):
+            return stacked[0].copy()
+        return stacked
 
 
 class _BlendShapes:

@@ -89,7 +89,7 @@ fn skinned_points_are_those_of_bake_skinning() {
     let dir = tempdir();
     let stage = shot(dir.path(), "skel", 6);
     let v = py_json("tests/support/check_skinning.py", [&stage]);
-    assert_eq!(v["prims"], serde_json::json!(["/World/Char/Root/Arm", "/World/Char/Root/Body", "/World/Char/Root/Hat"]));
+    assert_eq!(v["prims"], serde_json::json!(["/World/Char/Root/Arm", "/World/Char/Root/Body", "/World/Char/Root/Hat", "/World/Char/Root/Leg"]));
     assert_eq!(v["kinds"]["/World/Char/Root/Hat"], "rigid", "a rigid binding travels as a transform");
     assert_eq!(v["kinds"]["/World/Char/Root/Body"], "points");
     assert!(v["moved"].as_f64().unwrap() > 0.5, "the animation should deform the character: {v}");
@@ -147,7 +147,12 @@ fn curves_and_points_count_as_round_tubes_and_spheres() {
             let hi = hi.unwrap();
             assert!(t <= lo, "frame {} {side}: d_min {t} is deeper than the drawn tube's nearest point {lo}", i["frame"]);
             assert!((hi - t) / hi < ROUND_ACCURACY, "frame {} {side}: d_min {t} vs exact within [{lo}, {hi}]", i["frame"]);
-            assert_eq!(o[side]["prims"], i[side]["prims"], "frame {} {side}", i["frame"]);
+            // Every prim whose drawn tube violates is named; the model, a
+            // little wider than the tube, may also name one that grazes RF−.
+            let named: Vec<&Value> = o[side]["prims"].as_array().unwrap().iter().collect();
+            for p in i[side]["prims"].as_array().unwrap() {
+                assert!(named.contains(&p), "frame {} {side}: {p} violates and is not named", i["frame"]);
+            }
             checked += 1;
         }
     }

@@ -13,7 +13,8 @@ and moves so that its nearest violating point changes frame by frame:
 - skel: a SkelRoot with a 3-joint skeleton and an animation, a skinned
   column with classicLinear skinning and one blend shape with an inbetween,
   a second column with dualQuaternion skinning and a joint-order subset,
-  and a cube rigidly bound to the last joint.
+  a third with dualQuaternion skinning in the skeleton's order, and a cube
+  rigidly bound to the last joint.
 - fx: a mesh whose point count and topology change every frame (a growing
   fan of triangles).
 - curves: BasisCurves of every type and basis (linear, bezier, bspline,
@@ -131,6 +132,7 @@ def skel(stage, frames):
     binding.CreateBlendShapesAttr().Set(["bulge"])
     binding.CreateBlendShapeTargetsRel().SetTargets([shape.GetPath()])
     column("/World/Char/Root/Arm", 0.4, "dualQuaternion", True)
+    column("/World/Char/Root/Leg", -0.4, "dualQuaternion", False)
     hat = UsdGeom.Cube.Define(stage, "/World/Char/Root/Hat")
     hat.GetSizeAttr().Set(0.3)
     hb = UsdSkel.BindingAPI.Apply(hat.GetPrim())
