@@ -142,7 +142,15 @@ pub struct DetectIndex<'a> {
     /// World boxes of placements whose mesh and transform never move, for a
     /// box-against-box test before any plane is pulled back.
     world_bounds: Vec<Option<Aabb>>,
+    /// Per mesh, the frames its placements are visible on (summed): a mesh
+    /// drawn on a frame or two (one frame of an FX cache) is cheaper to scan
+    /// than to index.
+    drawn_frames: Vec<usize>,
 }
+
+/// A mesh drawn on fewer placement-frames than this is scanned, not given a
+/// BVH: building one costs about as much as this many scans.
+const BVH_MIN_DRAWN_FRAMES: usize = 4;
 
 impl<'a> DetectIndex<'a> {
     pub fn new(scene: &'a Scene) -> DetectIndex<'a> {
@@ -154,7 +162,11 @@ impl<'a> DetectIndex<'a> {
                 _ => None,
             })
             .collect();
-        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds }
+        let mut drawn_frames = vec![0usize; scene.meshes.len()];
+        for p in &scene.placements {
+            drawn_frames[p.mesh as usize] += p.visibility.as_ref().map_or(scene.frames.len(), |v| v.iter().filter(|&&b| b).count());
+        }
+        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds, drawn_frames }
     }
 
     /// No acceleration: every triangle of every candidate is clipped.
@@ -170,7 +182,9 @@ impl<'a> DetectIndex<'a> {
             .get_or_init(|| {
                 let m = &self.scene.meshes[mesh as usize];
                 match &m.points {
-                    Track::Static(points) if m.triangles.len() >= bvh::MIN_TRIANGLES => Some(TriangleBvh::build(points, &m.triangles)),
+                    Track::Static(points) if m.triangles.len() >= bvh::MIN_TRIANGLES && self.drawn_frames[mesh as usize] >= BVH_MIN_DRAWN_FRAMES => {
+                        Some(TriangleBvh::build(points, &m.triangles))
+                    }
                     _ => None,
                 }
             })
