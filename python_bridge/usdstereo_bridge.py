@@ -573,8 +573,15 @@ class SceneReader:
                 return None
             return (np.asarray(pts, dtype=np.float32).reshape(-1, 3), np.asarray(counts, dtype=np.int32),
                     np.asarray(indices, dtype=np.int32), np.asarray(holes if holes is not None else [], dtype=np.int32))
-        frames = [read(i) for i in self._per_frame(attrs, points)]
         left_handed = mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded
+        if isinstance(points, np.ndarray) and points.ndim == 3 and not any(a.ValueMightBeTimeVarying() for a in attrs[1:]):
+            # Skinned points over a fixed topology: the topology is read once
+            # and the [F, n, 3] block is sent as it is.
+            first = read(0)
+            if first is None or len(first[0]) != points.shape[1]:
+                return self.emit_frames(path, display_color(prim), left_handed, [read(i) for i in range(len(self.times))])
+            return [(self._emit_mesh(path, display_color(prim), left_handed, first, points), None, None)]
+        frames = [read(i) for i in self._per_frame(attrs, points)]
         return self.emit_frames(path, display_color(prim), left_handed, frames)
 
     def add_drawn(self, prim, path, points=None):
