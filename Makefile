@@ -36,9 +36,10 @@ demo: setup
 test: setup browser
 	cargo test --release --locked
 
-# Benchmarks of issue 6 (never part of `make test`): scenes in bench/out/, one table.
+# Benchmarks of issues 6 and 13 (never part of `make test`): scenes in bench/out/, tables.
 bench: setup
 	$(VPY) bench/run.py
+	$(VPY) bench/drawn.py
 
 # The report test loads the page in a real headless browser (Debian's).
 browser:

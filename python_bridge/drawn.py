@@ -364,25 +364,19 @@ def triangles(prim, t, points=None):
         widths, interp = _widths(prim, t)
         half = (widths if interp in ("vertex", "varying") and len(widths) == len(pts) else np.full(len(pts), widths.max())) / 2
         got = capsules(pts, pts, half)
-    elif prim.IsA(UsdGeom.BasisCurves):
-        c = UsdGeom.BasisCurves(prim)
-        counts = c.GetCurveVertexCountsAttr().Get(t)
+    elif prim.IsA(UsdGeom.Curves):
+        counts = UsdGeom.Curves(prim).GetCurveVertexCountsAttr().Get(t)
         if counts is None or len(counts) == 0:
             return None
         widths, interp = _widths(prim, t)
-        tubes = basis_curve_tubes(pts, counts, str(c.GetTypeAttr().Get(t)), str(c.GetBasisAttr().Get(t)),
-                                  str(c.GetWrapAttr().Get(t)), widths, interp)
-        if tubes is None:
-            return None
-        got = capsules(*tubes)
-    elif prim.IsA(UsdGeom.NurbsCurves):
-        c = UsdGeom.NurbsCurves(prim)
-        counts = c.GetCurveVertexCountsAttr().Get(t)
-        if counts is None or len(counts) == 0:
-            return None
-        widths, interp = _widths(prim, t)
-        orders = np.asarray(c.GetOrderAttr().Get(t) or [], dtype=np.int64)
-        got = nurbs_curve_hulls(pts, counts, orders, widths, interp)
+        if prim.IsA(UsdGeom.BasisCurves):
+            c = UsdGeom.BasisCurves(prim)
+            tubes = basis_curve_tubes(pts, counts, str(c.GetTypeAttr().Get(t)), str(c.GetBasisAttr().Get(t)),
+                                      str(c.GetWrapAttr().Get(t)), widths, interp)
+            got = capsules(*tubes) if tubes is not None else None
+        else:
+            orders = np.asarray(UsdGeom.NurbsCurves(prim).GetOrderAttr().Get(t) or [], dtype=np.int64)
+            got = nurbs_curve_hulls(pts, counts, orders, widths, interp)
     else:
         patch = UsdGeom.NurbsPatch(prim)
         nu, nv = int(patch.GetUVertexCountAttr().Get(t) or 0), int(patch.GetVVertexCountAttr().Get(t) or 0)
