@@ -41,10 +41,11 @@ class Writer:
         head = MAGIC + struct.pack("<III", VERSION, len(data), len(self.blobs)) + data
         stream.write(head + b"\0" * _pad(len(head)))
         for a in self.blobs:
-            raw = a.tobytes()
-            stream.write(struct.pack("<Q", len(raw)))
+            # The array's own buffer, not a copy (skinned points are large).
+            raw = memoryview(a.reshape(-1).view(np.uint8))
+            stream.write(struct.pack("<Q", raw.nbytes))
             stream.write(raw)
-            stream.write(b"\0" * _pad(len(raw)))
+            stream.write(b"\0" * _pad(raw.nbytes))
         stream.flush()
         self.blobs = []
 

@@ -561,10 +561,13 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<Vec<Mesh>, Bridg
         let per = shape[1] * 3;
         animated[i] = Some(v.chunks_exact(per.max(1)).map(to_vec3).collect());
     }
+    // The per-frame points are moved into their tracks, not copied (a
+    // skinned character's are hundreds of MB).
+    let animated: Vec<std::sync::Mutex<Option<Vec<Vec<Vec3>>>>> = animated.into_iter().map(std::sync::Mutex::new).collect();
     (0..n)
         .into_par_iter()
         .map(|i| {
-            let track = match animated[i].take_if_some() {
+            let track = match animated[i].lock().unwrap().take() {
                 Some(frames) => Track::PerFrame(frames),
                 None => Track::Static(to_vec3(pts[i])),
             };
@@ -572,18 +575,6 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<Vec<Mesh>, Bridg
                 .map_err(|source| BridgeError::Topology { stage: stage.into(), prim: paths[i].clone(), source })
         })
         .collect()
-}
-
-/// `Option::clone` for the parallel map above, which cannot take from a
-/// shared vector.
-trait TakeIfSome<T> {
-    fn take_if_some(&self) -> Option<T>;
-}
-
-impl<T: Clone> TakeIfSome<T> for Option<T> {
-    fn take_if_some(&self) -> Option<T> {
-        self.clone()
-    }
 }
 
 fn decode_shapes(m: &Message, stage: &str) -> Result<Vec<Mesh>, BridgeError> {
