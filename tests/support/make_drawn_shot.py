@@ -180,7 +180,7 @@ def curves(stage, frames):
         c.GetBasisAttr().Set(basis)
         c.GetWrapAttr().Set(wrap)
         c.GetCurveVertexCountsAttr().Set([n])
-        y = 0.3 * (i - 4)
+        y = 0.12 * (i - 4)
         for f in frames:
             k = f - frames[0]
             pts = [Gf.Vec3f(-0.4 + 0.2 * j + 0.03 * k, y + 0.15 * math.sin(j + k), -0.25 * math.cos(1.3 * j) - 0.05 * k) for j in range(n)]
