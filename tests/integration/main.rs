@@ -11,6 +11,7 @@ mod blender;
 mod check;
 mod composition;
 mod detect;
+mod drawn;
 mod farm;
 mod hardening;
 mod properties;
