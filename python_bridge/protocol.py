@@ -4,7 +4,9 @@ One message is a JSON header plus binary blobs; numpy arrays become blobs
 without a copy through JSON numbers.
 """
 import json
+import os
 import struct
+import sys
 
 import numpy as np
 
@@ -18,6 +20,28 @@ _DTYPES = {"f32": "<f4", "f64": "<f8", "i32": "<i4", "u32": "<u4", "u8": "u1"}
 
 class ProtocolError(Exception):
     pass
+
+
+def claim_stdio():
+    """Moves the protocol to private file descriptors; returns the binary
+    (requests, replies) streams.
+
+    Must run before pxr (or anything with C code that may print) is
+    imported: rebinding `sys.stdout` only redirects Python's writes, while a
+    C or C++ library writing to file descriptor 1 would corrupt the stream.
+    So the pipe to the tool is duplicated to a new descriptor, fd 1 becomes
+    a copy of stderr (whatever is printed there is a diagnostic) and fd 0
+    reads /dev/null. The new descriptors are not inherited by subprocesses.
+    """
+    requests = os.fdopen(os.dup(0), "rb", buffering=1 << 16)
+    replies = os.fdopen(os.dup(1), "wb", buffering=1 << 20)
+    sys.stdout.flush()
+    os.dup2(2, 1)
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.close(null)
+    sys.stdout = sys.stderr
+    return requests, replies
 
 
 def _pad(n):

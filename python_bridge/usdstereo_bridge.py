@@ -1,9 +1,11 @@
 """The pxr side of usdstereo: reads composed stages and authors layers.
 
 Run by the Rust tool as one subprocess per invocation; it speaks the protocol
-in PROTOCOL.md on stdin/stdout. Composition (references, payloads, variants,
-instancing, time samples) is USD's job, done here by pxr; every computation
-on the result is the Rust tool's. This file knows no stereo math: it finds
+in PROTOCOL.md on the pipes it was given as stdin/stdout (moved to private
+file descriptors at start-up, so nothing printed can corrupt them).
+Composition (references, payloads, variants, instancing, time samples) is
+USD's job, done here by pxr; every computation on the result is the Rust
+tool's. This file knows no stereo math: it finds
 the rig's prims, reads values by name, and writes whatever layer
 description it is given.
 
@@ -20,6 +22,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np  # noqa: E402
 
 import protocol  # noqa: E402
+
+# Run as the bridge: the protocol moves to its own file descriptors before
+# pxr loads (protocol.claim_stdio); imported, the module leaves stdio alone.
+PROTOCOL_STREAMS = protocol.claim_stdio() if __name__ == "__main__" else None
 
 from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdRender, UsdShade, Vt  # noqa: E402
 
@@ -901,6 +907,21 @@ def _remove_stale_temporaries(folder, name, ext):
             pass
 
 
+def _umask():
+    """The process umask, read without changing it (/proc), else by the
+    set-and-restore idiom (the bridge is single-threaded)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def write_layer(out, request, blobs):
     path = os.path.abspath(request["path"])
     folder = os.path.dirname(path)
@@ -927,6 +948,9 @@ def write_layer(out, request, blobs):
             os.fsync(fd)
         finally:
             os.close(fd)
+        # A layer gets the mode every other output gets, 0666 less the umask
+        # (0644 by default), whatever a pxr version's save leaves.
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except Tf.ErrorException as e:
         raise BridgeError("write", f"{request['path']}: {_first_line(e)}")
@@ -991,12 +1015,10 @@ def validate(out, request):
 
 
 def main():
-    out = sys.stdout.buffer
-    # pxr and numpy must never write to the protocol stream.
-    sys.stdout = sys.stderr
+    # pxr and numpy never write to the protocol stream: it is not fd 1.
+    inp, out = PROTOCOL_STREAMS
     protocol.send(out, {"type": "hello", "protocol": protocol.VERSION, "usd_version": list(Usd.GetVersion()),
                         "schema_registered": _schema_registered()})
-    inp = sys.stdin.buffer
     while True:
         try:
             msg = protocol.receive(inp)

@@ -36,6 +36,7 @@ pub mod detect;
 pub mod farm;
 pub mod frustum;
 pub mod layer;
+pub mod output;
 pub mod polytope;
 pub mod review;
 pub mod rig;

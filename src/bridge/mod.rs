@@ -8,12 +8,12 @@
 //! the executable was built in, so `target/release/usdstereo` works from any
 //! directory and any shell.
 
+pub mod process;
 pub mod protocol;
 
-use std::io::{BufReader, BufWriter, Read};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::process::Command;
+use std::time::Duration;
 
 use glam::{DAffine3, DMat4, Vec3};
 use rayon::prelude::*;
@@ -22,7 +22,8 @@ use serde_json::{json, Value as Json};
 use crate::layer::Layer;
 use crate::scene::*;
 use crate::shapes::{self, Shape};
-use protocol::{read_message, write_message, Message, ProtocolError};
+use process::{Failure, Supervised};
+use protocol::{Message, ProtocolError};
 
 /// Where the tool finds its Python side.
 #[derive(Clone, Debug)]
@@ -39,8 +40,20 @@ pub enum BridgeError {
     Setup(String),
     #[error("cannot start the USD bridge ({python}): {source}")]
     Spawn { python: PathBuf, source: std::io::Error },
-    #[error("the USD bridge stopped unexpectedly{}", tail(.stderr))]
-    Died { stderr: String },
+    /// Every reply has a deadline (`--bridge-timeout`); the bridge was killed.
+    #[error("the USD bridge did not answer within {seconds} s and was stopped (a stage that takes longer to read needs a larger --bridge-timeout){}", tail(.stderr))]
+    Timeout { seconds: f64, stderr: String },
+    #[error("the USD bridge stopped unexpectedly ({status}){}", tail(.stderr))]
+    Died { status: String, stderr: String },
+    #[error("the USD bridge stopped in the middle of a message ({status}){}", tail(.stderr))]
+    DiedMidMessage { status: String, stderr: String },
+    /// Something wrote text on the protocol stream; the bridge was killed.
+    #[error("the USD bridge wrote \"{text}\" where a protocol message belongs, and was stopped{}", tail(.stderr))]
+    Garbage { text: String, stderr: String },
+    /// A malformed or unexpected message; the bridge was killed.
+    #[error("the USD bridge sent something unexpected ({what}) and was stopped{}", tail(.stderr))]
+    Broken { what: String, stderr: String },
+    /// A decoding error before supervision turns it into [`BridgeError::Broken`].
     #[error("the USD bridge sent something unexpected: {0}")]
     Protocol(String),
     /// A failure the bridge reported, already one line naming what is wrong.
@@ -55,7 +68,7 @@ pub enum BridgeError {
 fn tail(stderr: &str) -> String {
     let last: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
     match last.last() {
-        Some(l) => format!(": {}", l.trim()),
+        Some(l) => format!("; the bridge's last message: {}", l.trim()),
         None => String::new(),
     }
 }
@@ -135,10 +148,7 @@ impl Environment {
 
 /// A running bridge process.
 pub struct Bridge {
-    child: Child,
-    stdin: BufWriter<ChildStdin>,
-    stdout: BufReader<ChildStdout>,
-    stderr: Arc<Mutex<String>>,
+    process: Supervised,
     pub usd_version: Vec<u64>,
     pub schema_registered: bool,
 }
@@ -182,51 +192,32 @@ pub struct ReadStats {
 }
 
 impl Bridge {
+    /// Starts the bridge with the default reply deadline
+    /// ([`process::DEFAULT_REPLY_TIMEOUT`]).
     pub fn start(env: &Environment) -> Result<Bridge, BridgeError> {
-        let mut child = Command::new(&env.python)
-            // -E: ignore PYTHON* variables of whatever shell we run in; -s: no
-            // user site-packages. The virtualenv alone decides what imports.
+        Self::start_with_timeout(env, process::DEFAULT_REPLY_TIMEOUT)
+    }
+
+    /// Starts the bridge; every reply must arrive within `reply_timeout`.
+    pub fn start_with_timeout(env: &Environment, reply_timeout: Duration) -> Result<Bridge, BridgeError> {
+        let mut command = Command::new(&env.python);
+        // -E: ignore PYTHON* variables of whatever shell we run in; -s: no
+        // user site-packages. The virtualenv alone decides what imports.
+        command
             .arg("-E")
             .arg("-s")
             .arg(&env.bridge_script)
             .env("PXR_PLUGINPATH_NAME", env.plugin_path())
             .env("PYTHONUNBUFFERED", "1")
-            .env("PYTHONDONTWRITEBYTECODE", "1")
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|source| BridgeError::Spawn { python: env.python.clone(), source })?;
-        let stderr = Arc::new(Mutex::new(String::new()));
-        {
-            let sink = stderr.clone();
-            let mut pipe = child.stderr.take().unwrap();
-            std::thread::spawn(move || {
-                let mut buf = [0u8; 8192];
-                while let Ok(n) = pipe.read(&mut buf) {
-                    if n == 0 {
-                        break;
-                    }
-                    let mut s = sink.lock().unwrap();
-                    // Keep the last 64 KiB: enough to explain a crash.
-                    s.push_str(&String::from_utf8_lossy(&buf[..n]));
-                    if s.len() > 65536 {
-                        let cut = s.len() - 65536;
-                        let cut = (cut..s.len()).find(|&i| s.is_char_boundary(i)).unwrap_or(cut);
-                        s.drain(..cut);
-                    }
-                }
-            });
-        }
-        let stdin = BufWriter::new(child.stdin.take().unwrap());
-        let stdout = BufReader::with_capacity(1 << 20, child.stdout.take().unwrap());
-        let mut bridge = Bridge { child, stdin, stdout, stderr, usd_version: vec![], schema_registered: false };
+            .env("PYTHONDONTWRITEBYTECODE", "1");
+        let process = Supervised::spawn(command, reply_timeout).map_err(|source| BridgeError::Spawn { python: env.python.clone(), source })?;
+        let mut bridge = Bridge { process, usd_version: vec![], schema_registered: false };
         let hello = bridge.receive()?;
         if hello.kind() != "hello" {
-            return Err(BridgeError::Protocol(format!("expected hello, got {}", hello.kind())));
+            return Err(bridge.broken(format!("expected hello, got {}", hello.kind())));
         }
         if hello.get("protocol").as_u64() != Some(protocol::VERSION as u64) {
-            return Err(BridgeError::Protocol(format!("the bridge speaks protocol {}", hello.get("protocol"))));
+            return Err(bridge.broken(format!("the bridge speaks protocol {}", hello.get("protocol"))));
         }
         bridge.usd_version = hello.get("usd_version").as_array().map(|a| a.iter().filter_map(Json::as_u64).collect()).unwrap_or_default();
         bridge.schema_registered = hello.get("schema_registered").as_bool().unwrap_or(false);
@@ -235,34 +226,52 @@ impl Bridge {
 
     /// The bridge process id (for its memory use in `--timings`).
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        self.process.pid()
     }
 
     /// The bridge's diagnostics so far (pxr warnings, for `--verbose`).
     pub fn diagnostics(&self) -> String {
-        self.stderr.lock().unwrap().clone()
+        self.process.diagnostics()
     }
 
-    fn died(&mut self) -> BridgeError {
-        let _ = self.child.wait();
-        // Give the stderr thread a moment to drain the pipe.
-        std::thread::sleep(std::time::Duration::from_millis(50));
-        BridgeError::Died { stderr: self.diagnostics() }
+    /// A supervision failure as the error the user sees, with stderr's tail.
+    fn failed(&self, f: Failure) -> BridgeError {
+        let stderr = self.diagnostics();
+        match f {
+            Failure::Timeout { seconds } => BridgeError::Timeout { seconds, stderr },
+            Failure::Closed { status } => BridgeError::Died { status, stderr },
+            Failure::MidMessage { status } => BridgeError::DiedMidMessage { status, stderr },
+            Failure::Garbage { text } => BridgeError::Garbage { text, stderr },
+            Failure::Frame { what } => BridgeError::Broken { what, stderr },
+        }
     }
 
-    fn send(&mut self, msg: &Message) -> Result<(), BridgeError> {
-        write_message(&mut self.stdin, msg).map_err(|_| self.died())
+    /// Stops a bridge that sent something unusable; the error names it.
+    fn broken(&mut self, what: String) -> BridgeError {
+        self.process.stop(&what);
+        BridgeError::Broken { what, stderr: self.diagnostics() }
+    }
+
+    /// Turns a decoding error of a reply into a stopped bridge.
+    fn supervised<T>(&mut self, r: Result<T, BridgeError>) -> Result<T, BridgeError> {
+        match r {
+            Err(BridgeError::Protocol(what)) => Err(self.broken(what)),
+            other => other,
+        }
+    }
+
+    fn send(&mut self, msg: Message) -> Result<(), BridgeError> {
+        self.process.send(msg).map_err(|f| self.failed(f))
     }
 
     fn receive(&mut self) -> Result<Message, BridgeError> {
-        match read_message(&mut self.stdout) {
+        match self.process.receive() {
             Ok(m) if m.kind() == "error" => Err(BridgeError::Reported {
                 kind: m.get("kind").as_str().unwrap_or("internal").into(),
                 message: m.get("message").as_str().unwrap_or("unknown error").into(),
             }),
             Ok(m) => Ok(m),
-            Err(ProtocolError::Closed) | Err(ProtocolError::Io(_)) => Err(self.died()),
-            Err(e) => Err(e.into()),
+            Err(f) => Err(self.failed(f)),
         }
     }
 
@@ -274,8 +283,13 @@ impl Bridge {
     /// [`Bridge::read_scene`] with the optional review fields, returning the
     /// per-mesh colours too.
     pub fn read_scene_with(&mut self, req: &SceneRequest, opts: &SceneOptions) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
+        let r = self.read_scene_unsupervised(req, opts);
+        self.supervised(r)
+    }
+
+    fn read_scene_unsupervised(&mut self, req: &SceneRequest, opts: &SceneOptions) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
         let layers: Vec<String> = opts.layers.iter().map(|p| p.to_string_lossy().into_owned()).collect();
-        self.send(&Message::new(json!({
+        self.send(Message::new(json!({
             "type": "read_scene",
             "stage": req.stage.to_string_lossy(),
             "camera": req.camera,
@@ -309,7 +323,7 @@ impl Bridge {
                     stats = ReadStats { bridge: m.get("stats").clone() };
                     break;
                 }
-                other => return Err(BridgeError::Protocol(format!("unexpected message {other}"))),
+                other => return Err(perr(format!("unexpected message {other}"))),
             }
         }
         colors.resize(meshes.len(), GREY);
@@ -318,10 +332,10 @@ impl Bridge {
 
     /// The stage's render resolution (its RenderSettings prim), if any.
     pub fn render_settings(&mut self, stage: &Path) -> Result<RenderSettings, BridgeError> {
-        self.send(&Message::new(json!({"type": "render_settings", "stage": stage.to_string_lossy()})))?;
+        self.send(Message::new(json!({"type": "render_settings", "stage": stage.to_string_lossy()})))?;
         let m = self.receive()?;
         if m.kind() != "render_settings" {
-            return Err(perr(format!("expected render_settings, got {}", m.kind())));
+            return Err(self.broken(format!("expected render_settings, got {}", m.kind())));
         }
         let resolution = m.get("resolution").as_array().and_then(|a| match a.as_slice() {
             [w, h] => Some((w.as_u64()? as u32, h.as_u64()? as u32)),
@@ -339,7 +353,12 @@ impl Bridge {
     /// Reads the stage info and the rig only, no geometry (`"geometry":
     /// false`): what `usdstereo finalize` needs. The scene has no meshes.
     pub fn read_rig_only(&mut self, req: &SceneRequest) -> Result<Scene, BridgeError> {
-        self.send(&Message::new(json!({
+        let r = self.read_rig_only_unsupervised(req);
+        self.supervised(r)
+    }
+
+    fn read_rig_only_unsupervised(&mut self, req: &SceneRequest) -> Result<Scene, BridgeError> {
+        self.send(Message::new(json!({
             "type": "read_scene",
             "stage": req.stage.to_string_lossy(),
             "camera": req.camera,
@@ -356,16 +375,16 @@ impl Bridge {
     pub fn write_layer(&mut self, path: &Path, layer: &Layer) -> Result<(), BridgeError> {
         let (body, blobs) = crate::layer::encode(layer);
         let header = json!({"type": "write_layer", "path": path.to_string_lossy(), "layer": body});
-        self.send(&Message { header, blobs })?;
+        self.send(Message { header, blobs })?;
         self.expect_done()
     }
 
     /// A layer's `customLayerData` (as JSON) and root prim paths.
     pub fn layer_info(&mut self, path: &Path) -> Result<(Json, Vec<String>), BridgeError> {
-        self.send(&Message::new(json!({"type": "layer_info", "path": path.to_string_lossy()})))?;
+        self.send(Message::new(json!({"type": "layer_info", "path": path.to_string_lossy()})))?;
         let m = self.receive()?;
         if m.kind() != "layer_info" {
-            return Err(perr(format!("expected layer_info, got {}", m.kind())));
+            return Err(self.broken(format!("expected layer_info, got {}", m.kind())));
         }
         let roots = m.get("root_prims").as_array().map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect()).unwrap_or_default();
         let data = m.get("custom_layer_data").clone();
@@ -377,7 +396,7 @@ impl Bridge {
     /// first); returns (errors, warnings).
     pub fn validate(&mut self, layers: &[PathBuf]) -> Result<(Vec<String>, Vec<String>), BridgeError> {
         let paths: Vec<String> = layers.iter().map(|p| p.to_string_lossy().into_owned()).collect();
-        self.send(&Message::new(json!({"type": "validate", "layers": paths})))?;
+        self.send(Message::new(json!({"type": "validate", "layers": paths})))?;
         let m = self.receive()?;
         let list = |k: &str| m.get(k).as_array().map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect()).unwrap_or_default();
         let out = (list("errors"), list("warnings"));
@@ -390,17 +409,13 @@ impl Bridge {
         if m.kind() == "done" {
             Ok(())
         } else {
-            Err(BridgeError::Protocol(format!("expected done, got {}", m.kind())))
+            Err(self.broken(format!("expected done, got {}", m.kind())))
         }
     }
 }
 
-impl Drop for Bridge {
-    fn drop(&mut self) {
-        let _ = write_message(&mut self.stdin, &Message::new(json!({"type": "quit"})));
-        let _ = self.child.wait();
-    }
-}
+// Dropping a Bridge drops its `Supervised` process: stdin is closed, the
+// bridge gets `process::EXIT_GRACE` to exit, then it is killed.
 
 /// The review colour of a gprim with none (PROTOCOL.md).
 const GREY: [f32; 3] = [0.6, 0.6, 0.6];

@@ -30,6 +30,10 @@ pub enum ProtocolError {
     Io(#[from] io::Error),
     #[error("bad frame: {0}")]
     Frame(String),
+    /// The first bytes are not `USTB`: not a frame at all (often text
+    /// printed on the protocol stream).
+    #[error("bad frame: bad magic {0:?}")]
+    BadMagic([u8; 4]),
     #[error("the bridge speaks protocol {0}, this tool speaks {VERSION}")]
     Version(u32),
     #[error("bad message: {0}")]
@@ -91,7 +95,7 @@ pub fn read_message<R: Read>(r: &mut R) -> Result<Message, ProtocolError> {
         got += n;
     }
     if &magic != MAGIC {
-        return Err(bad(format!("bad magic {magic:?}")));
+        return Err(ProtocolError::BadMagic(magic));
     }
     let version = read_u32(r)?;
     if version != VERSION {

@@ -157,10 +157,7 @@ pub fn write(city: &City, rigs: &[StereoRig], path: &std::path::Path) -> Result<
         pm.fill_path(&c, &paint(20, 20, 20, 255), FillRule::Winding, id, None);
     }
     let png = pm.encode_png().map_err(|e| err(e.to_string()))?;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| err(e.to_string()))?;
-    std::io::Write::write_all(&mut tmp, &png).map_err(|e| err(e.to_string()))?;
-    tmp.persist(path).map_err(|e| err(e.error.to_string()))?;
+    crate::output::write_atomic(path, &png).map_err(|e| err(e.reason().to_string()))?;
     Ok(())
 }
 

@@ -8,7 +8,7 @@ use clap::Args;
 use serde_json::json;
 
 use super::progress::{self, Progress, Timings};
-use super::{check_output, load_shot, LayerArgs, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, fmt_frame};
+use super::{check_output, check_writable, load_shot, LayerArgs, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, fmt_frame};
 use crate::clip::Tolerances;
 use crate::detect::{self, Culling, FrameResult};
 use crate::frustum::Side;
@@ -56,7 +56,18 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     }
     let output = a.layer.output(&a.shot.stage)?;
     if let Some(p) = &a.export_2d {
-        crate::review::export::export_paths(p).map_err(CliError::Usage)?;
+        let (csv, json) = crate::review::export::export_paths(p).map_err(CliError::Usage)?;
+        for path in csv.iter().chain(json.iter()) {
+            check_writable(path, "--export-2d")?;
+        }
+    }
+    // Every output is checked before the shot is read (nothing is written
+    // when the last argument is wrong).
+    if let Some(review) = &a.review {
+        check_output(&a.shot.stage, review)?;
+    }
+    if let Some(report) = &a.report {
+        check_writable(report, "--report")?;
     }
     let t0 = Instant::now();
     let LoadedShot { mut bridge, scene, rigs, read_seconds } = load_shot(&a.shot)?;
@@ -85,7 +96,6 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
         super::review::export_2d(&mut bridge, path, &a.shot.stage, a.width, &scene, &rigs, &left, &right)?;
     }
     if let Some(review) = &a.review {
-        check_output(&a.shot.stage, review)?;
         bridge.write_layer(review, &review_layer(&scene, review, &[&output, &a.shot.stage]))?;
     }
     writing.finish();

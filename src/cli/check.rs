@@ -64,6 +64,9 @@ pub fn referee_and_report(
 }
 
 pub fn run(a: CheckArgs) -> Result<u8, CliError> {
+    if let Some(report) = &a.report {
+        super::check_writable(report, "--report")?;
+    }
     if let Some(city) = &a.city {
         return run_city(&a, city);
     }
@@ -108,7 +111,7 @@ fn city_parameters(bridge: &mut Bridge, layer: &Path) -> Result<(f64, ZMin, Opti
 fn run_city(a: &CheckArgs, city_layer: &Path) -> Result<u8, CliError> {
     let t0 = Instant::now();
     let env = Environment::locate()?;
-    let mut bridge = Bridge::start(&env)?;
+    let mut bridge = a.shot.start_bridge(&env)?;
     let (sff, zmin, max_depth, frames) = city_parameters(&mut bridge, city_layer)?;
     let shot = ShotArgs { frames: a.shot.frames.or(frames), ..a.shot.clone() };
     let request = SceneRequest { stage: shot.stage.clone(), camera: shot.camera.clone(), frames: shot.frames };

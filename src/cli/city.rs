@@ -98,6 +98,9 @@ fn parse_zmin(s: &str) -> Result<ZMin, String> {
 pub fn run(a: CityArgs) -> Result<u8, CliError> {
     let output = a.output.clone().unwrap_or_else(|| default_output(&a.shot.stage, "city"));
     check_output(&a.shot.stage, &output)?;
+    if let Some(png) = &a.top_view {
+        super::check_writable(png, "--top-view")?;
+    }
     let mut params = CityParams {
         seed: a.seed,
         density: a.density,

@@ -89,6 +89,7 @@ pub fn annotate_partial(shot: &ShotArgs, partial: &Path) -> Result<u8, CliError>
     if let Some(dir) = partial.parent().filter(|d| !d.as_os_str().is_empty() && !d.exists()) {
         std::fs::create_dir_all(dir).map_err(|e| CliError::Usage(format!("{}: cannot create the folder: {e}", dir.display())))?;
     }
+    super::check_writable(partial, "--partial")?;
     let t0 = Instant::now();
     let LoadedShot { bridge, scene, rigs, read_seconds } = load_shot(shot)?;
     let t_detect = Instant::now();
@@ -338,6 +339,9 @@ fn shot_args(shot: &ShotArgs) -> Vec<String> {
     }
     if let Some(m) = shot.max_parallax {
         v.push(format!("--max-parallax={}", exact(m)));
+    }
+    if shot.bridge_timeout != crate::bridge::process::DEFAULT_REPLY_TIMEOUT.as_secs_f64() {
+        v.push(format!("--bridge-timeout={}", exact(shot.bridge_timeout)));
     }
     v
 }

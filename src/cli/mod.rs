@@ -88,6 +88,22 @@ pub struct ShotArgs {
     /// peak_rss_mb (this process and the USD bridge).
     #[arg(long)]
     pub timings: Option<PathBuf>,
+    /// Seconds the USD bridge may take for any one answer (opening the
+    /// stage is the longest) before it is stopped and the run fails; the
+    /// default fits a 10 GB stage.
+    #[arg(long, value_name = "SECONDS", default_value_t = crate::bridge::process::DEFAULT_REPLY_TIMEOUT.as_secs_f64())]
+    pub bridge_timeout: f64,
+}
+
+impl ShotArgs {
+    /// Starts the USD bridge with `--bridge-timeout` on every answer.
+    pub fn start_bridge(&self, env: &Environment) -> Result<Bridge, CliError> {
+        let t = self.bridge_timeout;
+        if !(t.is_finite() && t > 0.0 && t <= 1e9) {
+            return Err(CliError::Usage(format!("--bridge-timeout {t} must be a number of seconds > 0")));
+        }
+        Ok(Bridge::start_with_timeout(env, std::time::Duration::from_secs_f64(t))?)
+    }
 }
 
 fn parse_frames(s: &str) -> Result<(f64, f64), String> {
@@ -173,9 +189,15 @@ pub fn check_output(stage: &Path, output: &Path) -> Result<(), CliError> {
         return Err(CliError::Usage(format!("{}: the output would overwrite the input stage; choose another -o", output.display())));
     }
     match output.extension().and_then(|e| e.to_str()) {
-        Some("usda") | Some("usdc") | Some("usd") => Ok(()),
-        _ => Err(CliError::Usage(format!("{}: the output must end in .usda, .usdc or .usd", output.display()))),
+        Some("usda") | Some("usdc") | Some("usd") => {}
+        _ => return Err(CliError::Usage(format!("{}: the output must end in .usda, .usdc or .usd", output.display()))),
     }
+    check_writable(output, "the output layer")
+}
+
+/// Checks before any work that `path` can be written ([`crate::output::check_writable`]).
+pub fn check_writable(path: &Path, flag: &str) -> Result<(), CliError> {
+    crate::output::check_writable(path, flag).map_err(|e| CliError::Usage(e.to_string()))
 }
 
 /// The layer options `annotate`, `finalize` and `farm` share.
@@ -243,8 +265,11 @@ pub fn load_rig(shot: &ShotArgs) -> Result<LoadedShot, CliError> {
 
 fn load(shot: &ShotArgs, geometry: bool) -> Result<LoadedShot, CliError> {
     let t0 = Instant::now();
+    if let Some(path) = &shot.timings {
+        check_writable(path, "--timings")?;
+    }
     let env = Environment::locate()?;
-    let mut bridge = Bridge::start(&env)?;
+    let mut bridge = shot.start_bridge(&env)?;
     let request = SceneRequest { stage: shot.stage.clone(), camera: shot.camera.clone(), frames: shot.frames };
     let reading = progress::Progress::start(shot, &format!("reading {}", shot.stage.display()), None);
     let scene = if geometry {
@@ -273,15 +298,9 @@ pub fn mask_series(results: &[FrameResult], rigs: &[StereoRig], mode: MaskMode, 
     )
 }
 
-/// Writes JSON atomically (aside, then renamed), like every output.
+/// Writes JSON with the one output writer ([`crate::output`]).
 pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
-    let err = |e: std::io::Error| CliError::Usage(format!("{}: cannot write: {e}", path.display()));
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(err)?;
-    serde_json::to_writer_pretty(&mut tmp, value).map_err(|e| err(e.into()))?;
-    std::io::Write::write_all(&mut tmp, b"\n").map_err(err)?;
-    tmp.persist(path).map_err(|e| err(e.error))?;
-    Ok(())
+    crate::output::write_json(path, value).map_err(|e| CliError::Usage(e.to_string()))
 }
 
 pub fn fmt_frame(f: f64) -> String {

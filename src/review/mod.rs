@@ -20,7 +20,6 @@ pub mod export;
 pub mod render;
 pub mod report;
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::bridge::RenderSettings;
@@ -182,22 +181,9 @@ fn glyph(c: char) -> [u8; 8] {
     })
 }
 
-/// Writes bytes atomically: to a temporary file in the same folder, then
-/// renamed over `path` (an old file survives any failure).
+/// Writes bytes with the one output writer ([`crate::output`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let err = |e: std::io::Error| format!("{}: cannot write: {e}", path.display());
-    let mut tmp = tempfile::Builder::new().prefix(".usdstereo-").tempfile_in(dir).map_err(err)?;
-    tmp.write_all(bytes).map_err(err)?;
-    tmp.as_file().sync_all().map_err(err)?;
-    // tempfile makes private files; outputs are ordinary ones.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let _ = tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644));
-    }
-    tmp.persist(path).map_err(|e| err(e.error))?;
-    Ok(())
+    crate::output::write_atomic(path, bytes).map_err(|e| e.to_string())
 }
 
 /// Writes an image as PNG, atomically.
