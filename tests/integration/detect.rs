@@ -9,7 +9,7 @@ use usdstereo::detect::{detect, Culling};
 use crate::util::*;
 
 fn shot(stage: std::path::PathBuf) -> ShotArgs {
-    ShotArgs { stage, camera: None, frames: None, screen_width: None, max_parallax: None, quiet: true, verbose: false, timings: None }
+    ShotArgs { stage, camera: None, frames: None, screen_width: None, max_parallax: None, quiet: true, verbose: false, timings: None, bridge_timeout: usdstereo::bridge::process::DEFAULT_REPLY_TIMEOUT.as_secs_f64() }
 }
 
 fn same_answer(stage: std::path::PathBuf) {

@@ -10,6 +10,7 @@ mod bad_input;
 mod check;
 mod detect;
 mod farm;
+mod faults;
 mod hardening;
 mod properties;
 mod review;
