@@ -22,6 +22,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import numpy as np  # noqa: E402
 
 import protocol  # noqa: E402
+from layers_used import used_layers  # noqa: E402
 
 # Run as the bridge: the protocol moves to its own file descriptors before
 # pxr loads (protocol.claim_stdio); imported, the module leaves stdio alone.
@@ -769,6 +770,7 @@ def read_scene(out, request):
         "time_codes_per_second": stage.GetTimeCodesPerSecond(),
         "frames_per_second": stage.GetFramesPerSecond(),
         "frames": times,
+        "used_layers": used_layers(stage),
     }
     w = protocol.Writer()
     rig, rig_prims = read_rig(w, stage, path, request.get("camera"), times)

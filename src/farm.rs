@@ -15,18 +15,22 @@
 //!    (no geometry), checks every partial against it with [`merge`], rebuilds
 //!    the [`FrameResult`]s and authors the same layer a single run writes.
 //!
-//! # The partial format (version 1)
+//! # The partial format (version 2)
 //!
 //! A JSON object: `format` (`"usdstereo-partial"`), `format_version`,
-//! `tool_version`, `shot` (the absolute stage path, the SHA-256 of the
-//! stage's root layer file, the rig anchor path), `parameters` (the options
+//! `tool_version`, `shot` (the absolute stage path, the rig anchor path,
+//! and every layer the composed stage uses, as pxr's `GetUsedLayers`
+//! reports them: root layer, sublayers, references, payloads, clips, each
+//! by its resolved file and the SHA-256 of its bytes; version 1 hashed the
+//! root layer only), `parameters` (the options
 //! that change detection: `screen_width`, `max_parallax`), and `frames`, one
 //! entry per frame in time order. Every floating-point number is written as
 //! a decimal *string* that parses back to the identical `f64` (`"inf"` for
 //! an infinite z_MPP): the layer finalize writes must be bit-for-bit the one
 //! a single run writes, and a JSON number does not promise that.
 //!
-//! This module is pure: no files, processes or Python (see `cli::farm`).
+//! This module has no processes or Python (see `cli::farm`); its only I/O is
+//! [`Fingerprint::of`] hashing the shot's layer files.
 
 use std::collections::BTreeMap;
 
@@ -38,7 +42,7 @@ use crate::rig::StereoRig;
 /// The `format` field of every partial.
 pub const FORMAT: &str = "usdstereo-partial";
 /// The partial format this tool writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// Partials are only merged by the version of the tool that made them.
 pub const TOOL_VERSION: &str = env!("CARGO_PKG_VERSION");
 /// The file extension `finalize` looks for in a folder.
@@ -91,10 +95,62 @@ mod exact {
 pub struct Fingerprint {
     /// The stage file, absolute.
     pub stage: String,
-    /// SHA-256 (hex) of the stage's root layer file.
-    pub root_layer_sha256: String,
     /// The rig anchor: the rig camera, or a camera pair's parent.
     pub camera: String,
+    /// Every layer the composed stage uses, sorted by path.
+    pub layers: Vec<UsedLayer>,
+    /// Asset paths the stage names that do not resolve (filled by the
+    /// unresolved-asset check; empty until then).
+    #[serde(default)]
+    pub unresolved_assets: Vec<String>,
+}
+
+/// One layer of the composed stage: its resolved file (or, for a layer
+/// without one, its name) and the SHA-256 (hex) of its content.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UsedLayer {
+    pub path: String,
+    pub sha256: String,
+}
+
+impl Fingerprint {
+    /// The fingerprint of a shot read through the bridge: `used` is what
+    /// the bridge reported (`Bridge::used_layers`); each layer file is
+    /// hashed here.
+    pub fn of(stage: &std::path::Path, camera: &str, used: &[crate::bridge::LayerUse]) -> Result<Fingerprint, FarmError> {
+        let abs = stage.canonicalize().or_else(|_| std::path::absolute(stage)).unwrap_or_else(|_| stage.to_path_buf());
+        let mut layers = used
+            .iter()
+            .map(|l| {
+                let sha256 = match &l.sha256 {
+                    Some(h) => h.clone(),
+                    None => sha256_file(std::path::Path::new(&l.path))
+                        .map_err(|e| FarmError::LayerUnreadable { layer: l.path.clone(), reason: e.to_string() })?,
+                };
+                Ok(UsedLayer { path: l.path.clone(), sha256 })
+            })
+            .collect::<Result<Vec<_>, FarmError>>()?;
+        layers.sort_by(|a, b| a.path.cmp(&b.path));
+        layers.dedup();
+        Ok(Fingerprint { stage: abs.to_string_lossy().into_owned(), camera: camera.into(), layers, unresolved_assets: vec![] })
+    }
+}
+
+/// SHA-256 (hex) of a file, read in pieces (a set can be gigabytes).
+fn sha256_file(path: &std::path::Path) -> std::io::Result<String> {
+    use sha2::{Digest, Sha256};
+    use std::io::Read;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    Ok(hasher.finalize().iter().map(|b| format!("{b:02x}")).collect())
 }
 
 /// The options that change detection's answer. (Mask mode, ease rate and
@@ -249,6 +305,11 @@ pub enum FarmError {
     RigChanged { file: String, frame: String, what: &'static str, found: String, expected: String },
     #[error("{file}: {reason}")]
     Malformed { file: String, reason: String },
+    /// A layer of the shot differs from when the partial was made.
+    #[error("{file}: made before the shot's layer {layer} {change}; re-run its chunk")]
+    LayerChanged { file: String, layer: String, change: String },
+    #[error("{layer}: a layer of the shot cannot be read to fingerprint it: {reason}")]
+    LayerUnreadable { layer: String, reason: String },
 }
 
 fn fmt_frame(f: f64) -> String {
@@ -334,15 +395,12 @@ fn check_shot(file: &str, p: &Partial, e: &Expected) -> Result<(), FarmError> {
     if p.shot.stage != e.shot.stage {
         return other("stage", &p.shot.stage, &e.shot.stage);
     }
-    if p.shot.root_layer_sha256 != e.shot.root_layer_sha256 {
-        return other(
-            "root layer SHA-256",
-            &format!("{}… (the stage file was edited since)", short(&p.shot.root_layer_sha256)),
-            &format!("{}…", short(&e.shot.root_layer_sha256)),
-        );
-    }
     if p.shot.camera != e.shot.camera {
         return other("rig camera", &p.shot.camera, &e.shot.camera);
+    }
+    check_layers(file, &p.shot, &e.shot)?;
+    if p.shot.unresolved_assets != e.shot.unresolved_assets {
+        return other("unresolved assets", &p.shot.unresolved_assets.join(", "), &e.shot.unresolved_assets.join(", "));
     }
     let params = |what: &'static str, found: Option<f64>, expected: Option<f64>| -> Result<(), FarmError> {
         let equal = match (found, expected) {
@@ -358,6 +416,25 @@ fn check_shot(file: &str, p: &Partial, e: &Expected) -> Result<(), FarmError> {
     };
     params("--screen-width", p.parameters.screen_width, e.parameters.screen_width)?;
     params("--max-parallax", p.parameters.max_parallax, e.parameters.max_parallax)?;
+    Ok(())
+}
+
+/// Every layer the shot uses now must be one the partial was made from,
+/// with the same content; the first difference is named.
+fn check_layers(file: &str, made: &Fingerprint, now: &Fingerprint) -> Result<(), FarmError> {
+    let changed = |layer: &str, change: String| Err(FarmError::LayerChanged { file: file.into(), layer: layer.into(), change });
+    let then: BTreeMap<&str, &str> = made.layers.iter().map(|l| (l.path.as_str(), l.sha256.as_str())).collect();
+    let current: BTreeMap<&str, &str> = now.layers.iter().map(|l| (l.path.as_str(), l.sha256.as_str())).collect();
+    for (path, hash) in &current {
+        match then.get(path) {
+            Some(old) if old == hash => {}
+            Some(old) => return changed(path, format!("changed (SHA-256 {}… then, {}… now)", short(old), short(hash))),
+            None => return changed(path, "was part of it (the shot uses this layer now, it did not then)".into()),
+        }
+    }
+    if let Some(path) = then.keys().find(|p| !current.contains_key(*p)) {
+        return changed(path, "stopped being part of it (the shot used this layer then, it does not now)".into());
+    }
     Ok(())
 }
 
@@ -414,7 +491,15 @@ mod tests {
     use super::*;
 
     fn shot() -> Fingerprint {
-        Fingerprint { stage: "/shots/a/shot.usda".into(), root_layer_sha256: "ab".repeat(32), camera: "/World/Cam".into() }
+        Fingerprint {
+            stage: "/shots/a/shot.usda".into(),
+            camera: "/World/Cam".into(),
+            layers: vec![
+                UsedLayer { path: "/shots/a/shot.usda".into(), sha256: "ab".repeat(32) },
+                UsedLayer { path: "/shots/set.usda".into(), sha256: "12".repeat(32) },
+            ],
+            unresolved_assets: vec![],
+        }
     }
 
     fn rig_at(f: f64) -> RigValues {
@@ -513,9 +598,21 @@ mod tests {
     fn refuses_other_shots_and_parameters() {
         let f = frames(1001, 1010);
         let mut p = part(1001, 1010);
-        p.shot.root_layer_sha256 = "cd".repeat(32);
+        p.shot.layers[1].sha256 = "cd".repeat(32);
         let e = merge(&named(vec![p]), &expected(&f)).unwrap_err();
-        assert!(matches!(e, FarmError::OtherShot { what: "root layer SHA-256", .. }), "{e}");
+        assert_eq!(
+            e.to_string(),
+            "p0.usdstereo: made before the shot's layer /shots/set.usda changed (SHA-256 cdcdcdcdcdcd… then, 121212121212… now); re-run its chunk"
+        );
+        let mut p = part(1001, 1010);
+        p.shot.layers.pop();
+        let e = merge(&named(vec![p]), &expected(&f)).unwrap_err();
+        assert!(matches!(&e, FarmError::LayerChanged { layer, .. } if layer == "/shots/set.usda"), "{e}");
+        assert!(e.to_string().contains("uses this layer now"), "{e}");
+        let mut p = part(1001, 1010);
+        p.shot.layers.push(UsedLayer { path: "/shots/old_set.usda".into(), sha256: "00".repeat(32) });
+        let e = merge(&named(vec![p]), &expected(&f)).unwrap_err();
+        assert!(matches!(&e, FarmError::LayerChanged { layer, .. } if layer == "/shots/old_set.usda"), "{e}");
         let mut p = part(1001, 1010);
         p.shot.stage = "/shots/b/shot.usda".into();
         assert!(matches!(merge(&named(vec![p]), &expected(&f)).unwrap_err(), FarmError::OtherShot { what: "stage", .. }));
@@ -556,15 +653,38 @@ mod tests {
         assert!(matches!(Partial::parse("a", "not json").unwrap_err(), FarmError::NotAPartial { .. }));
         assert!(matches!(Partial::parse("a", r#"{"format": "other"}"#).unwrap_err(), FarmError::NotAPartial { .. }));
         let mut v = part(1, 2).to_json();
-        v["format_version"] = 2.into();
+        // Version 1 partials hashed the root layer only: they are refused.
+        v["format_version"] = 1.into();
         let e = Partial::parse("a", &v.to_string()).unwrap_err();
-        assert_eq!(e.to_string(), format!("a: partial format version 2; this usdstereo reads version {FORMAT_VERSION}"));
+        assert_eq!(e.to_string(), format!("a: partial format version 1; this usdstereo reads version {FORMAT_VERSION}"));
         let mut v = part(1, 2).to_json();
         v["tool_version"] = "0.0.1".into();
         assert!(matches!(Partial::parse("a", &v.to_string()).unwrap_err(), FarmError::ToolVersion { .. }));
         let mut v = part(1, 2).to_json();
         v["frames"][0]["left"]["d_min"] = "abc".into();
         assert!(matches!(Partial::parse("a", &v.to_string()).unwrap_err(), FarmError::NotAPartial { .. }));
+    }
+
+    #[test]
+    fn fingerprints_hash_every_layer_file_and_sort_them() {
+        use crate::bridge::LayerUse;
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a.usda"), dir.path().join("b.usda"));
+        std::fs::write(&a, b"abc").unwrap();
+        std::fs::write(&b, b"").unwrap();
+        let used = vec![
+            LayerUse { path: b.to_string_lossy().into(), sha256: None },
+            LayerUse { path: "anonymous shot-session.usda".into(), sha256: Some("ff".repeat(32)) },
+            LayerUse { path: a.to_string_lossy().into(), sha256: None },
+        ];
+        let f = Fingerprint::of(&a, "/Cam", &used).unwrap();
+        let paths: Vec<&str> = f.layers.iter().map(|l| l.path.as_str()).collect();
+        assert_eq!(paths, vec![a.to_str().unwrap(), b.to_str().unwrap(), "anonymous shot-session.usda"]);
+        // SHA-256 of "abc" and of nothing (FIPS 180-2 test vectors).
+        assert_eq!(f.layers[0].sha256, "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+        assert_eq!(f.layers[1].sha256, "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+        let gone = vec![LayerUse { path: dir.path().join("gone.usda").to_string_lossy().into(), sha256: None }];
+        assert!(matches!(Fingerprint::of(&a, "/Cam", &gone), Err(FarmError::LayerUnreadable { .. })));
     }
 
     #[test]

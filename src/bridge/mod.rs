@@ -151,6 +151,24 @@ pub struct Bridge {
     process: Supervised,
     pub usd_version: Vec<u64>,
     pub schema_registered: bool,
+    /// The layers the last stage read uses (its `stage_info`), for the
+    /// farm's fingerprint.
+    pub used_layers: Vec<LayerUse>,
+}
+
+/// A layer a composed stage uses (`GetUsedLayers`): its resolved file, or
+/// for a layer without one its name and the SHA-256 the bridge computed.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LayerUse {
+    pub path: String,
+    pub sha256: Option<String>,
+}
+
+fn decode_used_layers(info: &Message) -> Vec<LayerUse> {
+    let list = info.get("used_layers").as_array().cloned().unwrap_or_default();
+    list.iter()
+        .filter_map(|l| Some(LayerUse { path: l["path"].as_str()?.to_string(), sha256: l["sha256"].as_str().map(String::from) }))
+        .collect()
 }
 
 /// What `read_scene` asks for.
@@ -211,7 +229,7 @@ impl Bridge {
             .env("PYTHONUNBUFFERED", "1")
             .env("PYTHONDONTWRITEBYTECODE", "1");
         let process = Supervised::spawn(command, reply_timeout).map_err(|source| BridgeError::Spawn { python: env.python.clone(), source })?;
-        let mut bridge = Bridge { process, usd_version: vec![], schema_registered: false };
+        let mut bridge = Bridge { process, usd_version: vec![], schema_registered: false, used_layers: vec![] };
         let hello = bridge.receive()?;
         if hello.kind() != "hello" {
             return Err(bridge.broken(format!("expected hello, got {}", hello.kind())));
@@ -299,7 +317,9 @@ impl Bridge {
         })))?;
         let mut colors: Vec<[f32; 3]> = Vec::new();
         let stage_name = req.stage.display().to_string();
-        let (stage, frames) = decode_stage_info(&self.receive()?, &req.stage);
+        let info = self.receive()?;
+        self.used_layers = decode_used_layers(&info);
+        let (stage, frames) = decode_stage_info(&info, &req.stage);
         let nf = frames.len();
         let rig_msg = self.receive()?;
         let rig = decode_rig(&rig_msg, nf)?;
@@ -365,7 +385,9 @@ impl Bridge {
             "frames": req.frames.map(|(a, b)| vec![a, b]),
             "geometry": false,
         })))?;
-        let (stage, frames) = decode_stage_info(&self.receive()?, &req.stage);
+        let info = self.receive()?;
+        self.used_layers = decode_used_layers(&info);
+        let (stage, frames) = decode_stage_info(&info, &req.stage);
         let rig = decode_rig(&self.receive()?, frames.len())?;
         self.expect_done()?;
         Ok(Scene { stage, frames, rig, meshes: vec![], placements: vec![] })

@@ -12,7 +12,6 @@ use std::time::Instant;
 
 use clap::Args;
 use serde_json::{json, Value as Json};
-use sha2::{Digest, Sha256};
 
 use super::progress::{self, Timings};
 use super::{annotate, load_rig, load_shot, mask_series, write_json, CliError, LoadedShot, ShotArgs, EXIT_OK, LayerArgs};
@@ -95,7 +94,7 @@ pub fn annotate_partial(shot: &ShotArgs, partial: &Path) -> Result<u8, CliError>
     let t_detect = Instant::now();
     let results = detect::detect(&scene, &rigs, Culling::On, &Tolerances::default());
     let detect_s = t_detect.elapsed().as_secs_f64();
-    let fingerprint = fingerprint(&shot.stage, scene.rig.anchor_path())?;
+    let fingerprint = fingerprint(&shot.stage, scene.rig.anchor_path(), &bridge)?;
     let p = Partial::new(fingerprint, parameters(shot), &results, &rigs, |i| scene.placements[i as usize].label.clone());
     write_json(partial, &p.to_json())?;
     if !shot.quiet {
@@ -121,13 +120,9 @@ fn same_file(a: &Path, b: &Path) -> bool {
     matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
 }
 
-/// The absolute stage path and the SHA-256 of its root layer file.
-fn fingerprint(stage: &Path, anchor: &str) -> Result<Fingerprint, CliError> {
-    let abs = stage.canonicalize().or_else(|_| std::path::absolute(stage)).unwrap_or_else(|_| stage.to_path_buf());
-    let bytes = std::fs::read(stage).map_err(|e| CliError::Usage(format!("{}: cannot be read: {e}", stage.display())))?;
-    let hash = Sha256::digest(&bytes);
-    let hex: String = hash.iter().map(|b| format!("{b:02x}")).collect();
-    Ok(Fingerprint { stage: abs.to_string_lossy().into_owned(), root_layer_sha256: hex, camera: anchor.into() })
+/// The shot's fingerprint: every layer the stage just read uses ([`Fingerprint::of`]).
+fn fingerprint(stage: &Path, anchor: &str, bridge: &crate::bridge::Bridge) -> Result<Fingerprint, CliError> {
+    Fingerprint::of(stage, anchor, &bridge.used_layers).map_err(|e| CliError::Usage(e.to_string()))
 }
 
 // ------------------------------------------------------------------ pass 2
@@ -187,7 +182,7 @@ fn read_partials(files: &[PathBuf]) -> Result<Vec<(String, Partial)>, CliError> 
 fn finalize(shot: &ShotArgs, layer: &LayerArgs, output: &Path, partials: &[(String, Partial)], rig_only: LoadedShot) -> Result<Vec<FrameResult>, CliError> {
     let LoadedShot { mut bridge, scene, rigs, .. } = rig_only;
     let expected = Expected {
-        shot: fingerprint(&shot.stage, scene.rig.anchor_path())?,
+        shot: fingerprint(&shot.stage, scene.rig.anchor_path(), &bridge)?,
         parameters: parameters(shot),
         frames: &scene.frames,
         rigs: rigs.iter().map(RigValues::of).collect(),

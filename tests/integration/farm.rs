@@ -218,7 +218,7 @@ fn finalize_refuses_partials_that_do_not_fit() {
     let mut shot = std::fs::read_to_string(&stage).unwrap();
     shot.push_str("\n# edited\n");
     std::fs::write(&stage, shot).unwrap();
-    refused(&fin(&[&a, &b]), "the stage file was edited since");
+    refused(&fin(&[&a, &b]), "toein.usda changed (SHA-256");
 }
 
 // ------------------------------------------------------------------ Dask

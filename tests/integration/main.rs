@@ -11,6 +11,7 @@ mod check;
 mod detect;
 mod farm;
 mod faults;
+mod fingerprint;
 mod hardening;
 mod properties;
 mod review;
