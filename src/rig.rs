@@ -85,6 +85,10 @@ pub enum RigError {
     PairSwapped { prim: String, frame: f64 },
     #[error("--{flag} {value} must be a finite number > 0")]
     BadOverride { flag: &'static str, value: f64 },
+    /// Every command needs at least one frame (review and city start from
+    /// the first).
+    #[error("the shot has no frames to work on (its frame list is empty)")]
+    NoFrames,
     #[error("{prim}: stereo:interaxial {} and stereo:convergenceDistance {} at frame {} give the eye cameras a film offset of {} (beyond what a float attribute holds)", Num(*.interaxial), Num(*.convergence), Num(*.frame), .offset)]
     EyeOffsetOverflow { prim: String, frame: f64, interaxial: f64, convergence: f64, offset: f64 },
 }
@@ -200,6 +204,9 @@ pub fn build_rigs(input: &RigInput, frames: &[f64], overrides: &ScreenOverrides)
                 return Err(RigError::BadOverride { flag, value: v });
             }
         }
+    }
+    if frames.is_empty() {
+        return Err(RigError::NoFrames);
     }
     match input {
         RigInput::Api { camera, attributes } => build_api(camera, attributes, frames, overrides),
@@ -667,5 +674,15 @@ mod tests {
         let attrs = StereoAttributes { interaxial: None, ..attrs };
         let e = build_rigs(&RigInput::Api { camera: cam, attributes: attrs }, &[1.0], &Default::default()).unwrap_err();
         assert!(matches!(e, RigError::NotAuthored { attribute: "stereo:interaxial", .. }));
+    }
+
+    /// An empty frame list (a stage or bridge that reads no frames) is an
+    /// error, never an empty rig list that review and city index into.
+    #[test]
+    fn no_frames_is_an_error() {
+        let cam = samples("/Cam", DAffine3::IDENTITY, 0.0);
+        let attrs = StereoAttributes { path: "/Cam".into(), interaxial: Some(vec![]), convergence_distance: Some(vec![]), ..Default::default() };
+        let e = build_rigs(&RigInput::Api { camera: cam, attributes: attrs }, &[], &Default::default()).unwrap_err();
+        assert!(matches!(e, RigError::NoFrames), "{e}");
     }
 }

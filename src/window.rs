@@ -144,7 +144,9 @@ pub fn section_extent(rig: &StereoRig, depth: f64) -> f64 {
 /// trapezoid. Should the near plane cut a corner (more than 4 points), the
 /// quad is the bounding rectangle in the section's plane, which covers it.
 fn quad_of(section: &[DVec3]) -> Option<[DVec3; 4]> {
-    if section.len() < 3 || crate::clip::polygon_area(section) <= 0.0 {
+    // A NaN or infinite corner (a NaN depth, an overflowing rig) is no
+    // mask; `!(area > 0)` also refuses a NaN area.
+    if section.len() < 3 || !section.iter().all(|p| p.is_finite()) || !(crate::clip::polygon_area(section) > 0.0) {
         return None;
     }
     let bounds = |f: fn(&DVec3) -> f64| {
@@ -157,7 +159,7 @@ fn quad_of(section: &[DVec3]) -> Option<[DVec3; 4]> {
             .min_by(|&a, &b| {
                 let ka = section[a].x + section[a].y;
                 let kb = section[b].x + section[b].y;
-                ka.partial_cmp(&kb).unwrap()
+                ka.total_cmp(&kb)
             })
             .unwrap();
         return Some(std::array::from_fn(|i| section[(start + i) % 4]));
@@ -172,6 +174,39 @@ mod tests {
     use super::*;
     use crate::detect::SideResult;
     use crate::frustum::PinholeCamera;
+    use proptest::prelude::*;
+
+    /// Any float, NaN and the infinities often (issue 12: a NaN once
+    /// panicked in `partial_cmp().unwrap()`).
+    fn any_coordinate() -> impl Strategy<Value = f64> {
+        prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY), -1e3..1e3f64, any::<f64>()]
+    }
+
+    proptest! {
+        #[test]
+        fn quads_of_any_points_never_panic(xs in prop::collection::vec(any_coordinate(), 9..=24)) {
+            let pts: Vec<DVec3> = xs.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect();
+            if let Some(q) = quad_of(&pts) {
+                prop_assert!(q.iter().all(|p| p.is_finite()));
+            }
+        }
+
+        #[test]
+        fn mask_quads_at_any_depth_never_panic(depth in any_coordinate()) {
+            if let Some(q) = mask_quad(&rig(), Side::Left, depth) {
+                prop_assert!(q.iter().all(|p| p.is_finite()));
+            }
+        }
+    }
+
+    #[test]
+    fn a_quad_with_a_nan_corner_is_no_mask() {
+        let mut q = vec![DVec3::new(0.0, 0.0, -1.0), DVec3::new(1.0, 0.0, -1.0), DVec3::new(1.0, 1.0, -1.0), DVec3::new(0.0, 1.0, -1.0)];
+        assert!(quad_of(&q).is_some());
+        q[2].x = f64::NAN;
+        assert_eq!(quad_of(&q), None);
+        assert_eq!(mask_quad(&rig(), Side::Left, f64::NAN), None);
+    }
 
     fn rig() -> StereoRig {
         crate::rig::test_rig(

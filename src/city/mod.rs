@@ -91,6 +91,8 @@ pub enum CityError {
     Inconsistent,
     #[error("the stereo frustum never sees the ground plane (up = {0}); nothing to build on (check --ground-height)")]
     NoGround(f64),
+    #[error("a city needs at least one frame, with one limit each ({rigs} rigs, {limits} limits)")]
+    NoFrames { rigs: usize, limits: usize },
 }
 
 /// What a face of the city is made of (selects its material).
@@ -201,6 +203,9 @@ fn check(name: &'static str, v: f64) -> Result<(), CityError> {
 
 /// Generates the city for `rigs` with `limits` (one per rig frame).
 pub fn generate(rigs: &[StereoRig], limits: Vec<FrameLimit>, up_axis: UpAxis, meters_per_unit: f64, params: &CityParams) -> Result<City, CityError> {
+    if rigs.is_empty() || limits.len() != rigs.len() {
+        return Err(CityError::NoFrames { rigs: rigs.len(), limits: limits.len() });
+    }
     for (n, v) in [
         ("block-size", params.block_size_m),
         ("street-width", params.street_width_m),
@@ -585,6 +590,12 @@ impl City {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn no_frames_is_an_error_not_a_panic() {
+        let e = generate(&[], vec![], UpAxis::Y, 0.01, &CityParams::default()).unwrap_err();
+        assert!(matches!(e, CityError::NoFrames { rigs: 0, limits: 0 }), "{e}");
+    }
 
     #[test]
     fn box_faces_are_closed_and_outward() {

@@ -181,3 +181,45 @@ fn c_code_writing_to_fd_1_cannot_corrupt_the_protocol() {
     let strip = |p: &Path| std::fs::read_to_string(p).unwrap().lines().filter(|l| !l.contains(".usda\"")).collect::<Vec<_>>().join("\n");
     assert_eq!(strip(&noisy_out), strip(&plain), "the layer written under noise differs");
 }
+
+/// A bridge whose answer has no frames at all (every array empty): review
+/// and city once indexed the first rig of an empty list. Every command must
+/// refuse it in one line.
+#[test]
+fn an_empty_frame_list_is_refused_by_every_command() {
+    let empty = "import numpy as np\nout = os.fdopen(1, 'wb')\nhello(out)\n\
+        while True:\n    m = protocol.receive(sys.stdin.buffer)\n    if m is None or m[0]['type'] == 'quit':\n        break\n    h = m[0]\n\
+        \x20   if h['type'] == 'read_scene':\n\
+        \x20       protocol.send(out, {'type': 'stage_info', 'stage': h['stage'], 'up_axis': 'Y', 'meters_per_unit': 0.01, 'start_time_code': 1, 'end_time_code': 1, 'time_codes_per_second': 24, 'frames_per_second': 24, 'frames': [], 'used_layers': []})\n\
+        \x20       w = protocol.Writer()\n\
+        \x20       f = lambda: w.blob(np.zeros(0), 'f64')\n\
+        \x20       cam = {'path': '/Cam', 'projection': [], 'local_to_world': w.blob(np.zeros((0, 16)), 'f64'), 'focal_length': f(), 'horizontal_aperture': f(), 'vertical_aperture': f(), 'horizontal_aperture_offset': f(), 'vertical_aperture_offset': f(), 'near': f(), 'far': f()}\n\
+        \x20       attrs = {'path': '/Cam', 'interaxial': f(), 'convergence_distance': f(), 'screen_width': None, 'max_positive_parallax': None, 'max_negative_parallax': None, 'convergence_mode': None, 'pivot': None}\n\
+        \x20       w.send(out, {'type': 'rig', 'kind': 'api', 'camera': cam, 'attributes': attrs})\n\
+        \x20       protocol.send(out, {'type': 'done', 'stats': {}})\n\
+        \x20   else:\n\
+        \x20       protocol.send(out, {'type': 'error', 'kind': 'request', 'message': 'fake bridge: not served'})\n";
+    let dir = tempdir();
+    let home = fake_home(dir.path(), empty);
+    let stage = bad_stage("good_rig.usda");
+    let st = stage.to_str().unwrap();
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    let layer = dir.path().join("out.usda");
+    let l = layer.to_str().unwrap();
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["annotate", st, "-o", l],
+        vec!["city", st, "-o", l],
+        vec!["preview", st, "-o", o],
+        vec!["report", st, "-o", o],
+        vec!["check", st],
+    ];
+    for args in cases {
+        let r = run_with_home(&home, dir.path(), &args, 60.0);
+        assert_eq!(r.code, 2, "{args:?}: {}", r.stderr);
+        let lines: Vec<&str> = r.stderr.lines().collect();
+        assert_eq!(lines.len(), 1, "{args:?}: {}", r.stderr);
+        assert!(lines[0].starts_with("usdstereo: error: ") && lines[0].contains("no frames"), "{args:?}: {}", lines[0]);
+        assert!(!lines[0].contains("panicked"), "{}", lines[0]);
+    }
+}
