@@ -66,6 +66,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
         return Err(OutputError::Unusable { path: path.display().to_string(), reason: "is a folder".into() });
     }
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "output".into());
+    remove_stale_temporaries(folder_of(path), &name);
     let (file, pending) = loop {
         let n = SEQUENCE.fetch_add(1, Ordering::Relaxed);
         let tmp = folder_of(path).join(format!(".{name}.tmp-{}-{n}", std::process::id()));
@@ -88,6 +89,32 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
         let _ = dir.sync_all();
     }
     Ok(())
+}
+
+/// A run killed with SIGKILL while writing leaves `.NAME.tmp-PID-N`; the
+/// next write of NAME removes those whose process is gone (another live
+/// writer's file is left alone).
+fn remove_stale_temporaries(folder: &Path, name: &str) {
+    let prefix = format!(".{name}.tmp-");
+    let Ok(entries) = std::fs::read_dir(folder) else { return };
+    for entry in entries.flatten() {
+        let file = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = file.strip_prefix(&prefix) else { continue };
+        let Some((pid, n)) = rest.split_once('-') else { continue };
+        let (Ok(pid), true) = (pid.parse::<u32>(), !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit())) else { continue };
+        if pid != std::process::id() && !process_running(pid) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
+/// True while `pid` is a live process; a zombie (killed, not yet reaped) is
+/// not.
+fn process_running(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat.rsplit_once(')').and_then(|(_, s)| s.split_whitespace().next()).is_some_and(|state| state != "Z"),
+        Err(_) => false,
+    }
 }
 
 /// A new file with mode 0666 masked by the process umask (the kernel does
@@ -171,6 +198,20 @@ mod tests {
         assert_eq!(mode(&path), 0o666 & !umask());
         let names: Vec<String> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
         assert_eq!(names, vec!["a.json".to_string()], "no temporary file left");
+    }
+
+    #[test]
+    fn stale_temporaries_of_dead_writers_are_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.json");
+        // PID 1 is alive; a PID past the kernel's maximum never is.
+        let (live, dead) = (dir.path().join(".r.json.tmp-1-0"), dir.path().join(".r.json.tmp-4999999-3"));
+        let layer = dir.path().join(".r.json.tmp-4999999.usda");
+        for f in [&live, &dead, &layer] {
+            std::fs::write(f, b"x").unwrap();
+        }
+        write_atomic(&path, b"{}").unwrap();
+        assert!(live.exists() && layer.exists() && !dead.exists());
     }
 
     #[test]

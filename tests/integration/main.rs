@@ -13,6 +13,7 @@ mod farm;
 mod faults;
 mod fingerprint;
 mod hardening;
+mod outputs;
 mod properties;
 mod review;
 mod schema;
