@@ -45,13 +45,14 @@ pub struct CheckTolerances {
     pub absolute: f64,
     /// Shell thickness for open meshes, as a fraction of the mesh's size.
     pub shell_fraction: f64,
-    /// Relative tolerance on mask section areas and bounds.
+    /// Relative tolerance on mask section areas and bounds (manifold3d
+    /// slices the volume exactly, so the contract's 1e-6 holds).
     pub mask_relative: f64,
 }
 
 impl Default for CheckTolerances {
     fn default() -> Self {
-        CheckTolerances { relative: 1e-6, absolute: 1e-9, shell_fraction: 1e-6, mask_relative: 1e-5 }
+        CheckTolerances { relative: 1e-6, absolute: 1e-9, shell_fraction: 1e-6, mask_relative: 1e-6 }
     }
 }
 

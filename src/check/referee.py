@@ -89,11 +89,20 @@ class Referee:
         return float(np.min(verts @ np.asarray(g) + g0))
 
     def section(self, planes_raw, depth, half, delta):
-        """The section of the volume at depth `depth` (a plane z = -depth), as
-        (area, xmin, xmax, ymin, ymax): a slab of thickness 2·delta cut by
-        the planes, its volume over its thickness."""
-        slab = _trim(m3.Manifold.cube((2 * half, 2 * half, 2 * delta)).translate((-half, -half, -depth - delta)), planes_raw)
-        if slab.is_empty():
+        """The section of the volume at depth `depth` (the plane z = -depth),
+        as (area, xmin, xmax, ymin, ymax), by manifold3d's own slicing: a
+        block around that plane cut by the planes, then `Manifold.slice`,
+        whose CrossSection area and bounds are exact to rounding. (A thin
+        slab's volume over its thickness, as before, was off by up to 3e-4
+        on sliver sections.) The block reaches `reach` to either side, far
+        more than `delta`, so the trim never works on a sliver solid."""
+        reach = max(0.25 * depth, 1000 * delta)
+        block = m3.Manifold.cube((2 * half, 2 * half, 2 * reach)).translate((-half, -half, -depth - reach))
+        block = _trim(block, planes_raw)
+        if block.is_empty():
             return (0.0, 0.0, 0.0, 0.0, 0.0)
-        lo_x, lo_y, _, hi_x, hi_y, _ = slab.bounding_box()
-        return (slab.volume() / (2 * delta), lo_x, hi_x, lo_y, hi_y)
+        cut = block.slice(-depth)
+        if cut.is_empty():
+            return (0.0, 0.0, 0.0, 0.0, 0.0)
+        lo_x, lo_y, hi_x, hi_y = cut.bounds()
+        return (cut.area(), lo_x, hi_x, lo_y, hi_y)
