@@ -43,6 +43,7 @@ pub mod farm;
 pub mod frustum;
 pub mod layer;
 pub mod picture;
+pub mod output;
 pub mod polytope;
 pub mod review;
 pub mod rig;

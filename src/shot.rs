@@ -25,7 +25,7 @@ use crate::rig::{self, RigError, ScreenOverrides, StereoRig};
 use crate::scene::{Placement, Scene};
 
 /// What to read, and the screen overrides that change the rig.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct ShotOptions {
     /// The shot's root layer (.usda, .usdc, .usd).
     pub stage: PathBuf,
@@ -45,6 +45,24 @@ pub struct ShotOptions {
     /// How the stage resolves and composes: search paths, variant
     /// selections, strict mode (`crate::composition`).
     pub resolve: StageOptions,
+    /// The longest the bridge may take for any one answer
+    /// ([`crate::bridge::process::DEFAULT_REPLY_TIMEOUT`] by default).
+    pub bridge_timeout: std::time::Duration,
+}
+
+impl Default for ShotOptions {
+    fn default() -> Self {
+        ShotOptions {
+            stage: PathBuf::new(),
+            camera: None,
+            frames: None,
+            screen: ScreenOverrides::default(),
+            layers: vec![],
+            include_generated: false,
+            resolve: StageOptions::default(),
+            bridge_timeout: crate::bridge::process::DEFAULT_REPLY_TIMEOUT,
+        }
+    }
 }
 
 /// How much of the stage to read.
@@ -110,7 +128,7 @@ impl Shot {
     /// [`Shot::load`] with a located environment.
     pub fn load_in(env: &Environment, options: ShotOptions, read: Read) -> Result<Shot, ShotError> {
         let t0 = Instant::now();
-        let mut bridge = Bridge::start(env)?;
+        let mut bridge = Bridge::start_with_timeout(env, options.bridge_timeout)?;
         bridge.set_stage_options(&options.resolve)?;
         let request = options.request();
         let scene_options = SceneOptions { layers: options.absolute_layers(), include_generated: options.include_generated };

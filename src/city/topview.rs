@@ -85,11 +85,7 @@ pub fn write(city: &City, rigs: &[StereoRig], path: &std::path::Path) -> Result<
     let mut rgb = vec![0u8; 3 * WIDTH as usize * height as usize];
     draw(&view, city, rigs, &seen_polys, &path_pts, Raster::new(&mut rgb, WIDTH, height).into_drawing_area()).map_err(|e| err(e.to_string()))?;
     let png = crate::picture::encode_png(WIDTH, height, png::ColorType::Rgb, &rgb).map_err(err)?;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| err(e.to_string()))?;
-    std::io::Write::write_all(&mut tmp, &png).map_err(|e| err(e.to_string()))?;
-    tmp.persist(path).map_err(|e| err(e.error.to_string()))?;
-    Ok(())
+    crate::output::write_atomic(path, &png).map_err(|e| err(e.reason().to_string()))
 }
 
 /// Draws the top view: seen regions, streets and sidewalks, buildings, the

@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Args;
 
 use super::progress::{self, Progress, Timings};
-use super::{check_output, write_json, CliError, LayerArgs, ShotArgs, EXIT_OK};
+use super::{check_output, check_writable, write_json, CliError, LayerArgs, ShotArgs, EXIT_OK};
 use crate::annotate::{self, Annotation, DetectionReport};
 use crate::review::session::export_2d;
 use crate::shot::Read;
@@ -52,14 +52,21 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     // Every output is checked before the (slow) shot is read.
     let output = a.layer.output(&a.shot.stage)?;
     if let Some(p) = &a.export_2d {
-        crate::review::export::export_paths(p).map_err(CliError::Usage)?;
+        let (csv, json) = crate::review::export::export_paths(p).map_err(CliError::Usage)?;
+        for path in csv.iter().chain(json.iter()) {
+            check_writable(path, "--export-2d")?;
+        }
     }
     if let Some(review) = &a.review {
         check_output(&a.shot.stage, review)?;
     }
+    if let Some(report) = &a.report {
+        check_writable(report, "--report")?;
+    }
+    let shot_options = a.shot.options()?;
     let options = a.layer.annotate_options();
     let t0 = Instant::now();
-    let mut shot = super::load_shot(&a.shot, a.shot.options(), Read::Geometry)?;
+    let mut shot = super::load_shot(&a.shot, shot_options, Read::Geometry)?;
     let t_detect = Instant::now();
     let detecting = Progress::start(&a.shot, "detecting window violations", Some(shot.rigs.len() as u64));
     let annotation = Annotation::of(&shot, &options, &|| detecting.inc());

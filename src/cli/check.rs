@@ -62,11 +62,14 @@ pub fn referee_and_report(shot: &Shot, annotation: &Annotation, report: Option<&
 }
 
 pub fn run(a: CheckArgs) -> Result<u8, CliError> {
+    if let Some(report) = &a.report {
+        super::check_writable(report, "--report")?;
+    }
     if let Some(city) = &a.city {
         return run_city(&a, city);
     }
     let t0 = Instant::now();
-    let shot = super::load_shot(&a.shot, a.shot.options(), Read::Geometry)?;
+    let shot = super::load_shot(&a.shot, a.shot.options()?, Read::Geometry)?;
     let t_detect = Instant::now();
     let mut results = shot.detect(&|| {});
     let detect_s = t_detect.elapsed().as_secs_f64();
@@ -87,15 +90,16 @@ pub fn run(a: CheckArgs) -> Result<u8, CliError> {
 
 fn run_city(a: &CheckArgs, city_layer: &Path) -> Result<u8, CliError> {
     let t0 = Instant::now();
+    let shot_options = a.shot.options()?;
     let env = Environment::locate()?;
     let record = {
-        let mut bridge = Bridge::start(&env)?;
-        bridge.set_stage_options(&a.shot.options().resolve)?;
+        let mut bridge = Bridge::start_with_timeout(&env, shot_options.bridge_timeout)?;
+        bridge.set_stage_options(&shot_options.resolve)?;
         let (data, _) = bridge.layer_info(city_layer)?;
         CityRecord::from_layer_data(&city_layer.display().to_string(), &data).map_err(|e| CliError::Usage(e.to_string()))?
     };
     let zmin = record.z_min().map_err(CliError::Usage)?;
-    let options = ShotOptions { frames: a.shot.frames.or(record.frame_range()), layers: vec![city_layer.to_path_buf()], ..a.shot.options() };
+    let options = ShotOptions { frames: a.shot.frames.or(record.frame_range()), layers: vec![city_layer.to_path_buf()], ..shot_options };
     let shot = Shot::load_in(&env, options, Read::Geometry)?;
     super::report_composition(&a.shot, &shot.scene.stage.composition);
     let frame_limits = limits::frame_limits(&shot.rigs, record.sff, zmin, record.max_depth, shot.camera()).map_err(|e| CliError::Usage(e.to_string()))?;

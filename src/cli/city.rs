@@ -87,6 +87,9 @@ fn parse_scale(s: &str) -> Result<Scale, String> {
 pub fn run(a: CityArgs) -> Result<u8, CliError> {
     let output = a.output.clone().unwrap_or_else(|| default_output(&a.shot.stage, "city"));
     check_output(&a.shot.stage, &output)?;
+    if let Some(png) = &a.top_view {
+        super::check_writable(png, "--top-view")?;
+    }
     let mut params = CityParams {
         seed: a.seed,
         density: a.density,
@@ -105,7 +108,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         return Err(bad(limits::LimitError::BadSff(a.sff)));
     }
     let t0 = Instant::now();
-    let Shot { mut bridge, scene, rigs, read_seconds, options, .. } = super::load_shot(&a.shot, a.shot.options(), Read::RigOnly)?;
+    let Shot { mut bridge, scene, rigs, read_seconds, options, .. } = super::load_shot(&a.shot, a.shot.options()?, Read::RigOnly)?;
     let camera = scene.rig.anchor_path().to_string();
     let frame_limits = limits::frame_limits(&rigs, a.sff, a.zmin, a.max_depth, &camera).map_err(bad)?;
     params.scale = match a.scale {

@@ -91,6 +91,11 @@ pub struct ShotArgs {
     /// peak_rss_mb (this process and the USD bridge).
     #[arg(long)]
     pub timings: Option<PathBuf>,
+    /// Seconds the USD bridge may take for any one answer (opening the
+    /// stage is the longest) before it is stopped and the run fails; the
+    /// default fits a 10 GB stage.
+    #[arg(long, value_name = "SECONDS", default_value_t = crate::bridge::process::DEFAULT_REPLY_TIMEOUT.as_secs_f64())]
+    pub bridge_timeout: f64,
     #[command(flatten)]
     pub resolve: ResolveArgs,
 }
@@ -121,9 +126,17 @@ impl ResolveArgs {
 }
 
 impl ShotArgs {
-    /// The library's view of these options (no layers composed).
-    pub fn options(&self) -> ShotOptions {
-        ShotOptions {
+    /// The library's view of these options (no layers composed), checked:
+    /// `--bridge-timeout` is a usable number and `--timings` can be written.
+    pub fn options(&self) -> Result<ShotOptions, CliError> {
+        let t = self.bridge_timeout;
+        if !(t.is_finite() && t > 0.0 && t <= 1e9) {
+            return Err(CliError::Usage(format!("--bridge-timeout {t} must be a number of seconds > 0")));
+        }
+        if let Some(path) = &self.timings {
+            check_writable(path, "--timings")?;
+        }
+        Ok(ShotOptions {
             stage: self.stage.clone(),
             camera: self.camera.clone(),
             frames: self.frames,
@@ -131,7 +144,8 @@ impl ShotArgs {
             layers: vec![],
             include_generated: false,
             resolve: self.resolve.options(),
-        }
+            bridge_timeout: std::time::Duration::from_secs_f64(t),
+        })
     }
 }
 
@@ -222,9 +236,15 @@ pub fn check_output(stage: &Path, output: &Path) -> Result<(), CliError> {
         return Err(CliError::Usage(format!("{}: the output would overwrite the input stage; choose another -o", output.display())));
     }
     match output.extension().and_then(|e| e.to_str()) {
-        Some("usda") | Some("usdc") | Some("usd") => Ok(()),
-        _ => Err(CliError::Usage(format!("{}: the output must end in .usda, .usdc or .usd", output.display()))),
+        Some("usda") | Some("usdc") | Some("usd") => {}
+        _ => return Err(CliError::Usage(format!("{}: the output must end in .usda, .usdc or .usd", output.display()))),
     }
+    check_writable(output, "the output layer")
+}
+
+/// Checks before any work that `path` can be written ([`crate::output::check_writable`]).
+pub fn check_writable(path: &Path, flag: &str) -> Result<(), CliError> {
+    crate::output::check_writable(path, flag).map_err(|e| CliError::Usage(e.to_string()))
 }
 
 /// The layer options `annotate`, `finalize` and `farm` share.
@@ -329,15 +349,9 @@ pub fn print_read(args: &ShotArgs, shot: &crate::shot::Shot) {
     }
 }
 
-/// Writes JSON atomically (aside, then renamed), like every output.
+/// Writes JSON with the one output writer ([`crate::output`]).
 pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), CliError> {
-    let err = |e: std::io::Error| CliError::Usage(format!("{}: cannot write: {e}", path.display()));
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(err)?;
-    serde_json::to_writer_pretty(&mut tmp, value).map_err(|e| err(e.into()))?;
-    std::io::Write::write_all(&mut tmp, b"\n").map_err(err)?;
-    tmp.persist(path).map_err(|e| err(e.error))?;
-    Ok(())
+    crate::output::write_json(path, value).map_err(|e| CliError::Usage(e.to_string()))
 }
 
 #[cfg(test)]

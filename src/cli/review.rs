@@ -122,7 +122,7 @@ fn thumb_check(w: u32, flag: &str) -> Result<(), CliError> {
 /// Reads the shot once, composed with `--layer`s (and their floating
 /// windows), and detects on it.
 fn prepare(args: &ShotArgs, r: &RenderArgs, masks: bool) -> Result<Review, CliError> {
-    let mut options = args.options();
+    let mut options = args.options()?;
     options.layers = r.layers.clone();
     options.include_generated = true;
     let shot = super::load_shot(args, options, Read::Geometry)?;

@@ -10,7 +10,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 use super::{chunk_file_name, merge, Expected, FarmError, Fingerprint, Parameters, Partial, RigValues, EXTENSION};
 use crate::annotate::{AnnotateOptions, Annotation};
@@ -48,20 +47,12 @@ fn absolute(p: &Path) -> PathBuf {
     std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
 }
 
-/// The shot's fingerprint: its root layer's hash, the rig anchor and every
-/// asset that did not compose.
+/// The shot's fingerprint: every layer the composed stage uses, hashed
+/// ([`Fingerprint::of`]), the rig anchor and every asset that did not
+/// compose.
 pub fn shot_fingerprint(shot: &Shot) -> Result<Fingerprint, FarmRunError> {
-    Ok(Fingerprint { unresolved_assets: shot.scene.stage.composition.unresolved_assets(), ..fingerprint(shot.stage(), shot.camera())? })
-}
-
-/// The absolute stage path and the SHA-256 of its root layer file (the
-/// unresolved assets are [`shot_fingerprint`]'s to fill in).
-pub fn fingerprint(stage: &Path, anchor: &str) -> Result<Fingerprint, FarmRunError> {
-    let abs = stage.canonicalize().or_else(|_| std::path::absolute(stage)).unwrap_or_else(|_| stage.to_path_buf());
-    let bytes = std::fs::read(stage).map_err(|e| file_error(stage, format!("cannot be read: {e}")))?;
-    let hash = Sha256::digest(&bytes);
-    let hex: String = hash.iter().map(|b| format!("{b:02x}")).collect();
-    Ok(Fingerprint { stage: abs.to_string_lossy().into_owned(), root_layer_sha256: hex, camera: anchor.into(), unresolved_assets: vec![] })
+    let fingerprint = Fingerprint::of(shot.stage(), shot.camera(), &shot.bridge.used_layers)?;
+    Ok(Fingerprint { unresolved_assets: shot.scene.stage.composition.unresolved_assets(), ..fingerprint })
 }
 
 /// Pass 1: the partial result of `shot`'s detection.
@@ -157,6 +148,9 @@ pub fn shot_argv(options: &ShotOptions) -> Vec<String> {
     }
     if options.resolve.strict {
         v.push("--strict".into());
+    }
+    if options.bridge_timeout != crate::bridge::process::DEFAULT_REPLY_TIMEOUT {
+        v.push(format!("--bridge-timeout={}", exact(options.bridge_timeout.as_secs_f64())));
     }
     v
 }

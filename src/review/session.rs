@@ -184,6 +184,9 @@ pub fn preview(rv: &Review, options: &PreviewOptions) -> Result<Vec<PathBuf>, Re
     let no_hidden: Vec<bool> = vec![false; rv.is_mask.len()];
     let input = rv.input(true, &no_hidden);
     let rigs = rv.rigs();
+    // Locals, not `rv`, cross into the parallel closures (the bridge in the
+    // shot is not Sync).
+    let (results, full) = (&rv.annotation.results, rv.res);
     let n = rigs.len();
     let single = n == 1;
     let err = ReviewError::Output;
@@ -194,7 +197,7 @@ pub fn preview(rv: &Review, options: &PreviewOptions) -> Result<Vec<PathBuf>, Re
                 .into_par_iter()
                 .map(|i| {
                     let (l, r) = render_pair(&input, i, &rigs[i], &res, 2);
-                    let sides = violation_sides(&rv.annotation.results[i]);
+                    let sides = violation_sides(&results[i]);
                     let label = if sides.is_empty() { fmt_frame(rigs[i].time) } else { format!("{} {}", fmt_frame(rigs[i].time), sides) };
                     Tile { image: anaglyph(&l.image, &r.image), label, flagged: !sides.is_empty() }
                 })
@@ -211,7 +214,7 @@ pub fn preview(rv: &Review, options: &PreviewOptions) -> Result<Vec<PathBuf>, Re
             let files: Vec<Vec<PathBuf>> = (0..n)
                 .into_par_iter()
                 .map(|i| -> Result<Vec<PathBuf>, String> {
-                    let (l, r) = render_pair(&input, i, &rigs[i], &rv.res, options.supersample);
+                    let (l, r) = render_pair(&input, i, &rigs[i], &full, options.supersample);
                     let mut v = vec![];
                     for (kind, img) in [("left", l.image.clone()), ("right", r.image.clone()), ("anaglyph", anaglyph(&l.image, &r.image)), ("side_by_side", side_by_side(&l.image, &r.image))] {
                         let p = names(i, kind);
@@ -257,19 +260,20 @@ fn chart_frames(rv: &Review, depth_width: u32) -> Vec<ChartFrame> {
     let index = detect::DetectIndex::new(&rv.shot.scene);
     let rigs = rv.rigs();
     let counted = rv.is_mask.iter().position(|m| *m).unwrap_or(rv.is_mask.len());
+    let (scene, annotation) = (&rv.shot.scene, &rv.annotation);
     (0..rigs.len())
         .into_par_iter()
         .map(|i| {
             let rig = &rigs[i];
-            let nearest = detect::nearest_in_view(&rv.shot.scene, &index, counted, i, rig);
+            let nearest = detect::nearest_in_view(scene, &index, counted, i, rig);
             let (l, r) = render_pair(&before, i, rig, &depth_res, 1);
             let far = [l.depth_range(), r.depth_range()].into_iter().flatten().map(|x| x.1).reduce(f64::max);
             let farthest = match (far, nearest) {
                 (Some(f), Some(n)) => Some(f.max(n)),
                 (f, n) => f.or(n),
             };
-            let v = &rv.annotation.results[i];
-            ChartFrame::new(rig, nearest, farthest, (rv.annotation.masks.left[i], rv.annotation.masks.right[i]), (v.left.d_min.is_some(), v.right.d_min.is_some()))
+            let v = &annotation.results[i];
+            ChartFrame::new(rig, nearest, farthest, (annotation.masks.left[i], annotation.masks.right[i]), (v.left.d_min.is_some(), v.right.d_min.is_some()))
         })
         .collect()
 }
@@ -335,7 +339,7 @@ pub fn report(rv: &Review, options: &ReportOptions, extra_layers: &[PathBuf]) ->
 
     // Numbers: the detection report and the 2D export.
     let detection = serde_json::to_value(DetectionReport::new(scene, rigs, &rv.annotation)).expect("the detection report serialises");
-    write_json_file(&out.join("detection.json"), &detection).map_err(err)?;
+    crate::output::write_json(&out.join("detection.json"), &detection).map_err(|e| ReviewError::Output(e.to_string()))?;
     let edges = export::edges(rigs, &rv.annotation.masks.left, &rv.annotation.masks.right, &rv.res);
     export::write(&out.join("masks_2d"), &edges, &rv.res, &rv.shot.stage().to_string_lossy(), rv.shot.camera()).map_err(err)?;
 
@@ -390,13 +394,6 @@ pub fn report(rv: &Review, options: &ReportOptions, extra_layers: &[PathBuf]) ->
     let index = out.join("index.html");
     write_atomic(&index, report::html(&page).as_bytes()).map_err(err)?;
     Ok(ReportWritten { index, violating_frames: violating.len() })
-}
-
-/// Pretty JSON with a final newline, written atomically.
-pub fn write_json_file(path: &Path, value: &serde_json::Value) -> Result<(), String> {
-    let mut text = serde_json::to_string_pretty(value).map_err(|e| format!("{}: {e}", path.display()))?;
-    text.push('\n');
-    write_atomic(path, text.as_bytes())
 }
 
 /// `annotate --export-2d`: the masks as 2D edges at the stage's render
