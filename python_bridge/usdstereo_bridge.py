@@ -1020,6 +1020,8 @@ def main():
                 validate(out, header)
             elif kind == "layer_info":
                 layer_info(out, header)
+            elif kind == "world_bounds":
+                __import__("bounds").world_bounds(out, header, sys.modules[__name__])
             else:
                 raise BridgeError("request", f"unknown request {kind!r}")
         except BridgeError as e:

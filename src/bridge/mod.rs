@@ -8,6 +8,7 @@
 //! the executable was built in, so `target/release/usdstereo` works from any
 //! directory and any shell.
 
+pub mod bounds;
 pub mod protocol;
 
 use std::io::{BufReader, BufWriter, Read};

@@ -151,7 +151,7 @@ pub struct BoundedVolume {
 }
 
 impl BoundedVolume {
-    fn new(volume: ConvexVolume, world: &Aabb) -> Option<BoundedVolume> {
+    pub fn new(volume: ConvexVolume, world: &Aabb) -> Option<BoundedVolume> {
         let faces = volume.faces_within(world);
         if faces.len() < 4 {
             return None;
@@ -192,7 +192,7 @@ pub struct WorldVolumes {
 }
 
 /// The eye frustum as a world-space volume.
-fn eye_volume(eye: &Frustum, rig: &StereoRig) -> ConvexVolume {
+pub fn eye_volume(eye: &Frustum, rig: &StereoRig) -> ConvexVolume {
     ConvexVolume::new(eye.planes().iter().map(|h| h.pushed_forward(&rig.rig_to_world)).collect())
 }
 

@@ -18,7 +18,9 @@
 //! Generation is deterministic: each block draws from its own ChaCha stream
 //! seeded by `(seed, block)`, so the result does not depend on threads.
 
+pub mod keepout;
 pub mod limits;
+pub mod survey;
 pub mod topview;
 
 use glam::{DVec2, DVec3};
@@ -30,6 +32,7 @@ use crate::clip::{Aabb, HalfSpace};
 use crate::polytope::ConvexVolume;
 use crate::rig::StereoRig;
 use crate::scene::UpAxis;
+use keepout::{KeepOut, KeepOutParams, PrimBounds};
 use limits::{BoundedVolume, FrameLimit, WorldVolumes};
 
 /// The generator's parameters (lengths in metres).
@@ -51,8 +54,14 @@ pub struct CityParams {
     pub downtown_radius: f64,
     /// Lots per area multiplier: lot sizes shrink by `√density`.
     pub density: f64,
-    /// No building closer than this to any eye, on the ground.
+    /// Nothing of the city within this distance of either eye on any
+    /// frame (metres, not scaled by `scale`).
     pub clearance_m: f64,
+    /// Margin around the set's prims (metres, not scaled by `scale`).
+    pub set_margin_m: f64,
+    /// The most buildings the survey lets the city have (estimated before
+    /// anything is generated).
+    pub max_buildings: usize,
     /// Height of the ground plane along the up axis, in scene units.
     pub ground_height: f64,
     /// Multiplies every length above (not the ground height): a city for a
@@ -74,12 +83,18 @@ impl Default for CityParams {
             height_max_m: 140.0,
             downtown_radius: 0.3,
             density: 1.0,
-            clearance_m: 4.0,
+            clearance_m: 2.0,
+            set_margin_m: 1.0,
+            max_buildings: DEFAULT_MAX_BUILDINGS,
             ground_height: 0.0,
             scale: 1.0,
         }
     }
 }
+
+/// `--max-buildings` by default: about a million buildings (some 50 M
+/// triangles), which generates and writes within a minute and 2 GB.
+pub const DEFAULT_MAX_BUILDINGS: usize = 1_000_000;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CityError {
@@ -91,6 +106,10 @@ pub enum CityError {
     Inconsistent,
     #[error("the stereo frustum never sees the ground plane (up = {0}); nothing to build on (check --ground-height)")]
     NoGround(f64),
+    #[error("--{0} {1} must be a finite number >= 0")]
+    BadDistance(&'static str, f64),
+    #[error("the city would have {} buildings, more than --max-buildings {max}{cause}: raise --max-buildings, or bound the depth with --max-depth (or a lower --sff)", if *.at_least >= *.max as f64 { format!("at least {:.0}", .at_least) } else { format!("up to {:.0}", .lots) })]
+    TooBig { at_least: f64, lots: f64, max: usize, cause: String },
 }
 
 /// What a face of the city is made of (selects its material).
@@ -141,6 +160,11 @@ pub struct City {
     pub ground: Ground,
     pub volumes: WorldVolumes,
     pub params: CityParams,
+    /// The set and camera volumes the city keeps out of.
+    pub keep_out: KeepOut,
+    /// Grid cells laid out, and quadtree nodes tested, by the survey.
+    pub cells: usize,
+    pub survey_nodes: usize,
     /// Buildings considered, and how many were left out or shortened by the rule.
     pub lots: usize,
     pub left_out: usize,
@@ -199,8 +223,9 @@ fn check(name: &'static str, v: f64) -> Result<(), CityError> {
     }
 }
 
-/// Generates the city for `rigs` with `limits` (one per rig frame).
-pub fn generate(rigs: &[StereoRig], limits: Vec<FrameLimit>, up_axis: UpAxis, meters_per_unit: f64, params: &CityParams) -> Result<City, CityError> {
+/// Generates the city for `rigs` with `limits` (one per rig frame), keeping
+/// out of the `set` prims' bounds (empty: the city is the whole environment).
+pub fn generate(rigs: &[StereoRig], limits: Vec<FrameLimit>, up_axis: UpAxis, meters_per_unit: f64, params: &CityParams, set: &[PrimBounds]) -> Result<City, CityError> {
     for (n, v) in [
         ("block-size", params.block_size_m),
         ("street-width", params.street_width_m),
@@ -213,6 +238,11 @@ pub fn generate(rigs: &[StereoRig], limits: Vec<FrameLimit>, up_axis: UpAxis, me
         ("scale", params.scale),
     ] {
         check(n, v)?;
+    }
+    for (n, v) in [("clearance", params.clearance_m), ("set-margin", params.set_margin_m)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(CityError::BadDistance(n, v));
+        }
     }
     if params.lot_width_min_m > params.lot_width_max_m || params.street_width_m + 2.0 * params.sidewalk_width_m >= params.block_size_m {
         return Err(CityError::Inconsistent);
@@ -237,18 +267,37 @@ pub fn generate(rigs: &[StereoRig], limits: Vec<FrameLimit>, up_axis: UpAxis, me
     let pitch = params.block_size_m * ground.scale;
     let (i0, i1) = ((region.0.x / pitch).floor() as i64, (region.1.x / pitch).ceil() as i64);
     let (j0, j1) = ((region.0.y / pitch).floor() as i64, (region.1.y / pitch).ceil() as i64);
-    let cells: Vec<(i64, i64)> = (j0..j1).flat_map(|j| (i0..i1).map(move |i| (i, j))).collect();
+    // Only the cells where something can survive the rule (survey).
+    let grid = survey::Grid {
+        i: (i0, i1),
+        j: (j0, j1),
+        pitch,
+        heights: (SLAB_BOTTOM_M * ground.scale, params.height_max_m * ground.scale * TALLEST_FACTOR),
+        base: params.sidewalk_height_m * ground.scale,
+    };
+    let surveyed = survey::survey(&grid, &ground, &volumes, lots_per_cell(params), params.max_buildings).map_err(|t| CityError::TooBig {
+        at_least: t.at_least,
+        lots: t.lots,
+        max: params.max_buildings,
+        cause: far_cause(&limits),
+    })?;
+    let cells = surveyed.cells;
+    let keep = keepout::keep_out(
+        set,
+        rigs,
+        &limits,
+        &ground,
+        meters_per_unit,
+        &KeepOutParams { set_margin_m: params.set_margin_m, clearance_m: params.clearance_m },
+        &volumes.world,
+    );
 
     // Downtown: on the first frame's view axis, at 60 % of its limit.
     let first = &rigs[0];
     let axis = first.rig_to_world.transform_vector3(-DVec3::Z);
     let downtown = ground.to_uv(first.rig_to_world.translation + axis * (0.6 * limits[0].limit));
     let radius = (params.downtown_radius * limits[0].limit).max(pitch);
-    let eyes: Vec<DVec2> = rigs
-        .iter()
-        .flat_map(|r| [r.left.eye_to_rig, r.right.eye_to_rig].map(|e| ground.to_uv(r.rig_to_world.transform_point3(e.translation))))
-        .collect();
-    let context = Context { ground, params, volumes: &volumes, downtown, radius, eyes: &eyes };
+    let context = Context { ground, params, volumes: &volumes, downtown, radius, keep: &keep };
 
     let results: Vec<(Block, usize, usize, usize)> = cells.par_iter().filter_map(|&c| context.block(c)).collect();
     let (mut lots, mut left_out, mut shortened) = (0, 0, 0);
@@ -261,7 +310,39 @@ pub fn generate(rigs: &[StereoRig], limits: Vec<FrameLimit>, up_axis: UpAxis, me
             blocks.push(b);
         }
     }
-    Ok(City { blocks, limits, ground, params: params.clone(), volumes, lots, left_out, shortened })
+    let (cells, survey_nodes) = (cells.len(), surveyed.nodes);
+    Ok(City { blocks, limits, ground, params: params.clone(), volumes, keep_out: keep, cells, survey_nodes, lots, left_out, shortened })
+}
+
+/// Street and sidewalk slabs reach this far below the ground (metres, scaled).
+const SLAB_BOTTOM_M: f64 = -0.2;
+/// The tallest building is this many times `--height-max` (tiers, rooftop).
+const TALLEST_FACTOR: f64 = 1.3;
+
+/// About how many lots a block holds (the layout of `Context::block`).
+pub fn lots_per_cell(p: &CityParams) -> f64 {
+    let root = p.density.sqrt();
+    let rows = ((2.0 * root).round()).max(2.0);
+    let inner = (p.block_size_m - p.street_width_m - 2.0 * p.sidewalk_width_m).max(0.0);
+    let frontage = 0.5 * (p.lot_width_min_m + p.lot_width_max_m) / root;
+    rows * (inner / frontage).max(1.0)
+}
+
+/// Why a city can grow without bound: the frames whose limit is the far
+/// plane or --max-depth because z_MPP is infinite (empty when none).
+fn far_cause(limits: &[FrameLimit]) -> String {
+    let far: Vec<&FrameLimit> = limits.iter().filter(|l| l.source != limits::LimitSource::Parallax).collect();
+    match (far.first(), far.last()) {
+        (Some(a), Some(b)) => format!(
+            " (z_MPP is infinite or past the far plane on {} of {} frames, {}..{}, where the limit is {} scene units)",
+            far.len(),
+            limits.len(),
+            a.time,
+            b.time,
+            far.iter().map(|l| l.limit).fold(0.0, f64::max)
+        ),
+        _ => String::new(),
+    }
 }
 
 /// Bisection steps when narrowing a footprint to fit (1/2^8 of the lot).
@@ -275,14 +356,17 @@ struct Context<'a> {
     volumes: &'a WorldVolumes,
     downtown: DVec2,
     radius: f64,
-    eyes: &'a [DVec2],
+    keep: &'a KeepOut,
 }
 
 /// One grid cell's view of the volumes: only those whose bounds reach the
 /// cell, found once, so a lot tests a handful instead of every frame's.
+/// `forbidden` holds the rule's volumes and the solid keep-out volumes;
+/// `flat` the set's flat ground, which only streets and sidewalks avoid.
 struct Cell<'c, 'a> {
     context: &'c Context<'a>,
     forbidden: Vec<&'a BoundedVolume>,
+    flat: Vec<&'a BoundedVolume>,
     seen: Vec<&'a BoundedVolume>,
 }
 
@@ -293,7 +377,7 @@ impl<'a> std::ops::Deref for Cell<'_, 'a> {
     }
 }
 
-impl Context<'_> {
+impl<'a> Context<'a> {
     /// One grid cell: its streets, sidewalk and buildings. Returns the block
     /// and (lots, left out, shortened).
     fn block(&self, (i, j): (i64, i64)) -> Option<(Block, usize, usize, usize)> {
@@ -303,14 +387,16 @@ impl Context<'_> {
         let pitch = p.block_size_m * s;
         let (u0, v0) = (i as f64 * pitch, j as f64 * pitch);
         let w = p.street_width_m * s;
-        let slab_bottom = -0.2 * s;
+        let slab_bottom = SLAB_BOTTOM_M * s;
         let walk_top = p.sidewalk_height_m * s;
-        let tallest = p.height_max_m * s * 1.3;
+        let tallest = p.height_max_m * s * TALLEST_FACTOR;
         let cell = g.aabb((u0, u0 + pitch), (v0, v0 + pitch), (slab_bottom, tallest));
+        let near = |v: &&'a BoundedVolume| v.bounds.overlaps(&cell);
         let here = Cell {
             context: self,
-            forbidden: self.volumes.forbidden.iter().filter(|v| v.bounds.overlaps(&cell)).collect(),
-            seen: self.volumes.seen.iter().filter(|v| v.bounds.overlaps(&cell)).collect(),
+            forbidden: self.volumes.forbidden.iter().chain(&self.keep.solid).filter(near).collect(),
+            flat: self.keep.flat.iter().filter(near).collect(),
+            seen: self.volumes.seen.iter().filter(near).collect(),
         };
         if !here.seen(&cell) {
             return None;
@@ -391,12 +477,6 @@ impl Cell<'_, '_> {
     fn building(&self, rng: &mut ChaCha8Rng, foot: ((f64, f64), (f64, f64)), base: f64, height: f64) -> Placed {
         let g = &self.ground;
         let ((a0, a1), (b0, b1)) = foot;
-        // Clearance from the eyes (on the ground).
-        let clear = self.params.clearance_m * g.scale;
-        let (lo, hi) = (DVec2::new(a0, b0), DVec2::new(a1, b1));
-        if self.eyes.iter().any(|e| e.clamp(lo, hi).distance(*e) < clear) {
-            return Placed::LeftOut;
-        }
         let s = g.scale;
         let tiers = if height > 70.0 * s { 3 } else if height > 30.0 * s { 2 } else { 1 };
         let rooftop = rng.random_bool(0.6).then(|| rng.random_range(1.5..4.0) * s);
@@ -487,7 +567,8 @@ impl Cell<'_, '_> {
     /// frame sees.
     fn cut_slab(&self, slab: &Aabb, surface: Surface) -> Vec<Solid> {
         let mut pieces = vec![ConvexVolume::from_aabb(slab)];
-        for v in self.forbidden_near(slab) {
+        let flat = self.flat.iter().copied().filter(|v| v.bounds.overlaps(slab));
+        for v in self.forbidden_near(slab).chain(flat) {
             if !v.meets_box(slab) {
                 continue;
             }
@@ -568,9 +649,14 @@ impl Building {
 
 /// The scale at which the default blocks fit the depth range: full size
 /// (1) from a 900 m deep range, down to 1/20 for a range of 45 m or less.
-pub fn auto_scale(limits: &[FrameLimit], meters_per_unit: f64) -> f64 {
-    let depth_m = limits.iter().map(|l| l.limit).fold(f64::INFINITY, f64::min) * meters_per_unit;
-    (depth_m / AUTO_SCALE_DEPTH_M).clamp(0.05, 1.0)
+/// The range is the whole shot's: the median of the frames' limits (so
+/// neither a few shallow frames nor a few infinite ones decide). Returns
+/// the scale and that depth in metres.
+pub fn auto_scale(limits: &[FrameLimit], meters_per_unit: f64) -> (f64, f64) {
+    let mut depths: Vec<f64> = limits.iter().map(|l| l.limit).collect();
+    depths.sort_by(f64::total_cmp);
+    let depth_m = depths.get(depths.len() / 2).copied().unwrap_or(0.0) * meters_per_unit;
+    ((depth_m / AUTO_SCALE_DEPTH_M).clamp(0.05, 1.0), depth_m)
 }
 
 /// Depth range (metres) at which `auto_scale` reaches full size: about 20 blocks.

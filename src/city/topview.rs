@@ -1,7 +1,8 @@
 //! The city seen from above (the left of the paper's fig. 2): building
 //! footprints shaded by height, streets, every frame's seen region of the
 //! ground, the eye frusta of the first and last frames, the limit lines
-//! (`sff · z_MPP`) and the camera path.
+//! (`sff · z_MPP`), the footprints the city keeps out of (the set's prims in
+//! orange, its flat ground in green) and the camera path.
 
 use glam::{DVec2, DVec3};
 use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Stroke, Transform};
@@ -119,6 +120,20 @@ pub fn write(city: &City, rigs: &[StereoRig], path: &std::path::Path) -> Result<
         let shade = (200.0 - 150.0 * t) as u8;
         if let Some(path) = polygon(&view, &poly) {
             pm.fill_path(&path, &paint(shade, shade, (shade as f64 * 1.05).min(255.0) as u8, 255), FillRule::Winding, id, None);
+        }
+    }
+    // What the city keeps out of: the set's boxes (with the margin) on the
+    // ground; flat ground first, so solid prims stand out on it.
+    for flat in [true, false] {
+        for f in city.keep_out.footprints.iter().filter(|f| f.flat == flat) {
+            let (p, q) = (g.to_uv(f.bounds.min), g.to_uv(f.bounds.max));
+            let (lo, hi) = (p.min(q), p.max(q));
+            let poly = [DVec2::new(lo.x, lo.y), DVec2::new(hi.x, lo.y), DVec2::new(hi.x, hi.y), DVec2::new(lo.x, hi.y)];
+            let (fill, line) = if flat { ((90, 170, 90, 60), (60, 140, 60, 200)) } else { ((240, 140, 30, 110), (200, 100, 10, 255)) };
+            if let Some(path) = polygon(&view, &poly) {
+                pm.fill_path(&path, &paint(fill.0, fill.1, fill.2, fill.3), FillRule::Winding, id, None);
+                pm.stroke_path(&path, &paint(line.0, line.1, line.2, line.3), &Stroke { width: 1.0, ..Stroke::default() }, id, None);
+            }
         }
     }
     // First and last frames: eye frusta and the limit line.

@@ -10,6 +10,8 @@ use serde_json::json;
 use super::progress::{self, Progress, Timings};
 use super::{check_output, default_output, load_rig, CliError, LoadedShot, ShotArgs, EXIT_OK};
 use crate::city::limits::{self, LimitSource, ZMin};
+use crate::bridge::bounds::BoundsRequest;
+use crate::bridge::SceneRequest;
 use crate::city::{self, CityParams};
 use crate::layer::{annotate::shot_metadata, city as city_layer};
 
@@ -64,6 +66,23 @@ pub struct CityArgs {
     /// Also draw the city from above, with the eye frusta and the limit (PNG).
     #[arg(long)]
     top_view: Option<PathBuf>,
+    /// Margin in metres around each of the set's prims the city keeps out of.
+    #[arg(long, default_value_t = CityParams::default().set_margin_m, allow_negative_numbers = true)]
+    set_margin: f64,
+    /// Also keep out of this prim's bounds (its whole subtree, on every
+    /// frame); repeatable. Works with --no-keep-out too.
+    #[arg(long, value_name = "PRIM")]
+    keep_out: Vec<String>,
+    /// Do not keep out of the shot's set: the city is the whole environment
+    /// (the paper's behaviour). The clearance and --keep-out still apply.
+    #[arg(long)]
+    no_keep_out: bool,
+    /// No city geometry within this many metres of either eye on any frame.
+    #[arg(long, default_value_t = CityParams::default().clearance_m, allow_negative_numbers = true)]
+    clearance: f64,
+    /// Stop (before generating) when the city would have more buildings.
+    #[arg(long, default_value_t = CityParams::default().max_buildings)]
+    max_buildings: usize,
 }
 
 /// `--scale`: automatic, or a factor.
@@ -108,6 +127,9 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         height_min_m: a.height_min,
         height_max_m: a.height_max,
         ground_height: a.ground_height,
+        clearance_m: a.clearance,
+        set_margin_m: a.set_margin,
+        max_buildings: a.max_buildings,
         ..CityParams::default()
     };
     // Parameters are checked before the (slower) shot is read.
@@ -118,14 +140,17 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
     let t0 = Instant::now();
     let LoadedShot { mut bridge, scene, rigs, read_seconds } = load_rig(&a.shot)?;
     let camera = scene.rig.anchor_path().to_string();
+    let request = SceneRequest { stage: a.shot.stage.clone(), camera: a.shot.camera.clone(), frames: a.shot.frames };
+    let measure = BoundsRequest { set: !a.no_keep_out, exclude: vec![camera.clone()], keep_out: a.keep_out.clone() };
+    let set = bridge.world_bounds(&request, &measure)?;
     let frame_limits = limits::frame_limits(&rigs, a.sff, a.zmin, a.max_depth, &camera).map_err(bad)?;
     params.scale = match a.scale {
         Scale::Fixed(v) => v,
-        Scale::Auto => city::auto_scale(&frame_limits, scene.stage.meters_per_unit),
+        Scale::Auto => city::auto_scale(&frame_limits, scene.stage.meters_per_unit).0,
     };
     let t_gen = Instant::now();
     let generating = Progress::start(&a.shot, "generating the city", None);
-    let city = city::generate(&rigs, frame_limits, scene.stage.up_axis, scene.stage.meters_per_unit, &params)
+    let city = city::generate(&rigs, frame_limits, scene.stage.up_axis, scene.stage.meters_per_unit, &params, &set)
         .map_err(|e| CliError::Usage(format!("{}: {e}", a.shot.stage.display())))?;
     generating.finish();
     let gen_seconds = t_gen.elapsed().as_secs_f64();
@@ -141,6 +166,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         "zMinRange": [city.limits.iter().map(|l| l.z_min).fold(f64::INFINITY, f64::min), city.limits.iter().map(|l| l.z_min).fold(f64::NEG_INFINITY, f64::max)],
         "limitRange": [city.limits.iter().map(|l| l.limit).fold(f64::INFINITY, f64::min), city.limits.iter().map(|l| l.limit).fold(f64::NEG_INFINITY, f64::max)],
         "maxDepth": a.max_depth,
+        "keepOut": {"set": !a.no_keep_out, "prims": a.keep_out, "setMargin": a.set_margin, "clearance": a.clearance},
         "seed": a.seed,
         "parameters": params,
         "screenWidth": a.shot.screen_width,
@@ -189,9 +215,22 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
             city.left_out,
             city.shortened
         );
-        if params.scale != 1.0 {
-            println!("  city scale {:.3}{}", params.scale, if a.scale == Scale::Auto { " (auto: the depth range is shallow; --scale 1 for full-size blocks)" } else { "" });
+        if a.scale == Scale::Auto {
+            let (_, depth_m) = city::auto_scale(&city.limits, scene.stage.meters_per_unit);
+            println!("  city scale {:.3} (auto, from the whole shot: the median limit over {} frames is {depth_m:.0} m; --scale to choose)", params.scale, lim.len());
+        } else if params.scale != 1.0 {
+            println!("  city scale {:.3}", params.scale);
         }
+        let k = &city.keep_out;
+        println!(
+            "  kept out of {} set prims ({} flat ground: no streets over them){}, {} m around both eyes on every frame; {} grid cells laid out ({} survey nodes)",
+            k.set_prims - a.keep_out.len(),
+            k.flat_prims,
+            if a.keep_out.is_empty() { String::new() } else { format!(" and {} --keep-out prims", a.keep_out.len()) },
+            a.clearance,
+            city.cells,
+            city.survey_nodes
+        );
         if !far_frames.is_empty() {
             println!(
                 "  z_MPP is infinite (or past the far plane) on {} of {} frames: there the limit is {}",
