@@ -98,13 +98,17 @@ impl ConvexVolume {
         // give every face twice: keep the first of each.
         let size = bounds.half_extent().length();
         let mut planes: Vec<HalfSpace> = Vec::with_capacity(self.planes.len() + 6);
-        for h in self.planes.iter().chain(ConvexVolume::from_aabb(bounds).planes.iter()) {
+        // Each kept plane's index in `self.planes` then the box's planes: the
+        // indices returned are these, not positions in the deduplicated list.
+        let mut original: Vec<usize> = Vec::with_capacity(self.planes.len() + 6);
+        for (k, h) in self.planes.iter().chain(ConvexVolume::from_aabb(bounds).planes.iter()).enumerate() {
             let u = h.normalized();
             if !planes.iter().any(|q| {
                 let q = q.normalized();
                 q.normal.dot(u.normal) > 1.0 - 1e-12 && (q.offset - u.offset).abs() <= 1e-12 * size.max(1.0)
             }) {
                 planes.push(*h);
+                original.push(k);
             }
         }
         let n_own = self.planes.len();
@@ -119,7 +123,7 @@ impl ConvexVolume {
             others.extend(planes.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, h)| *h));
             let face = dedup_polygon(clipper.clip(&square, &others), 1e-9 * size.max(1e-300));
             if face.len() >= 3 && polygon_area(&face) > min_area {
-                faces.push((i, face));
+                faces.push((original[i], face));
             }
             let _ = n_own;
         }
@@ -246,6 +250,21 @@ mod tests {
         let c = ConvexVolume::from_aabb(&cube(0.5, 1.5));
         assert!(a.intersection(&b).is_empty_within(&bounds), "face contact has no interior");
         assert!(!a.intersection(&c).is_empty_within(&bounds));
+    }
+
+    #[test]
+    fn simplifying_a_volume_with_a_repeated_plane_keeps_its_planes() {
+        // The unit cube's x <= 1 twice, then x >= 0.5: simplification must
+        // keep x >= 0.5 (the repeated plane once shifted the indices and
+        // dropped it, giving back the whole cube).
+        let bounds = cube(-1.0, 2.0);
+        let mut planes = ConvexVolume::from_aabb(&cube(0.0, 1.0)).planes;
+        planes.insert(0, planes[0]);
+        planes.push(HalfSpace { normal: -DVec3::X, offset: -0.5 });
+        let v = ConvexVolume::new(planes).simplified(&bounds);
+        let pts: Vec<DVec3> = v.faces_within(&bounds).into_iter().flatten().collect();
+        let min_x = pts.iter().map(|p| p.x).fold(f64::INFINITY, f64::min);
+        assert!((min_x - 0.5).abs() < 1e-12, "min x {min_x}");
     }
 
     #[test]

@@ -166,7 +166,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         "zMinRange": [city.limits.iter().map(|l| l.z_min).fold(f64::INFINITY, f64::min), city.limits.iter().map(|l| l.z_min).fold(f64::NEG_INFINITY, f64::max)],
         "limitRange": [city.limits.iter().map(|l| l.limit).fold(f64::INFINITY, f64::min), city.limits.iter().map(|l| l.limit).fold(f64::NEG_INFINITY, f64::max)],
         "maxDepth": a.max_depth,
-        "keepOut": {"set": !a.no_keep_out, "prims": a.keep_out, "setMargin": a.set_margin, "clearance": a.clearance},
+        "keepOut": {"set": !a.no_keep_out, "prims": a.keep_out.join(" "), "setMargin": a.set_margin, "clearance": a.clearance},
         "seed": a.seed,
         "parameters": params,
         "screenWidth": a.shot.screen_width,
