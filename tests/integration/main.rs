@@ -6,6 +6,7 @@
 
 mod annotate;
 mod city;
+mod city_keepout;
 mod bad_input;
 mod check;
 mod detect;

@@ -1,0 +1,146 @@
+//! `usdstereo city` around the shot's own set (issue 15): the city keeps out
+//! of the set's world bounds and clear of both eyes, checked by an
+//! independent manifold3d computation (`tests/support/check_keepout.py`),
+//! and its cost is bounded by what it keeps: an off-axis shot whose z_MPP
+//! turns infinite under a 10^6 far plane stops at once with one line, or
+//! finishes with --max-depth within the sff rule (`check_city.py`).
+//!
+//! The shots are the sample street (a set with buildings along a street)
+//! and two built here with pxr (`tests/support/make_city_shots.py`).
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use crate::util::*;
+
+/// The shots of make_city_shots.py, in a fresh folder.
+fn shots() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempdir();
+    let r = py("tests/support/make_city_shots.py", [dir.path()]);
+    assert_eq!(r.code, 0, "make_city_shots.py failed: {}", r.stderr);
+    let p = dir.path().to_path_buf();
+    (dir, p)
+}
+
+fn city(stage: &Path, out: &Path, args: &[&str]) -> (Run, Duration) {
+    let mut all: Vec<String> = vec!["city".into(), stage.to_string_lossy().into(), "-o".into(), out.to_string_lossy().into()];
+    all.extend(args.iter().map(|s| s.to_string()));
+    let t = Instant::now();
+    let run = usdstereo(&all);
+    (run, t.elapsed())
+}
+
+/// The keep-out checker's exit code and report.
+fn keepout(stage: &Path, layer: &Path, args: &[&str]) -> (i32, String, Value) {
+    let json = layer.with_extension("keepout.json");
+    let mut all: Vec<String> = vec![stage.to_string_lossy().into(), layer.to_string_lossy().into(), "--json".into(), json.to_string_lossy().into()];
+    all.extend(args.iter().map(|s| s.to_string()));
+    let r = py("tests/support/check_keepout.py", &all);
+    assert!(r.code == 0 || r.code == 1, "check_keepout.py could not check {}: {}{}", layer.display(), r.stdout, r.stderr);
+    (r.code, r.stdout.trim().to_string(), read_json(&json))
+}
+
+fn count(v: &Value, key: &str) -> usize {
+    v[key].as_array().map(|a| a.len()).unwrap_or(0)
+}
+
+#[test]
+fn street_city_keeps_out_of_the_set_and_still_obeys_sff() {
+    let stage = sample("street_offaxis.usda");
+    let dir = tempdir();
+    let frames = ["--frames", "1001:1012"];
+    let kept = dir.path().join("kept.usda");
+    city(&stage, &kept, &frames).0.ok();
+    let (code, line, report) = keepout(&stage, &kept, &frames);
+    assert_eq!(code, 0, "the city overlaps the set: {line}\n{report}");
+    assert!(report["set_prims"].as_u64().unwrap() >= 50, "{line}");
+    assert!(report["flat_prims"].as_u64().unwrap() >= 1, "the street's ground is flat: {line}");
+    // The rule still holds and the limit is still reached.
+    let json = dir.path().join("sff.json");
+    let r = py("tests/support/check_city.py", [stage.to_str().unwrap(), kept.to_str().unwrap(), "--sff", "0.95", "--frames", "1001:1012", "--min-fill", "0.95", "--json", json.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "check_city.py: {}{}", r.stdout, r.stderr);
+    // The paper's behaviour builds through the set: the checker sees it.
+    let through = dir.path().join("through.usda");
+    city(&stage, &through, &["--frames", "1001:1012", "--no-keep-out"]).0.ok();
+    let (code, line, report) = keepout(&stage, &through, &frames);
+    assert_eq!(code, 1, "--no-keep-out should overlap the set: {line}");
+    assert!(count(&report, "overlaps") > 10, "{line}");
+}
+
+#[test]
+fn a_moving_pair_keeps_its_clearance_on_every_frame() {
+    let (_d, dir) = shots();
+    let stage = dir.join("zup_pair.usda");
+    let layer = dir.join("zup.city.usda");
+    city(&stage, &layer, &[]).0.ok();
+    let (code, line, report) = keepout(&stage, &layer, &[]);
+    assert_eq!(code, 0, "{line}\n{report}");
+    // A wider clearance is honoured too (checked at that radius).
+    let wide = dir.join("wide.city.usda");
+    city(&stage, &wide, &["--clearance", "5", "--set-margin", "2"]).0.ok();
+    let (code, line, _) = keepout(&stage, &wide, &["--clearance", "5", "--set-margin", "2"]);
+    assert_eq!(code, 0, "{line}");
+    // Without clearance or keep-out the camera passes through the city.
+    let bare = dir.join("bare.city.usda");
+    city(&stage, &bare, &["--clearance", "0", "--no-keep-out"]).0.ok();
+    let (code, line, report) = keepout(&stage, &bare, &[]);
+    assert_eq!(code, 1, "{line}");
+    assert!(count(&report, "clearance") > 0, "{line}");
+}
+
+#[test]
+fn keep_out_prims_are_kept_out_of_even_without_the_set() {
+    let (_d, dir) = shots();
+    let stage = dir.join("zup_pair.usda");
+    let layer = dir.join("ko.city.usda");
+    city(&stage, &layer, &["--no-keep-out", "--keep-out", "/World/Set/House_2_L", "--keep-out", "/World/Set/House_3_R"]).0.ok();
+    let (code, line, report) = keepout(&stage, &layer, &["--no-set", "--keep-out", "/World/Set/House_2_L", "--keep-out", "/World/Set/House_3_R"]);
+    assert_eq!(code, 0, "{line}\n{report}");
+    assert_eq!(report["set_prims"].as_u64(), Some(2), "{line}");
+    // A prim that is not there is one line naming it.
+    let (run, _) = city(&stage, &layer, &["--keep-out", "/World/Nowhere"]);
+    assert_eq!(run.code, 2);
+    assert_eq!(run.stderr.trim().lines().count(), 1, "{}", run.stderr);
+    assert!(run.stderr.contains("/World/Nowhere"), "{}", run.stderr);
+    for bad in [["--set-margin", "-1"], ["--clearance", "nan"]] {
+        let (run, _) = city(&stage, &layer, &bad);
+        assert_eq!(run.code, 2, "{bad:?}");
+        assert!(run.stderr.contains(bad[0]), "{bad:?}: {}", run.stderr);
+    }
+}
+
+#[test]
+fn infinite_zmpp_under_a_far_plane_of_a_million_stops_at_once_or_is_bounded() {
+    let (_d, dir) = shots();
+    let stage = dir.join("offaxis_infinite.usda");
+    let layer = dir.join("inf.city.usda");
+    // Within 5 s: on this shared 2-core machine other tests run alongside,
+    // so the fastest of up to three tries counts.
+    let mut tries = Vec::new();
+    let run = loop {
+        let (run, took) = city(&stage, &layer, &[]);
+        assert_eq!(run.code, 2, "{}{}", run.stdout, run.stderr);
+        tries.push(took);
+        if took < Duration::from_secs(5) || tries.len() == 3 {
+            break run;
+        }
+    };
+    assert!(tries.iter().any(|t| *t < Duration::from_secs(5)), "took {tries:?} to stop");
+    let line = run.stderr.trim();
+    assert_eq!(line.lines().count(), 1, "{line}");
+    for word in ["--max-buildings", "--max-depth", "infinite"] {
+        assert!(line.contains(word), "{word} not named: {line}");
+    }
+    assert!(!layer.exists(), "no layer is written when the city stops");
+    // Bounded by --max-depth: finishes, said once, within the rule.
+    let (run, took) = city(&stage, &layer, &["--max-depth", "2000"]);
+    run.ok();
+    assert!(took < Duration::from_secs(60), "took {took:?}");
+    assert_eq!(run.stdout.matches("z_MPP is infinite").count(), 1, "{}", run.stdout);
+    assert_eq!(run.stdout.matches("auto, from the whole shot").count(), 1, "{}", run.stdout);
+    let json = dir.join("sff.json");
+    let r = py("tests/support/check_city.py", [stage.to_str().unwrap(), layer.to_str().unwrap(), "--sff", "0.95", "--max-depth", "2000", "--json", json.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "check_city.py: {}{}", r.stdout, r.stderr);
+}
