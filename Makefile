@@ -39,6 +39,7 @@ test: setup browser
 # Benchmarks of issue 6 (never part of `make test`): scenes in bench/out/, one table.
 bench: setup
 	$(VPY) bench/run.py
+	$(VPY) bench/city_infinite.py
 
 # The report test loads the page in a real headless browser (Debian's).
 browser:
