@@ -28,6 +28,11 @@ const FILL: f64 = 0.97;
 /// on the pair shot's frame 24 alone at sff 0.5.
 const SHALLOW_FILL: f64 = 0.90;
 
+/// The paper's city, the whole environment: these shallow shots (a few
+/// metres deep) lie within the default 2 m clearance of the eyes and the
+/// set's keep-out, which tests/integration/city_keepout.rs covers.
+const PAPER: &[&str] = &["--no-keep-out", "--clearance", "0"];
+
 /// One run of `usdstereo city` and of the checker on its output.
 struct City {
     _dir: Option<tempfile::TempDir>,
@@ -194,7 +199,7 @@ fn pair_zup_rule_holds_and_limit_is_reached() {
     let mut failures = vec![];
     for sff in ["0.5", "0.8", "0.95"] {
         let label = format!("pair_zup sff {sff} frames 1:24");
-        match city(&stage, sff, &["--frames", "1:24"], &[]) {
+        match city(&stage, sff, &["--frames", "1:24"], PAPER) {
             Err(e) => failures.push(e),
             Ok(c) => {
                 eprintln!("{label}: {} ({})", fills(&c.check), c.check_line);
@@ -208,7 +213,7 @@ fn pair_zup_rule_holds_and_limit_is_reached() {
         }
         for frame in ["1:1", "24:24"] {
             let label = format!("pair_zup sff {sff} frames {frame}");
-            match city(&stage, sff, &["--frames", frame], &[]) {
+            match city(&stage, sff, &["--frames", frame], PAPER) {
                 Err(e) => failures.push(e),
                 Ok(c) => {
                     failures.extend(rule_failures(&label, &c.check));
@@ -229,7 +234,7 @@ fn toein_rig_rule_holds_and_limit_is_reached() {
     let mut failures = vec![];
     for sff in ["0.5", "0.8", "0.95"] {
         let label = format!("toein_rig sff {sff}");
-        match city(&stage, sff, &[], &[]) {
+        match city(&stage, sff, &[], PAPER) {
             Err(e) => failures.push(e),
             Ok(c) => {
                 eprintln!("{label}: {} ({})", fills(&c.check), c.check_line);
