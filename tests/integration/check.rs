@@ -69,7 +69,9 @@ fn check_city_referees_the_cuts_against_z_sff() {
     let dir = tempdir();
     for (shot, sff) in [("street_offaxis.usda", "0.8"), ("toein_rig.usda", "0.5")] {
         let city = dir.path().join(format!("{shot}.city.usda"));
-        usdstereo(["city", sample(shot).to_str().unwrap(), "--sff", sff, "-q", "-o", city.to_str().unwrap()]).ok();
+        // The paper's city (the toe-in shot is a few metres deep: within the
+        // default clearance and keep-out nothing would be left to referee).
+        usdstereo(["city", sample(shot).to_str().unwrap(), "--sff", sff, "-q", "-o", city.to_str().unwrap(), "--no-keep-out", "--clearance", "0"]).ok();
         let report = dir.path().join("city_check.json");
         let frames: &[&str] = if shot.starts_with("street") { &["--frames", "1001:1004"] } else { &[] };
         let mut args = vec!["check".to_string(), sample(shot).to_string_lossy().into(), "--city".into(), city.to_string_lossy().into(), "--report".into(), report.to_string_lossy().into()];
