@@ -48,6 +48,7 @@ blender:
 bench: setup
 	$(VPY) bench/run.py
 	$(VPY) bench/drawn.py
+	$(VPY) bench/city_infinite.py
 
 # The report test loads the page in a real headless browser (Debian's).
 browser:

@@ -1180,6 +1180,8 @@ def main():
                 layer_info(out, header)
             elif kind == "stage_options":
                 stage_options(out, header)
+            elif kind == "world_bounds":
+                __import__("bounds").world_bounds(out, header, sys.modules[__name__])
             else:
                 raise BridgeError("request", f"unknown request {kind!r}")
         except BridgeError as e:

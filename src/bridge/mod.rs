@@ -9,6 +9,7 @@
 //! directory and any shell.
 
 pub mod process;
+pub mod bounds;
 pub mod protocol;
 
 use std::path::{Path, PathBuf};

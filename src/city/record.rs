@@ -28,6 +28,9 @@ pub struct CityRecord {
     /// The smallest and largest far limit over the frames.
     pub limit_range: [f64; 2],
     pub max_depth: Option<f64>,
+    /// What the city kept out of (absent in layers made before keep-out).
+    #[serde(default)]
+    pub keep_out: Option<KeepOutRecord>,
     pub seed: u64,
     /// Every generator parameter (metres, and the scale actually used).
     pub parameters: serde_json::Value,
@@ -41,6 +44,18 @@ pub struct CityRecord {
     pub variants: Option<Vec<String>>,
     #[serde(default)]
     pub asset_paths: Option<Vec<String>>,
+}
+
+/// What the city kept out of: the shot's set, `--keep-out` prims (space
+/// separated), the margin around them and the clearance around the eyes
+/// (metres).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "camelCase")]
+pub struct KeepOutRecord {
+    pub set: bool,
+    pub prims: String,
+    pub set_margin: f64,
+    pub clearance: f64,
 }
 
 /// Why a layer's record cannot be used.
@@ -63,6 +78,7 @@ pub struct RunInputs<'a> {
     pub max_parallax: Option<f64>,
     pub composition: &'a Composition,
     pub resolve: &'a StageOptions,
+    pub keep_out: KeepOutRecord,
 }
 
 fn range(values: impl Iterator<Item = f64> + Clone) -> [f64; 2] {
@@ -82,6 +98,7 @@ impl CityRecord {
             z_min_range: range(city.limits.iter().map(|l| l.z_min)),
             limit_range: range(city.limits.iter().map(|l| l.limit)),
             max_depth: run.max_depth,
+            keep_out: Some(run.keep_out.clone()),
             seed: params.seed,
             parameters: serde_json::to_value(params).expect("city parameters serialise"),
             screen_width: run.screen_width,

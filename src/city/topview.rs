@@ -1,8 +1,9 @@
 //! The city seen from above (the left of the paper's fig. 2): building
 //! footprints shaded by height, streets, every frame's seen region of the
 //! ground, the eye frusta of the first and last frames, the limit lines
-//! (`sff · z_MPP`) and the camera path. Drawn with plotters on an RGB
-//! buffer and encoded by the one PNG encoder ([`crate::picture`]).
+//! (`sff · z_MPP`), the footprints the city keeps out of (the set's prims in
+//! orange, its flat ground in green) and the camera path. Drawn with plotters
+//! on an RGB buffer and encoded by the one PNG encoder ([`crate::picture`]).
 
 use glam::{DVec2, DVec3};
 use plotters::prelude::*;
@@ -120,6 +121,21 @@ fn draw(view: &View, city: &City, rigs: &[StereoRig], seen_polys: &[Vec<DVec2>],
         let t = (b.height / tallest).sqrt();
         let shade = (200.0 - 150.0 * t) as u8;
         root.draw(&Polygon::new(view.polygon(&poly), RGBColor(shade, shade, (shade as f64 * 1.05).min(255.0) as u8).filled()))?;
+    }
+    // What the city keeps out of: the set's boxes (with the margin) on the
+    // ground; flat ground first, so solid prims stand out on it.
+    for flat in [true, false] {
+        for f in city.keep_out.footprints.iter().filter(|f| f.flat == flat) {
+            let (p, q) = (g.to_uv(f.bounds.min), g.to_uv(f.bounds.max));
+            let (lo, hi) = (p.min(q), p.max(q));
+            let poly = [DVec2::new(lo.x, lo.y), DVec2::new(hi.x, lo.y), DVec2::new(hi.x, hi.y), DVec2::new(lo.x, hi.y)];
+            let (fill, line) = if flat { ((90, 170, 90, 60), (60, 140, 60, 200)) } else { ((240, 140, 30, 110), (200, 100, 10, 255)) };
+            let corners = view.polygon(&poly);
+            let mut outline = corners.clone();
+            outline.push(corners[0]);
+            root.draw(&Polygon::new(corners, rgba(fill.0, fill.1, fill.2, fill.3).filled()))?;
+            root.draw(&PathElement::new(outline, rgba(line.0, line.1, line.2, line.3).stroke_width(1)))?;
+        }
     }
     // First and last frames: eye frusta and the limit line.
     for (k, (rig, lim)) in [(rigs.first(), city.limits.first()), (rigs.last(), city.limits.last())].into_iter().enumerate() {
