@@ -33,8 +33,9 @@ pub const EXIT_GRACE: Duration = Duration::from_secs(5);
 /// died mid-message) before the tool kills it (it is alive and confused).
 const BROKEN_FRAME_GRACE: Duration = Duration::from_millis(500);
 
-/// How long to wait for the last of stderr once the child has exited.
-const STDERR_SETTLE: Duration = Duration::from_millis(500);
+/// How long to wait for the last of stderr once the child has exited (the
+/// wait ends as soon as the pipe closes; a loaded machine needs the margin).
+const STDERR_SETTLE: Duration = Duration::from_secs(2);
 
 /// The bytes of stderr kept: enough to explain a crash.
 pub const STDERR_KEPT: usize = 64 * 1024;
