@@ -147,12 +147,12 @@ fn a_bridge_dying_between_messages_is_named() {
 /// bridge (blocked on a full pipe) to finish before it can exit.
 #[test]
 fn a_malformed_answer_while_the_bridge_keeps_writing_does_not_deadlock() {
-    let flood = "out = os.fdopen(1, 'wb')\nhello(out)\nprotocol.receive(sys.stdin.buffer)\n\
+    let flood = "import numpy as np\nout = os.fdopen(1, 'wb')\nhello(out)\nprotocol.receive(sys.stdin.buffer)\n\
                  print('fake bridge: flooding', file=sys.stderr, flush=True)\n\
                  protocol.send(out, {'type': 'stage_info', 'frames': [1.0]})\n\
                  protocol.send(out, {'type': 'rig', 'kind': 'bogus'})\n\
                  w = protocol.Writer()\n\
-                 while True:\n    ref = w.blob(bytes(1 << 20), 'u8')\n    w.send(out, {'type': 'meshes', 'x': ref})\n";
+                 while True:\n    ref = w.blob(np.zeros(1 << 20, dtype=np.uint8), 'u8')\n    w.send(out, {'type': 'meshes', 'x': ref})\n";
     refused_with_fake(flood, &[], 60.0, &["sent something unexpected", "unknown rig kind", "flooding"]);
 }
 
