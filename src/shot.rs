@@ -82,8 +82,6 @@ pub enum ShotError {
     Bridge(#[from] BridgeError),
     #[error("{stage}: {source}")]
     Rig { stage: String, source: RigError },
-    #[error("{stage}: the frame range holds no frame")]
-    NoFrames { stage: String },
 }
 
 /// A shot read and its rigs built.
@@ -139,10 +137,8 @@ impl Shot {
             }
             Read::RigOnly => (bridge.read_rig_only(&request)?, vec![], ReadStats::default()),
         };
+        // An empty frame list is the rig's error (`RigError::NoFrames`).
         let stage = options.stage.display().to_string();
-        if scene.frames.is_empty() {
-            return Err(ShotError::NoFrames { stage });
-        }
         let rigs = rig::build_rigs(&scene.rig, &scene.frames, &options.screen).map_err(|source| ShotError::Rig { stage, source })?;
         let prefix = floating_window_prefix(scene.rig.anchor_path());
         let (generated, counted): (Vec<Placement>, Vec<Placement>) = std::mem::take(&mut scene.placements).into_iter().partition(|p| p.label.starts_with(&prefix));

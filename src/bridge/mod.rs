@@ -321,7 +321,12 @@ impl Bridge {
 
     /// Sets how every stage this bridge opens resolves and composes
     /// (`stage_options`: search paths, variant selections, strict mode).
+    /// A bridge starts with pxr's own resolution, so the defaults are not
+    /// sent (one request fewer; fault-injection bridges need not speak it).
     pub fn set_stage_options(&mut self, options: &StageOptions) -> Result<(), BridgeError> {
+        if *options == StageOptions::default() {
+            return Ok(());
+        }
         self.send(Message::new(options.request()))?;
         self.expect_done()
     }

@@ -407,10 +407,12 @@ fn check_shot(file: &str, p: &Partial, e: &Expected) -> Result<(), FarmError> {
     if p.shot.camera != e.shot.camera {
         return other("rig camera", &p.shot.camera, &e.shot.camera);
     }
-    check_layers(file, &p.shot, &e.shot)?;
+    // An asset that appeared (or went missing) also changes the layers
+    // used; naming the asset says why.
     if p.shot.unresolved_assets != e.shot.unresolved_assets {
         return other("set of unresolved assets", &list_or_none(&p.shot.unresolved_assets), &list_or_none(&e.shot.unresolved_assets));
     }
+    check_layers(file, &p.shot, &e.shot)?;
     for (what, found, expected) in [("--variant", &p.parameters.variants, &e.parameters.variants), ("--asset-path", &p.parameters.asset_paths, &e.parameters.asset_paths)] {
         if found != expected {
             return Err(FarmError::OtherParameters { file: file.into(), what, found: list_or_unset(found), expected: list_or_unset(expected) });
