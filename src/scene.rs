@@ -75,6 +75,29 @@ pub fn fmt_frame(f: f64) -> String {
     if f.fract() == 0.0 && f.abs() < 1e15 { format!("{}", f as i64) } else { format!("{f}") }
 }
 
+/// Where a set prim's bounds come from (the bridge's `world_bounds` `kinds`;
+/// the city keeps out of them, `crate::city::keepout`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BoundsKind {
+    /// A gprim (through references and native instancing).
+    Gprim,
+    /// One instance of a point instancer.
+    Instance,
+    /// A UsdSkel root: its skinned extent on each frame.
+    Skel,
+    /// A prim named by `--keep-out`: never treated as flat ground.
+    KeepOut,
+}
+
+/// One prim's world-aligned bounds: each distinct box it has over the
+/// frames it is visible on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PrimBounds {
+    pub path: String,
+    pub kind: BoundsKind,
+    pub boxes: Vec<Aabb>,
+}
+
 /// A value that is either the same on every frame or given per frame.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Track<T> {

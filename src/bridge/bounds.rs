@@ -7,7 +7,7 @@ use serde_json::json;
 
 use super::protocol::Message;
 use super::{perr, Bridge, BridgeError, SceneRequest};
-use crate::city::keepout::{BoundsKind, PrimBounds};
+use crate::scene::{BoundsKind, PrimBounds};
 use crate::clip::Aabb;
 
 /// What to measure beside the request's stage and frames.

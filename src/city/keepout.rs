@@ -51,27 +51,7 @@ pub const FLAT_PAD_M: f64 = 0.01;
 /// hair below the set's ground.
 pub const FLAT_BELOW_M: f64 = 0.5;
 
-/// Where a set prim's bounds come from (the bridge's `kinds`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BoundsKind {
-    /// A gprim (through references and native instancing).
-    Gprim,
-    /// One instance of a point instancer.
-    Instance,
-    /// A UsdSkel root: its skinned extent on each frame.
-    Skel,
-    /// A prim named by `--keep-out`: never treated as flat ground.
-    KeepOut,
-}
-
-/// One prim's world-aligned bounds: each distinct box it has over the
-/// frames it is visible on.
-#[derive(Clone, Debug, PartialEq)]
-pub struct PrimBounds {
-    pub path: String,
-    pub kind: BoundsKind,
-    pub boxes: Vec<Aabb>,
-}
+pub use crate::scene::{BoundsKind, PrimBounds};
 
 /// A kept-out box on the ground, for the top view.
 #[derive(Clone, Copy, Debug, PartialEq)]
