@@ -4,7 +4,7 @@ written from the USD documentation, not from the bridge.
 * Skinning: pxr's `UsdSkel.BakeSkinning` (UsdSkel's reference
   implementation) bakes every skinned prim of the stage in memory before the
   reference reads it; the baked stage is then read like any other. It bakes
-  the animation's own sample times (TECH-NOTES), so a test stage samples its
+  the animation's own sample times (docs/PLATFORM.md §UsdSkel), so a test stage samples its
   animation on every frame.
 * BasisCurves: the curve is evaluated with the cubic basis matrices of the
   USD documentation in power form (P(t) = [t^3 t^2 t 1] M G), and the
