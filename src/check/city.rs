@@ -1,6 +1,7 @@
 //! The city's cuts refereed by manifold3d: on every frame and for each eye,
 //! the deepest and nearest points of `city mesh ∩ F_eye`, by the tool's own
-//! clipping and by manifold3d's booleans, must agree, and must lie within
+//! clipping and by manifold3d's booleans (on the referee's own frusta, built
+//! from the authored cameras: see [`super`]), must agree, and must lie within
 //! that frame's `Z_sff` (the frustum-filling rule the city was made for).
 //!
 //! For a closed mesh the extremes of `solid ∩ F` and of `surface ∩ F` are
@@ -11,7 +12,7 @@
 
 use serde::Serialize;
 
-use super::referee::{Referee, RefereeError};
+use super::referee::{Extreme, Referee, RefereeError, Volume};
 use super::CheckTolerances;
 use crate::city::limits::FrameLimit;
 use crate::clip::{Clipper, HalfSpace, Tolerances};
@@ -69,6 +70,7 @@ pub fn check_city(
     let clip_tol = Tolerances::default();
     for (fi, (rig, lim)) in rigs.iter().zip(limits).enumerate() {
         let world_to_rig = rig.world_to_rig();
+        referee.set_frame(fi, &super::describe_frame(scene, fi, rig)?)?;
         let frusta = rig.frusta();
         for (eye, frustum) in [(Side::Left, frusta.left_eye), (Side::Right, frusta.right_eye)] {
             let volume = ConvexVolume::new(frustum.planes().to_vec());
@@ -78,7 +80,8 @@ pub fn check_city(
                     continue;
                 }
                 let mesh = &scene.meshes[p.mesh as usize];
-                let local_to_rig = world_to_rig * *p.local_to_world.at(fi);
+                let local_to_world = *p.local_to_world.at(fi);
+                let local_to_rig = world_to_rig * local_to_world;
                 let planes: Vec<HalfSpace> = volume.planes.iter().map(|h| h.pulled_back(&local_to_rig)).collect();
                 let bounds = *mesh.bounds.at(fi);
                 if bounds.culled_by(&planes) {
@@ -109,13 +112,13 @@ pub fn check_city(
                 let key = super::referee_key(p.mesh, mesh, fi);
                 if registered.insert(key) {
                     let pts: Vec<glam::DVec3> = mesh.points.at(fi).iter().map(|v| v.as_dvec3()).collect();
-                    let shell = tol.shell_fraction * bounds.half_extent().length() * 2.0;
-                    referee.add_mesh(key, &pts, &mesh.triangles, shell)?;
+                    referee.add_mesh(key, &pts, &mesh.triangles)?;
                 }
-                let r_near = referee.d_min(key, &planes, g, g0, &bounds)?;
-                let r_deep = referee.d_min(key, &planes, -g, -g0, &bounds)?.map(|d| -d);
+                let volume = Volume::Eye(eye);
+                let r_near = referee.d_min(key, fi, volume, &local_to_world, &bounds, Extreme::Nearest)?;
+                let r_deep = referee.d_min(key, fi, volume, &local_to_world, &bounds, Extreme::Deepest)?.map(|d| -d);
                 row.refereed += 1;
-                let allowed = |d: f64| super::allowed(tol, d, 0.0);
+                let allowed = |d: f64| super::allowed(tol, d);
                 match (r_near, r_deep) {
                     (Some(rn), Some(rd)) => {
                         row.referee_nearest = min_opt(row.referee_nearest, rn);

@@ -1,22 +1,31 @@
 //! `usdstereo check`: every boolean of the tool refereed by manifold3d.
 //!
+//! The referee is independent of the tool's geometry. It is told each
+//! frame's cameras as the stage authors them ([`referee::CameraDescription`]:
+//! focal length, apertures, offsets, clipping range and world transform of
+//! the StereoCameraAPI camera with its interaxial, convergence, mode and
+//! pivot, or of each camera of a `stereoRole` pair) and builds the eye frusta
+//! and `RF−` itself, from the frusta's corners (`referee.py`). The tool's eyes
+//! and planes never cross. The one shared definition is the depth measure
+//! (world to rig-centre camera space, `d = −z`), which the contract defines.
+//!
 //! For every frame and side, `m ∩ RF−` is recomputed by manifold3d (exact
-//! double-precision booleans, [`referee`]) for every placement the tool found
-//! in violation and for every placement whose bounds touch `RF−` by a test
-//! independent of the tool's own culling (their rig-space boxes overlap
-//! `RF−`'s box), so a wrong cull is caught. Both answers are compared: the
-//! same set of violating placements, and `d_min` equal within
-//! [`CheckTolerances`]. The floating-window masks are refereed too: the
-//! section of `RF−` at the mask's depth (paper eq. 3, `patch ∩ RF−`) by
-//! manifold3d against the tool's section (area and bounds).
+//! double-precision booleans) for every placement the tool found in
+//! violation and for every placement whose rig-space box overlaps the
+//! referee's own `RF−` box, so a wrong cull or a wrong frustum is caught.
+//! Both answers are compared: the same set of violating placements, and
+//! `d_min` equal within [`CheckTolerances`]. The floating-window masks are
+//! refereed too: the section of the referee's `RF−` at the mask's depth
+//! (paper eq. 3, `patch ∩ RF−`) by `Manifold.slice` against the tool's
+//! section (area and bounds).
 //!
 //! **Open meshes** (planes, single walls, anything not a closed 2-manifold)
-//! cannot be intersected as solids. They are refereed as a thin shell: the
-//! union of prisms of thickness [`CheckTolerances::shell_fraction`] of the
-//! mesh's size around each triangle. The shell's intersection differs from
-//! the surface's by at most half that thickness in any direction, and the
-//! tolerance grows by exactly that much; the report names these placements.
-//! Meshes with no area at all are reported as not refereed, with the reason.
+//! cannot be intersected as solids. The referee intersects each of their
+//! triangles in its own plane: the volume is sliced there and the section
+//! intersected with the triangle as a `CrossSection`. That is exact (no
+//! invented thickness), so the same tolerance holds for open and closed
+//! meshes; the report counts the open ones. Meshes with no area at all are
+//! reported as not refereed, with the reason.
 
 pub mod city;
 pub mod referee;
@@ -26,14 +35,13 @@ use std::collections::{BTreeMap, HashMap};
 use glam::DVec3;
 use serde::Serialize;
 
-use crate::clip::{Aabb, HalfSpace};
 use crate::detect::FrameResult;
 use crate::frustum::Side;
 use crate::polytope::ConvexVolume;
 use crate::rig::StereoRig;
 use crate::scene::{Scene, Track};
 use crate::window::{mask_quad, section_extent};
-use referee::{Referee, RefereeError};
+use referee::{CameraDescription, Extreme, Referee, RefereeError, Volume};
 
 /// How close the tool and the referee must agree. One place for all of them.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -43,8 +51,6 @@ pub struct CheckTolerances {
     /// Absolute tolerance on depths, as a fraction of the depth's magnitude
     /// floor of one scene unit.
     pub absolute: f64,
-    /// Shell thickness for open meshes, as a fraction of the mesh's size.
-    pub shell_fraction: f64,
     /// Relative tolerance on mask section areas and bounds (manifold3d
     /// slices the volume exactly, so the contract's 1e-6 holds).
     pub mask_relative: f64,
@@ -52,7 +58,7 @@ pub struct CheckTolerances {
 
 impl Default for CheckTolerances {
     fn default() -> Self {
-        CheckTolerances { relative: 1e-6, absolute: 1e-9, shell_fraction: 1e-6, mask_relative: 1e-6 }
+        CheckTolerances { relative: 1e-6, absolute: 1e-9, mask_relative: 1e-6 }
     }
 }
 
@@ -76,8 +82,8 @@ pub struct SideCheck {
     pub referee_d_min: Option<f64>,
     pub difference: Option<f64>,
     pub refereed: usize,
-    /// Placements refereed as thin shells (open meshes).
-    pub shells: usize,
+    /// Placements refereed as open surfaces (triangle by triangle).
+    pub open_surfaces: usize,
     pub not_refereed: Vec<(String, String)>,
     pub disagreements: Vec<Disagreement>,
 }
@@ -95,7 +101,7 @@ pub struct CheckReport {
     pub tolerances: CheckTolerances,
     pub refereed: usize,
     pub not_refereed: usize,
-    pub shells: usize,
+    pub open_surfaces: usize,
     pub masks_checked: usize,
     pub disagreements: usize,
 }
@@ -107,6 +113,9 @@ pub enum Fault {
     Dmin,
     /// The first violating placement dropped, as a wrong cull would.
     Cull,
+    /// Every eye's film moved by 1 % of its aperture away from the centre
+    /// line before detection, as a wrong frustum would (see [`inject_rigs`]).
+    Frustum,
 }
 
 impl std::str::FromStr for Fault {
@@ -116,12 +125,27 @@ impl std::str::FromStr for Fault {
         match s {
             "dmin" => Ok(Fault::Dmin),
             "cull" => Ok(Fault::Cull),
-            _ => Err(format!("'{s}' is not a fault (dmin or cull)")),
+            "frustum" => Ok(Fault::Frustum),
+            _ => Err(format!("'{s}' is not a fault (dmin, cull or frustum)")),
         }
     }
 }
 
-/// Applies `fault` to the tool's results (tests only).
+/// Applies a frustum `fault` to the tool's rigs, before detection (tests
+/// only): the tool then detects and masks with eyes the shot does not have,
+/// which only a referee that builds its own frusta can see.
+pub fn inject_rigs(rigs: &mut [StereoRig], fault: Fault) {
+    if fault != Fault::Frustum {
+        return;
+    }
+    for rig in rigs {
+        for (eye, outward) in [(&mut rig.left, -1.0), (&mut rig.right, 1.0)] {
+            eye.camera.horizontal_aperture_offset += outward * 0.01 * eye.camera.horizontal_aperture;
+        }
+    }
+}
+
+/// Applies a `fault` to the tool's results (tests only).
 pub fn inject(results: &mut [FrameResult], fault: Fault) {
     for r in results.iter_mut() {
         for s in [&mut r.left, &mut r.right] {
@@ -139,14 +163,21 @@ pub fn inject(results: &mut [FrameResult], fault: Fault) {
                     s.violations.remove(0);
                     s.d_min = s.violations.iter().map(|v| v.d_min).reduce(f64::min);
                 }
+                Fault::Frustum => return,
             }
             return;
         }
     }
 }
 
-fn allowed(tol: &CheckTolerances, depth: f64, slack: f64) -> f64 {
-    tol.relative * depth.abs() + tol.absolute * depth.abs().max(1.0) + slack
+fn allowed(tol: &CheckTolerances, depth: f64) -> f64 {
+    tol.relative * depth.abs() + tol.absolute * depth.abs().max(1.0)
+}
+
+/// Frame `fi`'s cameras as the shot authors them, for the referee.
+pub(crate) fn describe_frame(scene: &Scene, fi: usize, rig: &StereoRig) -> Result<CameraDescription, RefereeError> {
+    CameraDescription::of(&scene.rig, fi, &rig.world_to_rig())
+        .ok_or_else(|| RefereeError::Call(format!("the stereo attributes of frame {} are not authored", crate::scene::fmt_frame(rig.time))))
 }
 
 /// Referees detection (and, if given, the masks at `masks[side][frame]`).
@@ -161,18 +192,18 @@ pub fn check(
     // Register each mesh once (per frame when its points move).
     let mut registered: HashMap<u64, String> = HashMap::new();
     let mut frames = Vec::with_capacity(results.len());
-    let (mut masks_checked, mut shells_total) = (0, 0);
+    let (mut masks_checked, mut open_total) = (0, 0);
     for (fi, (result, rig)) in results.iter().zip(rigs).enumerate() {
         let world_to_rig = rig.world_to_rig();
+        referee.set_frame(fi, &describe_frame(scene, fi, rig)?)?;
         let frusta = rig.frusta();
         let mut sides = Vec::new();
         for side in Side::BOTH {
-            let volume = frusta.negative(side);
             let tool = result.side(side);
             let tool_by_placement: BTreeMap<u32, f64> = tool.violations.iter().map(|v| (v.placement, v.d_min)).collect();
-            // RF−'s box in rig space (RF− is bounded by the near plane and
-            // the convergence or far plane).
-            let rf_box = Aabb::from_points(volume.faces_within(&Aabb { min: DVec3::splat(-4.0 * rig.far), max: DVec3::splat(4.0 * rig.far) }).into_iter().flatten());
+            // The referee's own RF−, bounded in rig space: a placement whose
+            // box overlaps it is refereed whatever the tool's culling said.
+            let rf_box = referee.volume_box(fi, Volume::RivalryNegative(side))?;
             let mut sc = SideCheck { tool_d_min: tool.d_min, ..Default::default() };
             let mut referee_min: Option<f64> = None;
             for (pi, p) in scene.placements.iter().enumerate() {
@@ -180,9 +211,9 @@ pub fn check(
                     continue;
                 }
                 let mesh = &scene.meshes[p.mesh as usize];
-                let local_to_rig = world_to_rig * *p.local_to_world.at(fi);
+                let local_to_world = *p.local_to_world.at(fi);
                 let bounds = *mesh.bounds.at(fi);
-                let touches = !rf_box.is_empty() && bounds.transformed(&local_to_rig).overlaps(&rf_box);
+                let touches = rf_box.is_some_and(|b| bounds.transformed(&(world_to_rig * local_to_world)).overlaps(&b));
                 let tool_d = tool_by_placement.get(&(pi as u32)).copied();
                 if !touches && tool_d.is_none() {
                     continue;
@@ -192,8 +223,7 @@ pub fn check(
                     Some(n) => n.clone(),
                     None => {
                         let pts: Vec<DVec3> = mesh.points.at(fi).iter().map(|v| v.as_dvec3()).collect();
-                        let shell = tol.shell_fraction * bounds.half_extent().length().max(1e-12) * 2.0;
-                        let n = referee.add_mesh(key, &pts, &mesh.triangles, shell)?;
+                        let n = referee.add_mesh(key, &pts, &mesh.triangles)?;
                         registered.insert(key, n.clone());
                         n
                     }
@@ -202,16 +232,10 @@ pub fn check(
                     sc.not_refereed.push((p.label.clone(), "the mesh has no area".into()));
                     continue;
                 }
-                let planes: Vec<HalfSpace> = volume.planes.iter().map(|h| h.pulled_back(&local_to_rig)).collect();
-                let row = local_to_rig.matrix3.row(2);
-                let (g, g0) = (-row, -local_to_rig.translation.z);
-                let slack = if note == "shell" {
-                    sc.shells += 1;
-                    0.5 * tol.shell_fraction * bounds.half_extent().length() * 2.0 * g.length()
-                } else {
-                    0.0
-                };
-                let referee_d = referee.d_min(key, &planes, g, g0, &bounds)?;
+                if note == "open" {
+                    sc.open_surfaces += 1;
+                }
+                let referee_d = referee.d_min(key, fi, Volume::RivalryNegative(side), &local_to_world, &bounds, Extreme::Nearest)?;
                 sc.refereed += 1;
                 if let Some(d) = referee_d {
                     referee_min = Some(referee_min.map_or(d, |m: f64| m.min(d)));
@@ -221,7 +245,7 @@ pub fn check(
                     (None, Some(r)) => sc.disagreements.push(Disagreement::MissedByTool { prim: p.label.clone(), referee_d_min: r }),
                     (Some(t), None) => sc.disagreements.push(Disagreement::NotFoundByReferee { prim: p.label.clone(), tool_d_min: t }),
                     (Some(t), Some(r)) => {
-                        let a = allowed(tol, r, slack);
+                        let a = allowed(tol, r);
                         if (t - r).abs() > a {
                             sc.disagreements.push(Disagreement::DMin { prim: p.label.clone(), tool: t, referee: r, difference: t - r, allowed: a });
                         }
@@ -240,12 +264,12 @@ pub fn check(
                 };
                 if let Some(depth) = depth {
                     masks_checked += 1;
-                    if let Some(d) = check_mask(rig, side, volume, depth, referee, tol)? {
+                    if let Some(d) = check_mask(fi, rig, side, frusta.negative(side), depth, referee, tol)? {
                         sc.disagreements.push(d);
                     }
                 }
             }
-            shells_total += sc.shells;
+            open_total += sc.open_surfaces;
             sides.push(sc);
         }
         let right = sides.pop().unwrap();
@@ -257,7 +281,7 @@ pub fn check(
         refereed: count(&|s| s.refereed),
         not_refereed: count(&|s| s.not_refereed.len()),
         disagreements: count(&|s| s.disagreements.len()),
-        shells: shells_total,
+        open_surfaces: open_total,
         masks_checked,
         tolerances: *tol,
         frames,
@@ -265,12 +289,12 @@ pub fn check(
 }
 
 /// The mask at `depth` against manifold3d's section of `RF−` there.
-fn check_mask(rig: &StereoRig, side: Side, volume: &ConvexVolume, depth: f64, referee: &Referee, tol: &CheckTolerances) -> Result<Option<Disagreement>, RefereeError> {
+fn check_mask(fi: usize, rig: &StereoRig, side: Side, volume: &ConvexVolume, depth: f64, referee: &Referee, tol: &CheckTolerances) -> Result<Option<Disagreement>, RefereeError> {
     let extent = section_extent(rig, depth);
     let section = volume.cross_section(depth, extent);
     let tool_area = crate::clip::polygon_area(&section);
     let delta = 1e-6 * depth;
-    let (area, x0, x1, y0, y1) = referee.section(&volume.planes, depth, extent, delta)?;
+    let (area, x0, x1, y0, y1) = referee.section(fi, Volume::RivalryNegative(side), depth, extent, delta)?;
     let scale = extent.max(depth);
     let mut problems = Vec::new();
     if (area - tool_area).abs() > tol.mask_relative * area.max(tool_area) + 1e-12 * scale * scale {
@@ -317,9 +341,9 @@ impl CheckReport {
             }
         }
         out.push_str(&format!(
-            "{} placement intersections refereed by manifold3d ({} as thin shells of open meshes), {} not refereed, {} masks checked: {}\n",
+            "{} placement intersections refereed by manifold3d ({} of open surfaces, triangle by triangle), {} not refereed, {} masks checked: {}\n",
             self.refereed,
-            self.shells,
+            self.open_surfaces,
             self.not_refereed,
             self.masks_checked,
             if self.disagreements == 0 { "all booleans agree".to_string() } else { format!("{} disagreements", self.disagreements) }

@@ -15,7 +15,12 @@ use pyo3::ffi;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyModule};
 
-use crate::clip::{Aabb, HalfSpace};
+use glam::{DAffine3, DVec3};
+use serde::Serialize;
+
+use crate::clip::Aabb;
+use crate::frustum::Side;
+use crate::scene::{CameraSamples, RigInput};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RefereeError {
@@ -68,10 +73,6 @@ fn bytes_f64(values: impl IntoIterator<Item = f64>) -> Vec<u8> {
     values.into_iter().flat_map(|v| v.to_le_bytes()).collect()
 }
 
-fn planes_bytes(planes: &[HalfSpace]) -> Vec<u8> {
-    bytes_f64(planes.iter().flat_map(|h| [h.normal.x, h.normal.y, h.normal.z, h.offset]))
-}
-
 impl Referee {
     /// Starts the interpreter (from `python`, the virtualenv's) and imports
     /// manifold3d.
@@ -92,44 +93,179 @@ impl Referee {
         })
     }
 
+    /// Gives the referee frame `index`'s cameras, as the shot authors them
+    /// ([`CameraDescription`]); it builds that frame's volumes itself.
+    pub fn set_frame(&self, index: usize, description: &CameraDescription) -> Result<(), RefereeError> {
+        let json = serde_json::to_string(description).map_err(|e| RefereeError::Call(e.to_string()))?;
+        Python::attach(|py| {
+            self.object.bind(py).call_method1("set_frame", (index, json)).map(|_| ()).map_err(|e| RefereeError::Call(e.to_string()))
+        })
+    }
+
+    /// The bounds in rig space of the referee's own `volume` on frame
+    /// `index`, `None` when it is empty.
+    pub fn volume_box(&self, index: usize, volume: Volume) -> Result<Option<Aabb>, RefereeError> {
+        Python::attach(|py| {
+            let b = self
+                .object
+                .bind(py)
+                .call_method1("volume_box", (index, volume.name()))
+                .and_then(|r| r.extract::<Option<([f64; 3], [f64; 3])>>())
+                .map_err(|e| RefereeError::Call(e.to_string()))?;
+            Ok(b.map(|(lo, hi)| Aabb { min: DVec3::from(lo), max: DVec3::from(hi) }))
+        })
+    }
+
     /// Registers a mesh (points in its own space, triangles); returns
-    /// "closed", "shell" (an open surface made a thin solid) or "degenerate".
-    pub fn add_mesh(&self, key: u64, points: &[glam::DVec3], triangles: &[[u32; 3]], shell: f64) -> Result<String, RefereeError> {
+    /// "closed" (a solid), "open" (a surface, refereed triangle by triangle
+    /// in its own plane) or "degenerate" (no area).
+    pub fn add_mesh(&self, key: u64, points: &[DVec3], triangles: &[[u32; 3]]) -> Result<String, RefereeError> {
         Python::attach(|py| {
             let pts = PyBytes::new(py, &bytes_f64(points.iter().flat_map(|p| [p.x, p.y, p.z])));
             let tris: Vec<u8> = triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
             let tris = PyBytes::new(py, &tris);
             self.object
                 .bind(py)
-                .call_method1("add_mesh", (key, pts, tris, shell))
+                .call_method1("add_mesh", (key, pts, tris))
                 .and_then(|r| r.extract::<String>())
                 .map_err(|e| RefereeError::Call(e.to_string()))
         })
     }
 
-    /// `min(g·p + g0)` over `mesh ∩ volume`, `None` when empty. `bounds`
-    /// bound the mesh (in the same space as the planes).
-    pub fn d_min(&self, key: u64, planes: &[HalfSpace], g: glam::DVec3, g0: f64, bounds: &Aabb) -> Result<Option<f64>, RefereeError> {
+    /// The nearest depth (`Extreme::Nearest`) or the deepest, negated
+    /// (`Extreme::Deepest`: `-max d`), over `mesh ∩ volume` on frame
+    /// `index`, the mesh placed by `local_to_world`; `None` when empty.
+    /// `bounds` bound the mesh in its own space.
+    pub fn d_min(&self, key: u64, index: usize, volume: Volume, local_to_world: &DAffine3, bounds: &Aabb, extreme: Extreme) -> Result<Option<f64>, RefereeError> {
+        let sign = match extreme {
+            Extreme::Nearest => 1.0,
+            Extreme::Deepest => -1.0,
+        };
         Python::attach(|py| {
-            let planes = PyBytes::new(py, &planes_bytes(planes));
             let (lo, hi) = (bounds.min.to_array(), bounds.max.to_array());
             self.object
                 .bind(py)
-                .call_method1("d_min", (key, planes, g.to_array(), g0, lo, hi))
+                .call_method1("d_min", (key, index, volume.name(), affine_rows(local_to_world), lo, hi, sign))
                 .and_then(|r| r.extract::<Option<f64>>())
                 .map_err(|e| RefereeError::Call(e.to_string()))
         })
     }
 
-    /// The cross-section of a volume at a depth: (area, xmin, xmax, ymin, ymax).
-    pub fn section(&self, planes: &[HalfSpace], depth: f64, half: f64, delta: f64) -> Result<(f64, f64, f64, f64, f64), RefereeError> {
+    /// The referee's section of its own `volume` on frame `index` at rig
+    /// depth `depth`, within `±half`: (area, xmin, xmax, ymin, ymax).
+    pub fn section(&self, index: usize, volume: Volume, depth: f64, half: f64, delta: f64) -> Result<(f64, f64, f64, f64, f64), RefereeError> {
         Python::attach(|py| {
-            let planes = PyBytes::new(py, &planes_bytes(planes));
             self.object
                 .bind(py)
-                .call_method1("section", (planes, depth, half, delta))
+                .call_method1("section", (index, volume.name(), depth, half, delta))
                 .and_then(|r| r.extract::<(f64, f64, f64, f64, f64)>())
                 .map_err(|e| RefereeError::Call(e.to_string()))
+        })
+    }
+}
+
+/// Which end of the depth range [`Referee::d_min`] reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Extreme {
+    Nearest,
+    Deepest,
+}
+
+/// The volumes the referee builds for each frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Volume {
+    /// An eye's view volume, clipping range included.
+    Eye(Side),
+    /// The retinal-rivalry volume in front of the screen on that side.
+    RivalryNegative(Side),
+}
+
+impl Volume {
+    fn name(self) -> &'static str {
+        match self {
+            Volume::Eye(Side::Left) => "eye_left",
+            Volume::Eye(Side::Right) => "eye_right",
+            Volume::RivalryNegative(Side::Left) => "rf_left",
+            Volume::RivalryNegative(Side::Right) => "rf_right",
+        }
+    }
+}
+
+/// An affine map as the three rows of `[M | b]` (`p -> M p + b`).
+fn affine_rows(a: &DAffine3) -> [f64; 12] {
+    let m = a.matrix3;
+    let t = a.translation;
+    [m.x_axis.x, m.y_axis.x, m.z_axis.x, t.x, m.x_axis.y, m.y_axis.y, m.z_axis.y, t.y, m.x_axis.z, m.y_axis.z, m.z_axis.z, t.z]
+}
+
+/// One camera as the stage authors it on one frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct AuthoredCamera {
+    pub focal_length: f64,
+    pub horizontal_aperture: f64,
+    pub vertical_aperture: f64,
+    pub horizontal_aperture_offset: f64,
+    pub vertical_aperture_offset: f64,
+    pub near: f64,
+    pub far: f64,
+    /// The camera prim's local-to-world transform, rows of `[M | b]`.
+    pub to_world: [f64; 12],
+}
+
+/// What the referee is told of one frame's stereo camera: the authored
+/// values only (never the tool's eyes or planes), plus the depth measure.
+#[derive(Clone, Debug, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum CameraDescription {
+    /// A StereoCameraAPI camera: the referee places the eyes itself.
+    Api {
+        camera: AuthoredCamera,
+        interaxial: f64,
+        /// `None` for a parallel rig.
+        convergence: Option<f64>,
+        mode: String,
+        pivot: String,
+        world_to_rig: [f64; 12],
+    },
+    /// A `stereoRole` left/right pair, as authored.
+    Pair { left: AuthoredCamera, right: AuthoredCamera, world_to_rig: [f64; 12] },
+}
+
+fn authored(cam: &CameraSamples, i: usize) -> AuthoredCamera {
+    AuthoredCamera {
+        focal_length: cam.focal_length[i],
+        horizontal_aperture: cam.horizontal_aperture[i],
+        vertical_aperture: cam.vertical_aperture[i],
+        horizontal_aperture_offset: cam.horizontal_aperture_offset[i],
+        vertical_aperture_offset: cam.vertical_aperture_offset[i],
+        near: cam.near[i],
+        far: cam.far[i],
+        to_world: affine_rows(&cam.local_to_world[i]),
+    }
+}
+
+impl CameraDescription {
+    /// Frame `i` of the shot's rig input; `world_to_rig` is the contract's
+    /// depth measure for that frame. `None` when an attribute the rig needs
+    /// is not authored (the tool refuses such a shot before this point).
+    pub fn of(input: &RigInput, i: usize, world_to_rig: &DAffine3) -> Option<CameraDescription> {
+        let w = affine_rows(world_to_rig);
+        Some(match input {
+            RigInput::Api { camera, attributes } => {
+                let mode = attributes.convergence_mode.clone().unwrap_or_else(|| "offAxis".into());
+                let convergence = if mode == "parallel" { None } else { Some(*attributes.convergence_distance.as_ref()?.get(i)?) };
+                CameraDescription::Api {
+                    camera: authored(camera, i),
+                    interaxial: *attributes.interaxial.as_ref()?.get(i)?,
+                    convergence,
+                    mode,
+                    pivot: attributes.pivot.clone().unwrap_or_else(|| "center".into()),
+                    world_to_rig: w,
+                }
+            }
+            RigInput::Pair { left, right, .. } => {
+                CameraDescription::Pair { left: authored(left, i), right: authored(right, i), world_to_rig: w }
+            }
         })
     }
 }

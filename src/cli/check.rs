@@ -34,7 +34,7 @@ pub struct CheckArgs {
 
 fn fault_parser() -> impl clap::builder::TypedValueParser<Value = Fault> {
     use clap::builder::TypedValueParser;
-    clap::builder::PossibleValuesParser::new(["dmin", "cull"]).map(|s| s.parse::<Fault>().expect("a listed fault"))
+    clap::builder::PossibleValuesParser::new(["dmin", "cull", "frustum"]).map(|s| s.parse::<Fault>().expect("a listed fault"))
 }
 
 impl From<check::referee::RefereeError> for CliError {
@@ -69,7 +69,10 @@ pub fn run(a: CheckArgs) -> Result<u8, CliError> {
         return run_city(&a, city);
     }
     let t0 = Instant::now();
-    let shot = super::load_shot(&a.shot, a.shot.options()?, Read::Geometry)?;
+    let mut shot = super::load_shot(&a.shot, a.shot.options()?, Read::Geometry)?;
+    if let Some(fault) = a.inject {
+        check::inject_rigs(&mut shot.rigs, fault);
+    }
     let t_detect = Instant::now();
     let mut results = shot.detect(&|| {});
     let detect_s = t_detect.elapsed().as_secs_f64();

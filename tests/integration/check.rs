@@ -103,3 +103,51 @@ fn check_city_finds_a_city_made_for_another_limit() {
     assert_eq!(r.code, 1, "{}\n{}", r.stdout, r.stderr);
     assert!(r.stdout.contains("outside Z_sff"), "{}", r.stdout);
 }
+
+/// Issue 12's case: a valid off-axis Y-up shot built with pxr whose
+/// convergence pulls out and back in, with an open ground and an open wall
+/// met at grazing angles and a box riding just in front of the screen (mask
+/// sections that are slivers). A correct tool and the referee agree to the
+/// contract's 1e-6 on every frame; the referee's own frusta catch a tool
+/// whose frusta are wrong.
+#[test]
+fn check_agrees_to_1e6_on_animated_convergence_and_catches_a_wrong_frustum() {
+    let dir = tempdir();
+    let shot = dir.path().join("convergence.usda");
+    let made = py("tests/support/make_convergence_shot.py", [shot.to_str().unwrap()]);
+    assert_eq!(made.code, 0, "{}", made.stderr);
+    let shot = shot.to_str().unwrap();
+
+    // The shot has what the case needs: masks within 5 % of the screen.
+    let annotated = dir.path().join("a.json");
+    let out = dir.path().join("a.stereo.usda");
+    let r = usdstereo(["annotate", shot, "-q", "-o", out.to_str().unwrap(), "--report", annotated.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let a = read_json(&annotated);
+    let slivers = a["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|f| ["left", "right"].map(|s| (f["convergence"].as_f64().unwrap(), f[s]["mask_depth"].as_f64())))
+        .filter(|(c, d)| d.is_some_and(|d| (c - d) / c < 0.05))
+        .count();
+    assert!(slivers >= 3, "only {slivers} masks stand within 5 % of the screen");
+
+    let report = dir.path().join("check.json");
+    let r = usdstereo(["check", shot, "--report", report.to_str().unwrap()]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    let v = read_json(&report);
+    assert_eq!(v["disagreements"], 0);
+    assert_eq!(v["tolerances"]["relative"], 1e-6);
+    assert_eq!(v["tolerances"]["mask_relative"], 1e-6);
+    assert!(v["masks_checked"].as_u64().unwrap() >= 40, "{}", v["masks_checked"]);
+    assert!(v["open_surfaces"].as_u64().unwrap() > 0, "the open ground and wall were not refereed");
+
+    // Eyes 1 % of the aperture off: detection and masks move, the referee's
+    // own frusta do not.
+    for stage in [shot, sample("pair_zup.usda").to_str().unwrap()] {
+        let r = usdstereo(["check", stage, "--inject", "frustum"]);
+        assert_eq!(r.code, 1, "{stage}: {}\n{}", r.stdout, r.stderr);
+        assert!(r.stdout.contains("DISAGREE"), "{stage}: {}", r.stdout);
+    }
+}
