@@ -143,6 +143,15 @@ fn check_agrees_to_1e6_on_animated_convergence_and_catches_a_wrong_frustum() {
     assert!(v["masks_checked"].as_u64().unwrap() >= 40, "{}", v["masks_checked"]);
     assert!(v["open_surfaces"].as_u64().unwrap() > 0, "the open ground and wall were not refereed");
 
+    // The referee places the eyes itself for every mode and pivot.
+    for (mode, pivot) in [("offAxis", "left"), ("toeIn", "right"), ("parallel", "center")] {
+        let variant = dir.path().join(format!("{mode}_{pivot}.usda"));
+        let made = py("tests/support/make_convergence_shot.py", [variant.to_str().unwrap(), "--mode", mode, "--pivot", pivot]);
+        assert_eq!(made.code, 0, "{}", made.stderr);
+        let r = usdstereo(["check", variant.to_str().unwrap(), "-q"]);
+        assert_eq!(r.code, 0, "{mode} {pivot}: {}\n{}", r.stdout, r.stderr);
+    }
+
     // Eyes 1 % of the aperture off: detection and masks move, the referee's
     // own frusta do not.
     for stage in [shot, sample("pair_zup.usda").to_str().unwrap()] {

@@ -4,7 +4,7 @@
 mask sections are thin slivers on some frames and the geometry meets the
 rivalry volumes at grazing angles (`tests/integration/check.rs`).
 
-    make_convergence_shot.py OUT.usda [--frames 48]
+    make_convergence_shot.py OUT.usda [--frames 48] [--mode offAxis|toeIn|parallel] [--pivot center|left|right]
 
 - A StereoCameraAPI camera 260 cm above an open ground quad (one polygon,
   not a solid), dollying down -Z and panning, with convergence animated
@@ -47,6 +47,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("out")
     ap.add_argument("--frames", type=int, default=48)
+    ap.add_argument("--mode", default="offAxis", choices=["offAxis", "toeIn", "parallel"])
+    ap.add_argument("--pivot", default="center", choices=["center", "left", "right"])
     a = ap.parse_args()
     first, last = 1001, 1001 + a.frames - 1
     frames = range(first, last + 1)
@@ -69,7 +71,8 @@ def main():
     cam.GetClippingRangeAttr().Set(Gf.Vec2f(10.0, 100000.0))
     interaxial = prim.CreateAttribute("stereo:interaxial", Sdf.ValueTypeNames.Float)
     convergence = prim.CreateAttribute("stereo:convergenceDistance", Sdf.ValueTypeNames.Float)
-    prim.CreateAttribute("stereo:convergenceMode", Sdf.ValueTypeNames.Token, variability=Sdf.VariabilityUniform).Set("offAxis")
+    prim.CreateAttribute("stereo:convergenceMode", Sdf.ValueTypeNames.Token, variability=Sdf.VariabilityUniform).Set(a.mode)
+    prim.CreateAttribute("stereo:pivot", Sdf.ValueTypeNames.Token, variability=Sdf.VariabilityUniform).Set(a.pivot)
     prim.CreateAttribute("stereo:screenWidth", Sdf.ValueTypeNames.Float).Set(6.21)
     prim.CreateAttribute("stereo:maxPositiveParallax", Sdf.ValueTypeNames.Float).Set(0.065)
     translate = cam.AddTranslateOp()
