@@ -6,6 +6,10 @@ references, payloads, native instancing and animation); point instancers
 give one box per instance (`ComputePointInstanceWorldBounds`) and a UsdSkel
 `SkelRoot` one box per frame that also holds its skinned extent (the
 extent plugins skin the points; the meshes' own extents are the rest pose).
+Curves, points and NURBS are measured by the closed meshes detection counts
+them as (`drawn.triangles`: round tubes of their widths along the evaluated
+curve, spheres, control hulls), joined with pxr's own bound: a catmullRom
+curve can leave its control points' box, which is all pxr's extent covers.
 Boxes are world-axis-aligned; identical boxes of a prim on several frames
 are sent once. This module knows nothing of stereo or of cities: it measures
 what is on the stage.
@@ -18,6 +22,7 @@ import time
 
 import numpy as np
 
+import drawn
 import protocol
 
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel
@@ -85,6 +90,22 @@ def _skel_box(frames, prim, i):
     return _aligned(box)
 
 
+def _drawn_box(frames, prim, i):
+    """A curve, points or NURBS prim on frame i: pxr's bound joined with the
+    box of the mesh detection counts it as."""
+    t = Usd.TimeCode(frames.times[i])
+    box = _aligned(frames.cache(i).ComputeWorldBound(prim))
+    got = drawn.triangles(prim, t)
+    if got is None or len(got[1]) == 0:
+        return box
+    m = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(t), dtype=np.float64)
+    world = got[0].astype(np.float64) @ m[:3, :3] + m[3, :3]
+    lo, hi = world.min(axis=0), world.max(axis=0)
+    if box is not None:
+        lo, hi = np.minimum(lo, box[:3]), np.maximum(hi, box[3:])
+    return tuple(float(v) for v in lo) + tuple(float(v) for v in hi)
+
+
 class _Collector:
     def __init__(self, bridge, stage, times, exclude):
         self.bridge, self.stage = bridge, stage
@@ -128,6 +149,9 @@ class _Collector:
             elif prim.IsA(UsdGeom.PointInstancer):
                 it.PruneChildren()
                 self.instancer(prim)
+            elif drawn.draws_as_triangles(prim):
+                varies = _might_vary(prim, self.memo) or _attributes_vary(prim)
+                self.add(str(path), "gprim", self.per_frame(prim, varies, lambda i: _drawn_box(self.frames, prim, i)))
             elif prim.IsA(UsdGeom.Gprim):
                 varies = _might_vary(prim, self.memo) or _attributes_vary(prim)
                 self.add(str(path), "gprim", self.per_frame(prim, varies, lambda i: _aligned(self.frames.cache(i).ComputeWorldBound(prim))))

@@ -144,3 +144,52 @@ fn infinite_zmpp_under_a_far_plane_of_a_million_stops_at_once_or_is_bounded() {
     let r = py("tests/support/check_city.py", [stage.to_str().unwrap(), layer.to_str().unwrap(), "--sff", "0.95", "--max-depth", "2000", "--json", json.to_str().unwrap()]);
     assert_eq!(r.code, 0, "check_city.py: {}{}", r.stdout, r.stderr);
 }
+
+/// Curves and points are occupied space (issue 13 item 5): a thick
+/// catmullRom cable and a cloud of wide points stand where the city builds
+/// (a city made with --no-keep-out overlaps both), and by default the city
+/// keeps out of the tubes and spheres they draw, as the independent checker
+/// measures them with its own tube model.
+#[test]
+fn the_city_keeps_out_of_curves_and_points_as_drawn() {
+    let dir = tempdir();
+    let stage = dir.path().join("cables.usda");
+    let r = py("tests/support/make_cable_set.py", [&stage]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let frames = ["--frames", "1001:1012"];
+    let bare = dir.path().join("bare.usda");
+    let mut args = frames.to_vec();
+    args.push("--no-keep-out");
+    city(&stage, &bare, &args).0.ok();
+    let (code, line, report) = keepout(&stage, &bare, &frames);
+    assert_eq!(code, 1, "{line}");
+    let overlapped: std::collections::BTreeSet<&str> = report["overlaps"].as_array().unwrap().iter().filter_map(|o| o["prim"].as_str()).collect();
+    for prim in ["/World/Cables/Cable", "/World/Particles/Cloud"] {
+        assert!(overlapped.contains(prim), "{prim} does not stand where the city builds: {line}");
+    }
+    let kept = dir.path().join("kept.usda");
+    city(&stage, &kept, &frames).0.ok();
+    let (code, line, report) = keepout(&stage, &kept, &frames);
+    assert_eq!(code, 0, "the city overlaps the set: {line}\n{report}");
+
+    // What the city keeps out of is the drawn tube, not pxr's extent of the
+    // control points, which the catmullRom span leaves by 2.5 m.
+    let env = usdstereo::bridge::Environment::locate().unwrap();
+    let mut bridge = usdstereo::bridge::Bridge::start(&env).unwrap();
+    let req = usdstereo::bridge::SceneRequest { stage: stage.clone(), camera: None, frames: Some((1001.0, 1001.0)) };
+    let what = usdstereo::bridge::bounds::BoundsRequest { set: true, exclude: vec!["/World/StereoCam".into()], keep_out: vec![] };
+    let bounds = bridge.world_bounds(&req, &what).unwrap();
+    for prim in ["/World/Cables/Cable", "/World/Particles/Cloud"] {
+        let measured = bounds.iter().find(|b| b.path == prim).unwrap_or_else(|| panic!("{prim} is not measured"));
+        let box_ = measured.boxes[0];
+        let v = py_json("tests/support/tube_bounds.py", [stage.to_str().unwrap(), prim, "1001"]);
+        let corner = |k: &str, i: usize| glam::DVec3::from_slice(&v[k][i].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>());
+        let (lo, hi) = (corner("tube", 0), corner("tube", 1));
+        // The reference's widened balls are 1e-9 of a radius outside the tube.
+        let slack = 1e-6 * (hi - lo).length();
+        assert!(box_.min.cmple(lo + slack).all() && box_.max.cmpge(hi - slack).all(), "{prim}: kept out of {box_:?}, draws {lo}..{hi}");
+        if prim.ends_with("Cable") {
+            assert!(hi.z > corner("pxr", 1).z + 200.0, "the cable no longer leaves pxr's box: {v}");
+        }
+    }
+}

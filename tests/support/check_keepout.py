@@ -10,7 +10,10 @@ Usage:
 Written from the issue text, not from the Rust sources. The set is measured
 here with pxr's BBoxCache on every frame (purposes default and render,
 instance proxies, point instancer instances, visible prims only, the rig
-camera's subtree left out); the eyes come from reference.py's rig math.
+camera's subtree left out); BasisCurves and Points also by the balls of
+reference_drawn.py's own tube model (the evaluated curve, half its width
+around it), so a curve counts as the tube it draws; the eyes come from
+reference.py's rig math.
 
 * Overlap: for every set prim that is not flat ground (thin along the up
   axis, at most 0.5 m thick with its top at most 0.5 m above the ground),
@@ -35,6 +38,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import reference as ref  # noqa: E402
+import reference_drawn  # noqa: E402
 
 from pxr import Usd, UsdGeom  # noqa: E402
 import manifold3d as mf  # noqa: E402
@@ -82,6 +86,20 @@ def overlaps(a, b):
     return bool(np.all(a[0] <= b[1]) and np.all(b[0] <= a[1]))
 
 
+def with_tube(prim, t, bbox):
+    """pxr's bound of a curve or points prim joined with the box of the
+    balls (widened to cover the tube between samples) it draws."""
+    got = reference_drawn.round_balls(prim, Usd.TimeCode(t))
+    if got is None or len(got[0]) == 0:
+        return bbox
+    centres, radii, gaps = got
+    r = reference_drawn.widen(radii, gaps)[:, None]
+    from pxr import Gf
+    local = Gf.Range3d(Gf.Vec3d(*(centres - r).min(axis=0)), Gf.Vec3d(*(centres + r).max(axis=0)))
+    tube = Gf.BBox3d(local, UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode(t)))
+    return Gf.BBox3d.Combine(bbox, tube)
+
+
 def set_boxes(stage, times, exclude, keep_out, with_set):
     """{path: [(lo, hi, solid?)]}: every distinct box over the frames."""
     out = {}
@@ -116,7 +134,7 @@ def set_boxes(stage, times, exclude, keep_out, with_set):
                     for j, b in enumerate(cache.ComputePointInstanceWorldBounds(pi, list(range(n)))):
                         add(f"{prim.GetPath()}[{j}]", b, None)
                 elif prim.IsA(UsdGeom.Gprim):
-                    add(str(prim.GetPath()), cache.ComputeWorldBound(prim), None)
+                    add(str(prim.GetPath()), with_tube(prim, t, cache.ComputeWorldBound(prim)), None)
         for p in keep_out:
             add(p, cache.ComputeWorldBound(stage.GetPrimAtPath(p)), True)
     return out
