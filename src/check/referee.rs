@@ -19,7 +19,7 @@ use glam::{DAffine3, DVec3};
 use serde::Serialize;
 
 use crate::clip::Aabb;
-use crate::frustum::Side;
+use crate::frustum::{PinholeCamera, Side};
 use crate::scene::{CameraSamples, RigInput};
 
 #[derive(Debug, thiserror::Error)]
@@ -198,16 +198,12 @@ fn affine_rows(a: &DAffine3) -> [f64; 12] {
     [m.x_axis.x, m.y_axis.x, m.z_axis.x, t.x, m.x_axis.y, m.y_axis.y, m.z_axis.y, t.y, m.x_axis.z, m.y_axis.z, m.z_axis.z, t.z]
 }
 
-/// One camera as the stage authors it on one frame.
+/// One camera as the stage authors it on one frame: its lens and clipping
+/// range (the fields of [`PinholeCamera`], flattened) and its transform.
 #[derive(Clone, Debug, Serialize)]
 pub struct AuthoredCamera {
-    pub focal_length: f64,
-    pub horizontal_aperture: f64,
-    pub vertical_aperture: f64,
-    pub horizontal_aperture_offset: f64,
-    pub vertical_aperture_offset: f64,
-    pub near: f64,
-    pub far: f64,
+    #[serde(flatten)]
+    pub lens: PinholeCamera,
     /// The camera prim's local-to-world transform, rows of `[M | b]`.
     pub to_world: [f64; 12],
 }
@@ -233,13 +229,15 @@ pub enum CameraDescription {
 
 fn authored(cam: &CameraSamples, i: usize) -> AuthoredCamera {
     AuthoredCamera {
-        focal_length: cam.focal_length[i],
-        horizontal_aperture: cam.horizontal_aperture[i],
-        vertical_aperture: cam.vertical_aperture[i],
-        horizontal_aperture_offset: cam.horizontal_aperture_offset[i],
-        vertical_aperture_offset: cam.vertical_aperture_offset[i],
-        near: cam.near[i],
-        far: cam.far[i],
+        lens: PinholeCamera {
+            focal_length: cam.focal_length[i],
+            horizontal_aperture: cam.horizontal_aperture[i],
+            vertical_aperture: cam.vertical_aperture[i],
+            horizontal_aperture_offset: cam.horizontal_aperture_offset[i],
+            vertical_aperture_offset: cam.vertical_aperture_offset[i],
+            near: cam.near[i],
+            far: cam.far[i],
+        },
         to_world: affine_rows(&cam.local_to_world[i]),
     }
 }
