@@ -88,6 +88,13 @@ impl LinearDepth {
     }
 }
 
+/// Which end of a clipped placement's depth range to find.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DepthEnd {
+    Nearest,
+    Farthest,
+}
+
 /// The smallest depth of `mesh ∩ volume` for one placement on one frame, or
 /// `None` when the intersection is empty.
 pub fn placement_d_min(
@@ -97,6 +104,26 @@ pub fn placement_d_min(
     frame: usize,
     world_to_rig: &DAffine3,
     volume: &ConvexVolume,
+    culling: Culling,
+    tol: &Tolerances,
+    clipper: &mut Clipper,
+) -> Option<f64> {
+    placement_depth_end(scene, index, placement, frame, world_to_rig, volume, DepthEnd::Nearest, culling, tol, clipper)
+}
+
+/// The smallest ([`DepthEnd::Nearest`]) or largest ([`DepthEnd::Farthest`])
+/// depth of `mesh ∩ volume` for one placement on one frame, by the same exact
+/// clip; `None` when the intersection is empty. The farthest end is the
+/// nearest of the negated depth, so the BVH prunes the same way for both.
+#[allow(clippy::too_many_arguments)]
+pub fn placement_depth_end(
+    scene: &Scene,
+    index: &DetectIndex<'_>,
+    placement: usize,
+    frame: usize,
+    world_to_rig: &DAffine3,
+    volume: &ConvexVolume,
+    end: DepthEnd,
     culling: Culling,
     tol: &Tolerances,
     clipper: &mut Clipper,
@@ -112,6 +139,12 @@ pub fn placement_d_min(
         return None;
     }
     let depth = LinearDepth::through(&local_to_rig);
+    // Farthest: minimise the negated depth.
+    let sign = match end {
+        DepthEnd::Nearest => 1.0,
+        DepthEnd::Farthest => -1.0,
+    };
+    let depth = LinearDepth { g: sign * depth.g, g0: sign * depth.g0 };
     let mut best = f64::INFINITY;
     let mut visit = |t: u32, best: &mut f64| {
         let tri = mesh.triangle(frame, t as usize, None);
@@ -129,7 +162,7 @@ pub fn placement_d_min(
             }
         }
     }
-    best.is_finite().then_some(best)
+    best.is_finite().then_some(sign * best)
 }
 
 /// What detection keeps for a run to go faster: a triangle BVH for every
@@ -232,6 +265,14 @@ pub fn detect_side(
 /// so the nearest point may be a vertex the clip creates). `None`: nothing
 /// in view.
 pub fn nearest_in_view(scene: &Scene, index: &DetectIndex<'_>, placements: usize, frame: usize, rig: &StereoRig) -> Option<f64> {
+    depth_end_in_view(scene, index, 0..placements.min(scene.placements.len()), frame, rig, DepthEnd::Nearest)
+}
+
+/// The nearest or farthest depth of the `placements`' parts inside either
+/// eye frustum on frame `frame` (clipping range included, the exact clip of
+/// detection: the end may be a vertex the clip creates). `None`: none of
+/// them is in view.
+pub fn depth_end_in_view(scene: &Scene, index: &DetectIndex<'_>, placements: impl Iterator<Item = usize> + Clone, frame: usize, rig: &StereoRig, end: DepthEnd) -> Option<f64> {
     let world_to_rig = rig.world_to_rig();
     let frusta = rig.frusta();
     let tol = Tolerances::default();
@@ -239,9 +280,12 @@ pub fn nearest_in_view(scene: &Scene, index: &DetectIndex<'_>, placements: usize
     let mut best: Option<f64> = None;
     for eye in [frusta.left_eye, frusta.right_eye] {
         let volume = ConvexVolume { planes: eye.planes().to_vec() };
-        for p in 0..placements.min(scene.placements.len()) {
-            if let Some(d) = placement_d_min(scene, index, p, frame, &world_to_rig, &volume, Culling::On, &tol, &mut clipper) {
-                best = Some(best.map_or(d, |b: f64| b.min(d)));
+        for p in placements.clone() {
+            if let Some(d) = placement_depth_end(scene, index, p, frame, &world_to_rig, &volume, end, Culling::On, &tol, &mut clipper) {
+                best = Some(best.map_or(d, |b: f64| match end {
+                    DepthEnd::Nearest => b.min(d),
+                    DepthEnd::Farthest => b.max(d),
+                }));
             }
         }
     }

@@ -50,4 +50,5 @@ pub mod rig;
 pub mod scene;
 pub mod shapes;
 pub mod shot;
+pub mod solve;
 pub mod window;

@@ -49,7 +49,7 @@ fn generated(p: Prim) -> Prim {
 }
 
 /// Per-frame float samples, `inf` allowed.
-fn float_samples(name: &str, times: &[f64], values: impl Iterator<Item = f64>) -> Attribute {
+pub fn float_samples(name: &str, times: &[f64], values: impl Iterator<Item = f64>) -> Attribute {
     Attribute::new(name, "float").samples(times, values.map(Data::float).collect())
 }
 
@@ -151,19 +151,25 @@ fn map_faces(faces: Vec<Vec<DVec3>>, m: &DAffine3) -> Vec<Vec<DVec3>> {
     faces.into_iter().map(|f| f.into_iter().map(|p| m.transform_point3(p)).collect()).collect()
 }
 
+/// Empty `over`s for the ancestors of `path`, and for the shot's default
+/// prim when `path` lives elsewhere: the layer names the shot's default
+/// prim, so opened on its own it must hold that prim. Every override layer
+/// of the tool (annotate, rig) starts from these.
+pub fn overs_above(scene: &Scene, path: &str) -> Vec<Prim> {
+    let mut prims: Vec<Prim> = ancestors(path).iter().map(|a| Prim::over(a)).collect();
+    let default_prim = format!("/{}", shot_default_prim(scene));
+    if !path.starts_with(&format!("{default_prim}/")) && path != default_prim {
+        prims.insert(0, Prim::over(&default_prim));
+    }
+    prims
+}
+
 /// Builds the annotate layer.
 pub fn build(input: &AnnotateInput) -> Layer {
     let scene = input.scene;
     let times = &scene.frames;
     let anchor = scene.rig.anchor_path().to_string();
-    let mut prims: Vec<Prim> = ancestors(&anchor).iter().map(|a| Prim::over(a)).collect();
-    // The layer names the shot's default prim; opened on its own it must
-    // hold that prim, so an empty `over` stands for it when the rig lives
-    // elsewhere.
-    let default_prim = format!("/{}", shot_default_prim(scene));
-    if !anchor.starts_with(&format!("{default_prim}/")) && anchor != default_prim {
-        prims.insert(0, Prim::over(&default_prim));
-    }
+    let mut prims = overs_above(scene, &anchor);
 
     // Attributes on P.
     let zmpp: Vec<f64> = input.rigs.iter().map(|r| r.max_parallax_distance()).collect();

@@ -1,0 +1,403 @@
+//! The rig solve (`usdstereo rig`): per frame, the interaxial and the
+//! convergence that keep the bracket of depths in view within the shot's
+//! parallax budget, eased so the depth does not breathe.
+//!
+//! The pipeline, on a loaded [`crate::shot::Shot`]:
+//!
+//! 1. **Bracket** ([`bracket`]): per frame, the nearest and farthest depth
+//!    in either eye's view, exact (the clip of detection) or visible (the
+//!    z-buffer at the render resolution).
+//! 2. **Solve** ([`envelope`], [`convergence`]): per-frame maxima of the
+//!    interaxial, the rate-limited envelope of the whole shot, then the
+//!    convergence along the taut string of the feasible band of `1/C` (or at
+//!    `--converge-on`'s depth, or as authored).
+//! 3. **Re-measure.** A new `t` and `C` move the eye frusta (off-axis
+//!    offsets and eye positions depend on both), so the bracket of the
+//!    solved rig is measured again; the solve is repeated on the union of
+//!    every bracket measured so far until the solved rig's own bracket is
+//!    within budget on every frame (and, with `--converge-on`, the prim's
+//!    depth has settled to [`FIXED_POINT_TOLERANCE`]). The union only grows,
+//!    so the interaxial only shrinks and the iteration stops;
+//!    [`MAX_ITERATIONS`] caps it.
+//!
+//! The solved rig is rebuilt with [`crate::rig::build_rigs`] from the shot's
+//! own rig input with the solved values written in, rounded to the `float`
+//! precision the layer stores them at: what is verified is what a reader of
+//! the layer sees.
+//!
+//! **Toe-in** rigs with the StereoCameraAPI are solved in off-axis terms:
+//! the parallax model `P(z) = k t Ws (1/C − 1/z)` is exact on the rig's view
+//! axis and ignores the keystone toward the frame edges (the approximation);
+//! the brackets are measured with the real toe-in frusta. A toe-in
+//! `stereoRole` pair is refused ([`SolveError::ToeInPair`]): overriding it
+//! would need new eye rotations the shot did not author.
+
+pub mod bracket;
+pub mod budget;
+pub mod convergence;
+pub mod envelope;
+pub mod layer;
+pub mod report;
+
+use glam::DAffine3;
+
+use crate::detect::{self, DepthEnd, DetectIndex};
+use crate::frustum::farther_than;
+use crate::polytope::ConvexVolume;
+use crate::rig::{self, ConvergenceMode, RigError, ScreenOverrides, StereoRig};
+use crate::scene::{RigInput, Scene};
+use bracket::{BracketMode, BracketMeter};
+use budget::{BudgetSpec, DEFAULT_NEGATIVE_FRACTION};
+use envelope::{Bracket, FrameBudget};
+
+/// Passes of solve and re-measure before the solve gives up.
+pub const MAX_ITERATIONS: usize = 12;
+/// A `--converge-on` depth has settled when it moves less than this
+/// fraction between passes.
+pub const FIXED_POINT_TOLERANCE: f64 = 1e-6;
+/// The solve aims this fraction inside each budget, so the values rounded
+/// to `float` for the layer (about 6e-8 relative) still hold it.
+pub const BUDGET_MARGIN: f64 = 1e-6;
+/// The interaxial eases at this fraction below `--ease-rate`, for the same
+/// reason.
+pub const RATE_MARGIN: f64 = 1e-4;
+/// `--ease-rate`'s default: 2 % per frame.
+pub const DEFAULT_EASE_RATE: f64 = 0.02;
+
+/// Where the convergence goes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ConvergenceTarget {
+    /// Where both bracket ends touch their budgets (on the taut string of
+    /// the feasible band when the interaxial leaves room).
+    Touch,
+    /// On a prim: its nearest depth in view, or its centre.
+    Prim { path: String, at: PrimPoint },
+    /// As authored (`--keep convergence`).
+    Keep,
+}
+
+/// Which depth of a `--converge-on` prim.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PrimPoint {
+    Nearest,
+    Centre,
+}
+
+/// The solve's options.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SolveOptions {
+    /// `None`: `stereo:maxPositiveParallax` (or `--max-parallax`).
+    pub positive: Option<BudgetSpec>,
+    /// `None`: `stereo:maxNegativeParallax`, else 2 % of the screen width.
+    pub negative: Option<BudgetSpec>,
+    pub ease_rate: f64,
+    /// `None`: twice the shot's largest authored interaxial.
+    pub max_interaxial: Option<f64>,
+    pub convergence: ConvergenceTarget,
+    /// `--keep interaxial`: solve the convergence alone.
+    pub keep_interaxial: bool,
+    pub bracket: BracketMode,
+    /// The render width (pixels): for `px` budgets and `--bracket visible`.
+    pub render_width: u32,
+    pub render_height: u32,
+}
+
+/// Why the rig cannot be solved.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    #[error("--ease-rate {0} must be a finite number > 0")]
+    BadRate(f64),
+    #[error("--max-interaxial {0} must be a finite number > 0 (scene units)")]
+    BadMaxInteraxial(f64),
+    #[error("--keep interaxial and --keep convergence together leave nothing to solve")]
+    NothingToSolve,
+    #[error("{prim}: a parallel rig converges at infinity; --converge-on and a solved convergence need an offAxis or toeIn rig")]
+    ParallelConvergence { prim: String },
+    #[error("--converge-on {0}: no geometry that counts for detection at or below that prim")]
+    NoSuchPrim(String),
+    #[error("--converge-on {prim}: the prim is behind the camera on frame {frame}")]
+    PrimBehind { prim: String, frame: f64 },
+    #[error("{prim}: a toe-in stereoRole pair cannot be solved (its eyes would need new rotations); convert it to an off-axis pair or a StereoCameraAPI rig")]
+    ToeInPair { prim: String },
+    #[error("{prim}: the eye camera's parent transform on frame {frame} is singular, so its position cannot be overridden exactly")]
+    EyeNotOverridable { prim: String, frame: f64 },
+    #[error("--keep interaxial: the authored interaxial {interaxial} on frame {frame} is more than the budget allows with any convergence ({t_max}); drop --keep interaxial or widen the budget")]
+    InteraxialOverBudget { frame: f64, interaxial: f64, t_max: f64 },
+    #[error("the solve did not settle in {MAX_ITERATIONS} passes (the bracket of the solved rig keeps moving); frame {frame} is still over budget")]
+    NotSettled { frame: f64 },
+    #[error("the solved rig is not valid: {0}")]
+    Rig(#[from] RigError),
+}
+
+/// One frame of the solve, before and after.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SolvedFrame {
+    pub frame: f64,
+    pub budget: FrameBudget,
+    pub bracket_before: Option<Bracket>,
+    pub bracket_after: Option<Bracket>,
+    pub interaxial_before: f64,
+    pub interaxial_after: f64,
+    /// `f64::INFINITY` for a parallel rig.
+    pub convergence_before: f64,
+    pub convergence_after: f64,
+    /// The largest interaxial the budget and the cap allow on this frame
+    /// (convergence free, on the solve's bracket).
+    pub t_max: f64,
+    /// The rate-limited envelope of `t_max` on this frame.
+    pub envelope: f64,
+}
+
+impl SolvedFrame {
+    /// Parallax (metres) at the near and far end of a bracket for `t`, `C`.
+    pub fn parallax_at(&self, bracket: Option<Bracket>, t: f64, c: f64) -> Option<(f64, f64)> {
+        let b = bracket?;
+        let p = |z: f64| self.budget.k_ws * t * (1.0 / c - if z.is_finite() { 1.0 / z } else { 0.0 });
+        Some((p(b.near), p(b.far)))
+    }
+}
+
+/// The solved shot: per-frame values and the rebuilt rigs.
+#[derive(Clone, Debug)]
+pub struct Solution {
+    pub frames: Vec<SolvedFrame>,
+    /// The rig input with the solved values (what the layer authors).
+    pub input: RigInput,
+    pub rigs: Vec<StereoRig>,
+    pub max_interaxial: f64,
+    pub iterations: usize,
+}
+
+/// The budgets of every frame, in metres on screen, with the rig's `k Ws`.
+pub fn frame_budgets(rigs: &[StereoRig], options: &SolveOptions) -> Vec<FrameBudget> {
+    rigs.iter()
+        .map(|r| {
+            let positive = options.positive.map_or(r.max_positive_parallax, |b| b.metres(r.screen_width, options.render_width));
+            let negative = options
+                .negative
+                .map(|b| b.metres(r.screen_width, options.render_width))
+                .or(r.max_negative_parallax)
+                .unwrap_or(DEFAULT_NEGATIVE_FRACTION * r.screen_width);
+            FrameBudget { k_ws: r.k * r.screen_width, positive, negative }
+        })
+        .collect()
+}
+
+/// A budget this fraction tighter (the solve's aim, [`BUDGET_MARGIN`]).
+fn tightened(b: &FrameBudget) -> FrameBudget {
+    FrameBudget { positive: b.positive * (1.0 - BUDGET_MARGIN), negative: b.negative * (1.0 - BUDGET_MARGIN), ..*b }
+}
+
+/// Whether the parallax of `bracket`'s ends under `rig` is within `budget`.
+pub fn within_budget(rig: &StereoRig, bracket: Option<Bracket>, budget: &FrameBudget) -> bool {
+    let p = |z: f64| budget.k_ws * rig.interaxial * (1.0 / rig.convergence - if z.is_finite() { 1.0 / z } else { 0.0 });
+    match bracket {
+        None => p(f64::INFINITY) <= budget.positive,
+        Some(b) => p(b.far) <= budget.positive && p(b.near) >= -budget.negative,
+    }
+}
+
+/// Solves the rig of `scene` (whose authored rigs are `rigs`).
+pub fn solve(scene: &Scene, rigs: &[StereoRig], screen: &ScreenOverrides, colors: &[[f32; 3]], options: &SolveOptions) -> Result<Solution, SolveError> {
+    if !(options.ease_rate.is_finite() && options.ease_rate > 0.0) {
+        return Err(SolveError::BadRate(options.ease_rate));
+    }
+    if let Some(m) = options.max_interaxial {
+        if !(m.is_finite() && m > 0.0) {
+            return Err(SolveError::BadMaxInteraxial(m));
+        }
+    }
+    if options.keep_interaxial && options.convergence == ConvergenceTarget::Keep {
+        return Err(SolveError::NothingToSolve);
+    }
+    let parallel = rigs[0].mode == ConvergenceMode::Parallel;
+    if parallel && (options.keep_interaxial || matches!(options.convergence, ConvergenceTarget::Prim { .. })) {
+        return Err(SolveError::ParallelConvergence { prim: scene.rig.anchor_path().into() });
+    }
+    if let RigInput::Pair { parent, .. } = &scene.rig {
+        if rigs[0].mode == ConvergenceMode::ToeIn {
+            return Err(SolveError::ToeInPair { prim: parent.clone() });
+        }
+    }
+    let prim_placements = match &options.convergence {
+        ConvergenceTarget::Prim { path, .. } => {
+            let under = format!("{}/", path.trim_end_matches('/'));
+            let list: Vec<usize> = (0..scene.placements.len()).filter(|&i| scene.placements[i].label == *path || scene.placements[i].label.starts_with(&under)).collect();
+            if list.is_empty() {
+                return Err(SolveError::NoSuchPrim(path.clone()));
+            }
+            list
+        }
+        _ => vec![],
+    };
+    let max_interaxial = options.max_interaxial.unwrap_or_else(|| 2.0 * rigs.iter().map(|r| r.interaxial).fold(0.0, f64::max));
+    let budgets = frame_budgets(rigs, options);
+    let aims: Vec<FrameBudget> = budgets.iter().map(tightened).collect();
+    let index = DetectIndex::new(scene);
+    let meter = BracketMeter { scene, index: &index, colors, mode: options.bracket, width: options.render_width, height: options.render_height };
+    let before = meter.measure(rigs);
+    let mut bracket = before.clone();
+    let mut current: Vec<StereoRig> = rigs.to_vec();
+    let mut last_depths: Option<Vec<f64>> = None;
+    for pass in 1..=MAX_ITERATIONS {
+        // The convergence each frame must have, if one is imposed.
+        let fixed_u: Option<Vec<f64>> = match &options.convergence {
+            _ if parallel => Some(vec![0.0; rigs.len()]),
+            ConvergenceTarget::Keep => Some(rigs.iter().map(|r| 1.0 / r.convergence).collect()),
+            ConvergenceTarget::Prim { path, at } => {
+                let depths = prim_depths(scene, &index, &prim_placements, &current, *at, path)?;
+                let u = depths.iter().map(|d| 1.0 / d).collect();
+                last_depths = Some(depths);
+                Some(u)
+            }
+            ConvergenceTarget::Touch => None,
+        };
+        let (t_max, t, u) = solve_values(rigs, &bracket, &aims, fixed_u.as_deref(), options, max_interaxial)?;
+        let envelope = if options.keep_interaxial { t.clone() } else { envelope::rate_limited_envelope(&t_max, options.ease_rate * (1.0 - RATE_MARGIN)) };
+        let input = solved_input(&scene.rig, rigs, &t, &u)?;
+        let solved = rig::build_rigs(&input, &scene.frames, screen)?;
+        let measured = meter.measure(&solved);
+        let over = (0..solved.len()).find(|&i| !within_budget(&solved[i], measured[i], &budgets[i]));
+        let settled = match (&options.convergence, &last_depths) {
+            (ConvergenceTarget::Prim { path, at }, Some(used)) => {
+                let now = prim_depths(scene, &index, &prim_placements, &solved, *at, path)?;
+                now.iter().zip(used).all(|(a, b)| (a - b).abs() <= FIXED_POINT_TOLERANCE * b.abs())
+            }
+            _ => true,
+        };
+        if over.is_none() && settled {
+            let frames = (0..rigs.len())
+                .map(|i| SolvedFrame {
+                    frame: rigs[i].time,
+                    budget: budgets[i],
+                    bracket_before: before[i],
+                    bracket_after: measured[i],
+                    interaxial_before: rigs[i].interaxial,
+                    interaxial_after: solved[i].interaxial,
+                    convergence_before: rigs[i].convergence,
+                    convergence_after: solved[i].convergence,
+                    t_max: t_max[i],
+                    envelope: envelope[i],
+                })
+                .collect();
+            return Ok(Solution { frames, input, rigs: solved, max_interaxial, iterations: pass });
+        }
+        if pass == MAX_ITERATIONS {
+            return Err(SolveError::NotSettled { frame: rigs[over.unwrap_or(0)].time });
+        }
+        for (b, m) in bracket.iter_mut().zip(measured) {
+            *b = Bracket::union(*b, m);
+        }
+        current = solved;
+    }
+    unreachable!("the loop returns on its last pass")
+}
+
+/// Per frame: the maximum interaxial, the solved interaxial and `u = 1/C`.
+type Values = (Vec<f64>, Vec<f64>, Vec<f64>);
+
+fn solve_values(rigs: &[StereoRig], bracket: &[Option<Bracket>], aims: &[FrameBudget], fixed_u: Option<&[f64]>, options: &SolveOptions, cap: f64) -> Result<Values, SolveError> {
+    let n = rigs.len();
+    let t_max: Vec<f64> = (0..n)
+        .map(|i| match fixed_u {
+            Some(u) => envelope::t_max_at(u[i], bracket[i], &aims[i]),
+            None => envelope::t_max_free(bracket[i], &aims[i]),
+        })
+        .map(|t| t.min(cap))
+        .collect();
+    let t: Vec<f64> = if options.keep_interaxial {
+        for i in 0..n {
+            let free = envelope::t_max_free(bracket[i], &aims[i]);
+            if rigs[i].interaxial > free * (1.0 + BUDGET_MARGIN) {
+                return Err(SolveError::InteraxialOverBudget { frame: rigs[i].time, interaxial: rigs[i].interaxial, t_max: free });
+            }
+        }
+        rigs.iter().map(|r| r.interaxial).collect()
+    } else {
+        envelope::rate_limited_envelope(&t_max, options.ease_rate * (1.0 - RATE_MARGIN))
+    };
+    let u = match fixed_u {
+        Some(u) => u.to_vec(),
+        None => {
+            let bands: Vec<(f64, f64)> = (0..n)
+                .map(|i| {
+                    let (lo, hi) = envelope::convergence_band(t[i], bracket[i], &aims[i], 1.0 / rigs[i].far);
+                    (lo.min(hi), hi)
+                })
+                .collect();
+            let (lo, hi): (Vec<f64>, Vec<f64>) = bands.into_iter().unzip();
+            let balanced: Vec<f64> = (0..n).filter_map(|i| envelope::balanced_convergence(bracket[i], &aims[i])).collect();
+            let hint = if balanced.is_empty() { rigs.iter().map(|r| 1.0 / r.convergence).sum::<f64>() / n as f64 } else { balanced.iter().sum::<f64>() / balanced.len() as f64 };
+            convergence::taut_string(&lo, &hi, hint)
+        }
+    };
+    Ok((t_max, t, u))
+}
+
+/// The depth of the `--converge-on` prim on every frame under `rigs`.
+fn prim_depths(scene: &Scene, index: &DetectIndex<'_>, placements: &[usize], rigs: &[StereoRig], at: PrimPoint, path: &str) -> Result<Vec<f64>, SolveError> {
+    rigs.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let d = match at {
+                PrimPoint::Nearest => detect::depth_end_in_view(scene, index, placements.iter().copied(), i, r, DepthEnd::Nearest).or_else(|| {
+                    // Out of view: its nearest depth in front of the near plane.
+                    let front = ConvexVolume { planes: vec![farther_than(r.near)] };
+                    let mut clipper = crate::clip::Clipper::default();
+                    let w2r = r.world_to_rig();
+                    placements
+                        .iter()
+                        .filter_map(|&p| detect::placement_depth_end(scene, index, p, i, &w2r, &front, DepthEnd::Nearest, detect::Culling::On, &Default::default(), &mut clipper))
+                        .reduce(f64::min)
+                }),
+                PrimPoint::Centre => {
+                    let boxes = placements.iter().filter(|&&p| scene.placements[p].visible(i)).map(|&p| {
+                        let pl = &scene.placements[p];
+                        scene.meshes[pl.mesh as usize].bounds.at(i).transformed(pl.local_to_world.at(i))
+                    });
+                    boxes.reduce(|a, b| a.union(&b)).map(|b| -r.world_to_rig().transform_point3(b.center()).z).filter(|d| *d > 0.0)
+                }
+            };
+            d.ok_or_else(|| SolveError::PrimBehind { prim: path.into(), frame: r.time })
+        })
+        .collect()
+}
+
+/// `v` as the `float` the layer stores.
+fn as_float(v: f64) -> f64 {
+    v as f32 as f64
+}
+
+/// The shot's rig input with interaxial `t` and convergence `1/u` on every
+/// frame (`u = 0`: parallel, the convergence stays at infinity).
+pub fn solved_input(input: &RigInput, rigs: &[StereoRig], t: &[f64], u: &[f64]) -> Result<RigInput, SolveError> {
+    let mut out = input.clone();
+    match &mut out {
+        RigInput::Api { attributes, .. } => {
+            attributes.interaxial = Some(t.iter().map(|&v| as_float(v)).collect());
+            if u.iter().all(|&v| v > 0.0) {
+                attributes.convergence_distance = Some(u.iter().map(|&v| as_float(1.0 / v)).collect());
+            }
+        }
+        RigInput::Pair { parent_to_world, left, right, .. } => {
+            for i in 0..t.len() {
+                if !(parent_to_world[i].matrix3.determinant().abs() > 0.0) {
+                    return Err(SolveError::EyeNotOverridable { prim: left.path.clone(), frame: rigs[i].time });
+                }
+                let (pl, pr) = (left.local_to_world[i].translation, right.local_to_world[i].translation);
+                let (mid, dir) = (0.5 * (pl + pr), (pr - pl).normalize());
+                left.local_to_world[i].translation = mid - 0.5 * t[i] * dir;
+                right.local_to_world[i].translation = mid + 0.5 * t[i] * dir;
+                let base = 0.5 * (left.horizontal_aperture_offset[i] + right.horizontal_aperture_offset[i]);
+                left.horizontal_aperture_offset[i] = as_float(base + left.focal_length[i] * 0.5 * t[i] * u[i]);
+                right.horizontal_aperture_offset[i] = as_float(base - right.focal_length[i] * 0.5 * t[i] * u[i]);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// An eye camera's local transform (in the pair's parent) for a world one.
+pub fn eye_local(parent_to_world: &DAffine3, eye_to_world: &DAffine3) -> DAffine3 {
+    parent_to_world.inverse() * *eye_to_world
+}
