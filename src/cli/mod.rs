@@ -15,6 +15,7 @@ pub mod check;
 pub mod city;
 pub mod farm;
 pub mod review;
+pub mod rig;
 
 use std::path::{Path, PathBuf};
 
@@ -59,6 +60,9 @@ enum Command {
     /// Write a review folder: depth chart, per-frame table, before/after
     /// anaglyphs of the violating frames (open its index.html).
     Report(review::ReportArgs),
+    /// Solve interaxial and convergence per frame to the depth budget, eased
+    /// so the depth does not breathe; writes them as an override layer.
+    Rig(rig::RigArgs),
 }
 
 /// The shot and rig options every command shares.
@@ -212,6 +216,7 @@ pub fn run() -> u8 {
         Command::Farm(a) => farm::run_farm(a),
         Command::Preview(a) => review::run_preview(a),
         Command::Report(a) => review::run_report(a),
+        Command::Rig(a) => rig::run(a),
     };
     match result {
         Ok(code) => code,

@@ -17,11 +17,42 @@
 
 use serde_json::{json, Value as Json};
 
-use super::Solution;
+use super::{ConvergenceTarget, PrimPoint, SolveOptions, Solution};
 use crate::annotate::layer::{float_samples, overs_above};
 use crate::layer::{Attribute, Data, Layer, Prim};
 use crate::scene::{RigInput, Scene};
-use crate::shot::shot_metadata;
+use crate::shot::{shot_metadata, ShotOptions};
+
+/// The run's parameters as the layer records them: the command and every
+/// option that changed the solve.
+pub fn parameters(shot: &ShotOptions, scene: &Scene, options: &SolveOptions, solution: &Solution) -> Json {
+    let convergence = match &options.convergence {
+        ConvergenceTarget::Touch => "touch".to_string(),
+        ConvergenceTarget::Keep => "keep".to_string(),
+        ConvergenceTarget::Prim { path, at } => format!("{path} ({})", if *at == PrimPoint::Centre { "centre" } else { "nearest" }),
+    };
+    json!({
+        "version": env!("CARGO_PKG_VERSION"),
+        "command": "rig",
+        "stage": shot.stage.to_string_lossy(),
+        "camera": scene.rig.anchor_path(),
+        "frames": [scene.frames.first(), scene.frames.last()],
+        "positiveBudget": options.positive.map_or("stereo:maxPositiveParallax".to_string(), |b| b.text()),
+        "negativeBudget": options.negative.map_or("stereo:maxNegativeParallax, else 2%".to_string(), |b| b.text()),
+        "easeRate": options.ease_rate,
+        "maxInteraxial": solution.max_interaxial,
+        "convergence": convergence,
+        "keepInteraxial": options.keep_interaxial,
+        "bracket": options.bracket.name(),
+        "renderWidth": options.render_width,
+        "passes": solution.iterations,
+        "screenWidth": shot.screen.screen_width,
+        "maxParallax": shot.screen.max_positive_parallax,
+        "composition": scene.stage.composition.layer_record(),
+        "variants": shot.resolve.variant_record(),
+        "assetPaths": shot.resolve.asset_path_record(),
+    })
+}
 
 /// Builds the rig layer of `solution` for `scene`; `parameters` goes to
 /// `customLayerData["usdstereo"]`.

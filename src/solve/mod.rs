@@ -34,6 +34,7 @@
 
 pub mod bracket;
 pub mod budget;
+pub mod chart;
 pub mod convergence;
 pub mod envelope;
 pub mod layer;
@@ -133,6 +134,8 @@ pub enum SolveError {
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct SolvedFrame {
     pub frame: f64,
+    /// Metres (the budgets are metres on this screen).
+    pub screen_width: f64,
     pub budget: FrameBudget,
     pub bracket_before: Option<Bracket>,
     pub bracket_after: Option<Bracket>,
@@ -269,6 +272,7 @@ pub fn solve(scene: &Scene, rigs: &[StereoRig], screen: &ScreenOverrides, colors
             let frames = (0..rigs.len())
                 .map(|i| SolvedFrame {
                     frame: rigs[i].time,
+                    screen_width: rigs[i].screen_width,
                     budget: budgets[i],
                     bracket_before: before[i],
                     bracket_after: measured[i],
