@@ -75,8 +75,9 @@ pub fn build(scene: &Scene, solution: &Solution, parameters: Json) -> Layer {
         }
         RigInput::Pair { parent, parent_to_world, left, right, .. } => {
             prims.push(Prim::over(parent));
-            for eye in [left, right] {
-                let xf: Vec<Data> = (0..times.len()).map(|i| Data::matrix(&super::eye_local(&parent_to_world[i], &eye.local_to_world[i]))).collect();
+            let locals: Vec<_> = (0..times.len()).map(|i| super::eye_locals(&parent_to_world[i], &left.local_to_world[i], &right.local_to_world[i])).collect();
+            for (k, eye) in [left, right].into_iter().enumerate() {
+                let xf: Vec<Data> = locals.iter().map(|(l, r)| Data::matrix(if k == 0 { l } else { r })).collect();
                 prims.push(
                     Prim::over(&eye.path)
                         .attr(Attribute::new("xformOp:transform", "matrix4d").samples(times, xf))

@@ -392,6 +392,10 @@ pub fn solved_input(input: &RigInput, rigs: &[StereoRig], t: &[f64], u: &[f64]) 
                 let (mid, dir) = (0.5 * (pl + pr), (pr - pl).normalize());
                 left.local_to_world[i].translation = mid - 0.5 * t[i] * dir;
                 right.local_to_world[i].translation = mid + 0.5 * t[i] * dir;
+                // The eyes as pxr will compose them from the layer's locals.
+                let (l, r) = eye_locals(&parent_to_world[i], &left.local_to_world[i], &right.local_to_world[i]);
+                left.local_to_world[i] = parent_to_world[i] * l;
+                right.local_to_world[i] = parent_to_world[i] * r;
                 let base = 0.5 * (left.horizontal_aperture_offset[i] + right.horizontal_aperture_offset[i]);
                 left.horizontal_aperture_offset[i] = as_float(base + left.focal_length[i] * 0.5 * t[i] * u[i]);
                 right.horizontal_aperture_offset[i] = as_float(base - right.focal_length[i] * 0.5 * t[i] * u[i]);
@@ -401,7 +405,23 @@ pub fn solved_input(input: &RigInput, rigs: &[StereoRig], t: &[f64], u: &[f64]) 
     Ok(out)
 }
 
-/// An eye camera's local transform (in the pair's parent) for a world one.
-pub fn eye_local(parent_to_world: &DAffine3, eye_to_world: &DAffine3) -> DAffine3 {
-    parent_to_world.inverse() * *eye_to_world
+/// Two eyes whose orientations differ less than this (matrix entries) are
+/// given one shared local orientation, and a local orientation this close
+/// to the identity is the identity: an off-axis pair must compose to eyes
+/// that are parallel to the last bit, or a reader measuring the angle
+/// between them (`acos` near 1 magnifies 1e-16 to 1e-8) sees a toe-in.
+pub const SHARED_ORIENTATION_TOLERANCE: f64 = 1e-9;
+
+/// The eye cameras' local transforms (in the pair's parent) for their world
+/// ones: the same orientation for both when they are parallel
+/// ([`SHARED_ORIENTATION_TOLERANCE`]), positions from the world ones.
+pub fn eye_locals(parent_to_world: &DAffine3, left: &DAffine3, right: &DAffine3) -> (DAffine3, DAffine3) {
+    let inv = parent_to_world.inverse();
+    let (l, r) = (inv * *left, inv * *right);
+    let close = |a: &glam::DMat3, b: &glam::DMat3| a.to_cols_array().iter().zip(b.to_cols_array()).all(|(x, y)| (x - y).abs() <= SHARED_ORIENTATION_TOLERANCE);
+    if !close(&l.matrix3, &r.matrix3) {
+        return (l, r);
+    }
+    let shared = if close(&l.matrix3, &glam::DMat3::IDENTITY) { glam::DMat3::IDENTITY } else { l.matrix3 };
+    (DAffine3 { matrix3: shared, translation: l.translation }, DAffine3 { matrix3: shared, translation: r.translation })
 }

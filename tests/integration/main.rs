@@ -20,5 +20,6 @@ mod hardening;
 mod outputs;
 mod properties;
 mod review;
+mod rig;
 mod schema;
 mod util;
