@@ -140,10 +140,10 @@ pub fn run(a: RigArgs) -> Result<u8, CliError> {
     }
     if let Some(path) = &a.chart {
         let title = format!("{}: parallax of the bracket ends, before and after the rig solve ({camera})", shot.stem());
-        solve::chart::write(path, &title, &solution, res.width).map_err(CliError::Usage)?;
+        solve::chart::write(path, &title, &solution.frames, solution.max_interaxial, res.width).map_err(CliError::Usage)?;
     }
     writing.finish();
-    let timings = Timings { read_s: shot.read_seconds, detect_s: solve_seconds, write_s: t_write.elapsed().as_secs_f64(), extra: vec![("solve_s", solve_seconds)] };
+    let timings = Timings { read_s: shot.read_seconds, detect_s: 0.0, write_s: t_write.elapsed().as_secs_f64(), extra: vec![("solve_s", solve_seconds)] };
     if !a.shot.quiet {
         let f = &solution.frames;
         let (t_lo, t_hi) = f.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(x.interaxial_after), hi.max(x.interaxial_after)));

@@ -40,6 +40,9 @@ impl BracketMode {
 /// Measures brackets of one scene under any rig.
 pub struct BracketMeter<'a> {
     pub scene: &'a Scene,
+    /// How many of the scene's placements count (the first ones; review
+    /// appends floating windows after them).
+    pub counted: usize,
     pub index: &'a DetectIndex<'a>,
     /// Review colours per mesh (the renderer draws them; depth ignores them).
     pub colors: &'a [[f32; 3]],
@@ -59,13 +62,14 @@ impl BracketMeter<'_> {
     pub fn frame(&self, frame: usize, rig: &StereoRig) -> Option<Bracket> {
         match self.mode {
             BracketMode::Exact => {
-                let all = 0..self.scene.placements.len();
+                let all = 0..self.counted.min(self.scene.placements.len());
                 let near = detect::depth_end_in_view(self.scene, self.index, all.clone(), frame, rig, DepthEnd::Nearest)?;
                 let far = detect::depth_end_in_view(self.scene, self.index, all, frame, rig, DepthEnd::Farthest)?;
                 Some(Bracket { near, far })
             }
             BracketMode::Visible => {
-                let input = RenderInput { scene: self.scene, colors: self.colors, hidden: &[] };
+                let hidden: Vec<bool> = (0..self.scene.placements.len()).map(|i| i >= self.counted).collect();
+                let input = RenderInput { scene: self.scene, colors: self.colors, hidden: &hidden };
                 let res = Resolution { width: self.width, height: self.height, pixel_aspect: 1.0 };
                 let (l, r) = render_pair(&input, frame, rig, &res, 1);
                 let range = |x: Option<(f64, f64)>| x.map(|(near, far)| Bracket { near, far });
@@ -100,7 +104,7 @@ mod tests {
 
     fn exact(s: &Scene) -> Option<Bracket> {
         let index = DetectIndex::new(s);
-        BracketMeter { scene: s, index: &index, colors: &[], mode: BracketMode::Exact, width: 64, height: 48 }.frame(0, &rig())
+        BracketMeter { scene: s, counted: s.placements.len(), index: &index, colors: &[], mode: BracketMode::Exact, width: 64, height: 48 }.frame(0, &rig())
     }
 
     #[test]
@@ -134,7 +138,7 @@ mod tests {
         t.extend(quad(20.0, 1.0));
         let s = scene(t);
         let index = DetectIndex::new(&s);
-        let meter = BracketMeter { scene: &s, index: &index, colors: &[], mode: BracketMode::Visible, width: 64, height: 48 };
+        let meter = BracketMeter { scene: &s, counted: s.placements.len(), index: &index, colors: &[], mode: BracketMode::Visible, width: 64, height: 48 };
         let br = meter.frame(0, &rig()).unwrap();
         assert!((br.near - 5.0).abs() < 1e-5 && (br.far - 5.0).abs() < 1e-5, "{br:?}");
         assert_eq!(exact(&s), Some(Bracket { near: 5.0, far: 20.0 }));

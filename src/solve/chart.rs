@@ -9,7 +9,7 @@ use std::path::Path;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::Solution;
+use super::SolvedFrame;
 use crate::picture::{self, Raster};
 use crate::review::{write_atomic, write_png, Image};
 
@@ -38,11 +38,10 @@ fn line<DB: DrawingBackend>(area: &DrawingArea<DB, plotters::coord::cartesian::C
 }
 
 /// Draws the chart on a [`WIDTH`] x [`HEIGHT`] area.
-pub fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, s: &Solution, render_width: u32) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+pub fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, f: &[SolvedFrame], max_interaxial: f64, render_width: u32) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     root.fill(&WHITE)?;
-    let f = &s.frames;
     let (x0, x1) = (f[0].frame, f[f.len() - 1].frame.max(f[0].frame + 1.0));
-    let pct = |fr: &super::SolvedFrame, p: f64| 100.0 * p / fr.screen_width;
+    let pct = |fr: &SolvedFrame, p: f64| 100.0 * p / fr.screen_width;
     let before: Vec<Option<(f64, f64)>> = f.iter().map(|fr| fr.parallax_at(fr.bracket_before, fr.interaxial_before, fr.convergence_before)).collect();
     let after: Vec<Option<(f64, f64)>> = f.iter().map(|fr| fr.parallax_at(fr.bracket_after, fr.interaxial_after, fr.convergence_after)).collect();
     let mut lo = f.iter().map(|fr| -pct(fr, fr.budget.negative)).fold(0.0, f64::min);
@@ -56,9 +55,10 @@ pub fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, s: &
     let pad = 0.08 * (hi - lo).max(1e-6);
     let (lo, hi) = ((lo - pad).max(-50.0), (hi + pad).min(50.0));
     let (top, bottom) = root.split_vertically(520);
+    top.draw(&Text::new(title, (96, 12), picture::text_style(16.0, INK)))?;
     let mut chart = ChartBuilder::on(&top)
-        .caption(title, picture::text_style(16.0, INK))
         .margin(16)
+        .margin_top(64)
         .x_label_area_size(28)
         .y_label_area_size(64)
         .build_cartesian_2d(x0..x1, lo..hi)?;
@@ -66,6 +66,7 @@ pub fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, s: &
     chart
         .configure_mesh()
         .disable_x_mesh()
+        .light_line_style(TRANSPARENT)
         .y_desc(format!("parallax, % of screen width ({px} px = 100%)"))
         .label_style(picture::text_style(11.0, INK))
         .axis_desc_style(picture::text_style(12.0, INK))
@@ -80,13 +81,15 @@ pub fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, s: &
     line(area, pick(&after, true), FAR, false)?;
     line(area, pick(&after, false), NEAR, false)?;
     let legend = [("budget band", BAND, false), ("far end, before (dashed) / after", FAR, false), ("near end, before (dashed) / after", NEAR, false)];
-    for (i, (name, c, _)) in legend.iter().enumerate() {
-        let y = 40 + 18 * i as i32;
-        top.draw(&Rectangle::new([(900, y - 6), (920, y + 4)], c.filled()))?;
-        top.draw(&Text::new(*name, (926, y - 7), picture::text_style(11.0, INK)))?;
+    let mut x = 96;
+    for (name, c, _) in legend.iter() {
+        let y = 48;
+        top.draw(&Rectangle::new([(x, y - 6), (x + 20, y + 4)], c.filled()))?;
+        top.draw(&Text::new(*name, (x + 26, y - 7), picture::text_style(11.0, INK)))?;
+        x += 26 + 8 * name.len() as i32 + 24;
     }
 
-    let t_hi = f.iter().flat_map(|fr| [fr.interaxial_before, fr.interaxial_after, fr.t_max.min(s.max_interaxial)]).fold(0.0, f64::max) * 1.1;
+    let t_hi = f.iter().flat_map(|fr| [fr.interaxial_before, fr.interaxial_after, fr.t_max.min(max_interaxial)]).fold(0.0, f64::max) * 1.1;
     let mut lower = ChartBuilder::on(&bottom)
         .margin(16)
         .x_label_area_size(36)
@@ -95,13 +98,14 @@ pub fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, s: &
     lower
         .configure_mesh()
         .disable_x_mesh()
+        .light_line_style(TRANSPARENT)
         .x_desc("frame")
         .y_desc("interaxial, scene units")
         .label_style(picture::text_style(11.0, INK))
         .axis_desc_style(picture::text_style(12.0, INK))
         .draw()?;
     let area = lower.plotting_area();
-    line(area, f.iter().map(|fr| Some((fr.frame, fr.t_max.min(s.max_interaxial)))).collect(), T_MAX, true)?;
+    line(area, f.iter().map(|fr| Some((fr.frame, fr.t_max.min(max_interaxial)))).collect(), T_MAX, true)?;
     line(area, f.iter().map(|fr| Some((fr.frame, fr.interaxial_before))).collect(), INK, true)?;
     line(area, f.iter().map(|fr| Some((fr.frame, fr.interaxial_after))).collect(), INK, false)?;
     bottom.draw(&Text::new("interaxial before (dashed), after (solid); grey: per-frame maximum", (100, 8), picture::text_style(11.0, INK)))?;
@@ -109,20 +113,20 @@ pub fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, s: &
 }
 
 /// Writes the chart as PNG or SVG by `path`'s extension.
-pub fn write(path: &Path, title: &str, s: &Solution, render_width: u32) -> Result<(), String> {
+pub fn write(path: &Path, title: &str, frames: &[SolvedFrame], max_interaxial: f64, render_width: u32) -> Result<(), String> {
     const IN_MEMORY: &str = "drawing the rig chart in memory with the shipped font";
     if path.extension().and_then(|e| e.to_str()) == Some("svg") {
         let mut body = String::new();
         {
             let root = SVGBackend::with_string(&mut body, (WIDTH, HEIGHT)).into_drawing_area();
-            draw(&root, title, s, render_width).expect(IN_MEMORY);
+            draw(&root, title, frames, max_interaxial, render_width).expect(IN_MEMORY);
         }
         write_atomic(path, picture::standalone_svg(&body).as_bytes())
     } else {
         let mut image = Image::new(WIDTH, HEIGHT, [255; 3]);
         {
             let root = Raster::new(&mut image.rgb, WIDTH, HEIGHT).into_drawing_area();
-            draw(&root, title, s, render_width).expect(IN_MEMORY);
+            draw(&root, title, frames, max_interaxial, render_width).expect(IN_MEMORY);
         }
         write_png(path, &image)
     }

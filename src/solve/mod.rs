@@ -172,16 +172,43 @@ pub struct Solution {
 }
 
 /// The budgets of every frame, in metres on screen, with the rig's `k Ws`.
-pub fn frame_budgets(rigs: &[StereoRig], options: &SolveOptions) -> Vec<FrameBudget> {
+pub fn frame_budgets(rigs: &[StereoRig], positive: Option<BudgetSpec>, negative: Option<BudgetSpec>, render_width: u32) -> Vec<FrameBudget> {
     rigs.iter()
         .map(|r| {
-            let positive = options.positive.map_or(r.max_positive_parallax, |b| b.metres(r.screen_width, options.render_width));
-            let negative = options
-                .negative
-                .map(|b| b.metres(r.screen_width, options.render_width))
+            let positive = positive.map_or(r.max_positive_parallax, |b| b.metres(r.screen_width, render_width));
+            let negative = negative
+                .map(|b| b.metres(r.screen_width, render_width))
                 .or(r.max_negative_parallax)
                 .unwrap_or(DEFAULT_NEGATIVE_FRACTION * r.screen_width);
             FrameBudget { k_ws: r.k * r.screen_width, positive, negative }
+        })
+        .collect()
+}
+
+/// The before/after comparison of a solve read back from a shot (the
+/// `report` of a shot composed with a rig layer): the exact brackets of the
+/// first `counted` placements under the `before` (authored) and `after`
+/// (composed) rigs, each frame's `t_max` and the envelope at `rate` on the
+/// after brackets.
+pub fn compare(scene: &Scene, counted: usize, before: &[StereoRig], after: &[StereoRig], budgets: &[FrameBudget], cap: f64, rate: f64) -> Vec<SolvedFrame> {
+    let index = DetectIndex::new(scene);
+    let meter = BracketMeter { scene, counted, index: &index, colors: &[], mode: BracketMode::Exact, width: 1, height: 1 };
+    let (b0, b1) = (meter.measure(before), meter.measure(after));
+    let t_max: Vec<f64> = (0..after.len()).map(|i| envelope::t_max_free(b1[i], &budgets[i]).min(cap)).collect();
+    let env = envelope::rate_limited_envelope(&t_max, rate);
+    (0..after.len())
+        .map(|i| SolvedFrame {
+            frame: after[i].time,
+            screen_width: after[i].screen_width,
+            budget: budgets[i],
+            bracket_before: b0[i],
+            bracket_after: b1[i],
+            interaxial_before: before[i].interaxial,
+            interaxial_after: after[i].interaxial,
+            convergence_before: before[i].convergence,
+            convergence_after: after[i].convergence,
+            t_max: t_max[i],
+            envelope: env[i],
         })
         .collect()
 }
@@ -234,10 +261,10 @@ pub fn solve(scene: &Scene, rigs: &[StereoRig], screen: &ScreenOverrides, colors
         _ => vec![],
     };
     let max_interaxial = options.max_interaxial.unwrap_or_else(|| 2.0 * rigs.iter().map(|r| r.interaxial).fold(0.0, f64::max));
-    let budgets = frame_budgets(rigs, options);
+    let budgets = frame_budgets(rigs, options.positive, options.negative, options.render_width);
     let aims: Vec<FrameBudget> = budgets.iter().map(tightened).collect();
     let index = DetectIndex::new(scene);
-    let meter = BracketMeter { scene, index: &index, colors, mode: options.bracket, width: options.render_width, height: options.render_height };
+    let meter = BracketMeter { scene, counted: scene.placements.len(), index: &index, colors, mode: options.bracket, width: options.render_width, height: options.render_height };
     let before = meter.measure(rigs);
     let mut bracket = before.clone();
     let mut current: Vec<StereoRig> = rigs.to_vec();

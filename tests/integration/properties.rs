@@ -284,3 +284,101 @@ proptest! {
         }
     }
 }
+
+// ------------------------------------------------------------ the rig solve
+
+/// A shot of `frames` frames: boxes (two quads each, facing the camera) at
+/// the given rig-space centres and sizes, one of them entering on frame
+/// `enter`, and an off-axis StereoCameraAPI rig dollying toward -Z.
+fn rig_shot(boxes: &[(DVec3, f64)], frames: usize, enter: usize, dolly: f64, t: f64, c: f64) -> Scene {
+    let mut tris: Vec<[Vec3; 3]> = vec![];
+    for (centre, half) in boxes {
+        for dz in [-*half, *half] {
+            let z = (centre.z + dz) as f32;
+            let (x0, x1, y0, y1) = ((centre.x - half) as f32, (centre.x + half) as f32, (centre.y - half) as f32, (centre.y + half) as f32);
+            tris.push([Vec3::new(x0, y0, z), Vec3::new(x1, y0, z), Vec3::new(x1, y1, z)]);
+            tris.push([Vec3::new(x0, y0, z), Vec3::new(x1, y1, z), Vec3::new(x0, y1, z)]);
+        }
+    }
+    let (first, rest) = tris.split_at(4.min(tris.len()));
+    let mesh = |t: &[[Vec3; 3]], name: &str| {
+        let points: Vec<Vec3> = t.iter().flatten().copied().collect();
+        Mesh::from_triangles(name.into(), Track::Static(points), (0..t.len() as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect()).unwrap()
+    };
+    let n = frames;
+    let camera = CameraSamples {
+        path: "/Cam".into(),
+        projection: vec!["perspective".into(); n],
+        local_to_world: (0..n).map(|i| DAffine3::from_translation(DVec3::new(0.0, 0.0, -dolly * i as f64))).collect(),
+        focal_length: vec![35.0; n],
+        horizontal_aperture: vec![36.0; n],
+        vertical_aperture: vec![24.0; n],
+        horizontal_aperture_offset: vec![0.0; n],
+        vertical_aperture_offset: vec![0.0; n],
+        near: vec![0.1; n],
+        far: vec![500.0; n],
+    };
+    let attributes = StereoAttributes { path: "/Cam".into(), interaxial: Some(vec![t; n]), convergence_distance: Some(vec![c; n]), ..Default::default() };
+    let mut meshes = vec![mesh(first, "/Entering")];
+    let mut placements = vec![Placement { label: "/Entering".into(), mesh: 0, local_to_world: Track::Static(DAffine3::IDENTITY), visibility: Some((0..n).map(|i| i >= enter).collect()) }];
+    if !rest.is_empty() {
+        meshes.push(mesh(rest, "/Set"));
+        placements.push(Placement { label: "/Set".into(), mesh: 1, local_to_world: Track::Static(DAffine3::IDENTITY), visibility: None });
+    }
+    let mut s = scene(&[]);
+    s.frames = (0..n).map(|i| 1.0 + i as f64).collect();
+    s.rig = RigInput::Api { camera, attributes };
+    s.meshes = meshes;
+    s.placements = placements;
+    s
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    /// For random shots and rigs, the solved rig's own bracket is within
+    /// budget on every frame, the interaxial changes by at most the ease
+    /// rate, and it is at least 90 % of the rate-limited envelope of the
+    /// per-frame maxima of its own brackets.
+    #[test]
+    fn the_solved_rig_holds_the_budget_and_the_ease(
+        boxes in prop::collection::vec(((-3.0..3.0f64, -2.0..2.0f64, -60.0..-2.0f64), 0.2..2.0f64), 1..5),
+        frames in 2usize..14, enter in 0usize..14, dolly in 0.0..1.5f64,
+        t in 0.01..0.5f64, c in 2.0..40.0f64, rate in 0.005..0.2f64,
+        pos in 0.005..0.2f64, neg in 0.005..0.3f64,
+    ) {
+        use usdstereo::solve::{self, bracket::{BracketMeter, BracketMode}, budget::BudgetSpec, envelope, ConvergenceTarget, SolveOptions};
+        let boxes: Vec<(DVec3, f64)> = boxes.into_iter().map(|((x, y, z), h)| (DVec3::new(x, y, z), h)).collect();
+        let s = rig_shot(&boxes, frames, enter, dolly, t, c);
+        let rigs = usdstereo::rig::build_rigs(&s.rig, &s.frames, &Default::default()).unwrap();
+        let options = SolveOptions {
+            positive: Some(BudgetSpec::Metres(pos)),
+            negative: Some(BudgetSpec::Metres(neg)),
+            ease_rate: rate,
+            max_interaxial: None,
+            convergence: ConvergenceTarget::Touch,
+            keep_interaxial: false,
+            bracket: BracketMode::Exact,
+            render_width: 1920,
+            render_height: 1280,
+        };
+        let solution = solve::solve(&s, &rigs, &Default::default(), &[], &options).unwrap();
+        let index = DetectIndex::none(&s);
+        let meter = BracketMeter { scene: &s, counted: s.placements.len(), index: &index, colors: &[], mode: BracketMode::Exact, width: 64, height: 48 };
+        let brackets = meter.measure(&solution.rigs);
+        let budgets = solve::frame_budgets(&rigs, options.positive, options.negative, options.render_width);
+        let mut t_max = vec![];
+        for (i, r) in solution.rigs.iter().enumerate() {
+            prop_assert!(solve::within_budget(r, brackets[i], &budgets[i]), "frame {i}: {:?} with t {} C {}", brackets[i], r.interaxial, r.convergence);
+            t_max.push(envelope::t_max_free(brackets[i], &budgets[i]).min(solution.max_interaxial));
+        }
+        let ts: Vec<f64> = solution.rigs.iter().map(|r| r.interaxial).collect();
+        for w in ts.windows(2) {
+            prop_assert!((w[1] - w[0]).abs() <= rate * w[0].min(w[1]) * (1.0 + 1e-6), "{} -> {}", w[0], w[1]);
+        }
+        let env = envelope::rate_limited_envelope(&t_max, rate);
+        for (i, (a, e)) in ts.iter().zip(&env).enumerate() {
+            prop_assert!(*a >= 0.9 * e, "frame {i}: t {a} below 90% of the envelope {e}");
+        }
+    }
+}

@@ -141,4 +141,12 @@ fn annotate_city_and_check_run_on_the_solved_shot() {
     usdstereo(["city", stage.to_str().unwrap(), "-o", city.to_str().unwrap(), "--max-buildings", "20000"]).ok();
     let check = usdstereo(["check", stage.to_str().unwrap(), "--city", city.to_str().unwrap()]);
     assert_eq!(check.code, 0, "{}\n{}", check.stdout, check.stderr);
+    // `report` with the rig layer draws the solve, before and after.
+    let folder = dir.path().join("report");
+    let rig = dir.path().join("shot.rig.usda");
+    let r = usdstereo(["report", shot.to_str().unwrap(), "--layer", rig.to_str().unwrap(), "--frames", "1028:1031", "-o", folder.to_str().unwrap()]);
+    r.ok();
+    for name in ["rig_solve.png", "rig_solve.svg", "index.html"] {
+        assert!(folder.join(name).is_file(), "{name} missing: {}", r.stdout);
+    }
 }
