@@ -452,3 +452,129 @@ pub fn eye_locals(parent_to_world: &DAffine3, left: &DAffine3, right: &DAffine3)
     let shared = if close(&l.matrix3, &glam::DMat3::IDENTITY) { glam::DMat3::IDENTITY } else { l.matrix3 };
     (DAffine3 { matrix3: shared, translation: l.translation }, DAffine3 { matrix3: shared, translation: r.translation })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{test_scene, CameraSamples, Mesh, StereoAttributes, Track};
+    use glam::{DAffine3, DVec3, Vec3};
+
+    fn options() -> SolveOptions {
+        SolveOptions {
+            positive: Some(BudgetSpec::Metres(0.1)),
+            negative: Some(BudgetSpec::Metres(0.2)),
+            ease_rate: 0.02,
+            max_interaxial: Some(1.0),
+            convergence: ConvergenceTarget::Touch,
+            keep_interaxial: false,
+            bracket: BracketMode::Exact,
+            render_width: 1920,
+            render_height: 1080,
+        }
+    }
+
+    /// A camera at the origin: 36 mm aperture, 36 mm focal (k = 1), clip 0.1..1000.
+    fn camera(path: &str, world: DAffine3, offset: f64) -> CameraSamples {
+        CameraSamples {
+            path: path.into(),
+            projection: vec!["perspective".into()],
+            local_to_world: vec![world],
+            focal_length: vec![36.0],
+            horizontal_aperture: vec![36.0],
+            vertical_aperture: vec![24.0],
+            horizontal_aperture_offset: vec![offset],
+            vertical_aperture_offset: vec![0.0],
+            near: vec![0.1],
+            far: vec![1000.0],
+        }
+    }
+
+    /// A quad facing the camera at `depth`, half-size `half`.
+    fn quad_scene(quads: &[(f32, f32)]) -> Scene {
+        let mut tris = vec![];
+        for &(depth, half) in quads {
+            let (a, b, c, d) = (Vec3::new(-half, -half, -depth), Vec3::new(half, -half, -depth), Vec3::new(half, half, -depth), Vec3::new(-half, half, -depth));
+            tris.extend([[a, b, c], [a, c, d]]);
+        }
+        let points: Vec<Vec3> = tris.iter().flatten().copied().collect();
+        let idx = (0..tris.len() as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
+        let mut s = test_scene(Mesh::from_triangles("/m".into(), Track::Static(points), idx).unwrap(), vec![DAffine3::IDENTITY]);
+        s.rig = RigInput::Api {
+            camera: camera("/Cam", DAffine3::IDENTITY, 0.0),
+            attributes: StereoAttributes { path: "/Cam".into(), interaxial: Some(vec![0.1]), convergence_distance: Some(vec![5.0]), ..Default::default() },
+        };
+        s
+    }
+
+    fn run(s: &Scene, o: &SolveOptions) -> Result<Solution, SolveError> {
+        let rigs = rig::build_rigs(&s.rig, &s.frames, &ScreenOverrides::default()).unwrap();
+        solve(s, &rigs, &ScreenOverrides::default(), &[], o)
+    }
+
+    #[test]
+    fn a_near_and_a_far_wall_by_hand() {
+        // Walls at 2 (small, in view) and 10 (filling the view): k Ws = 10,
+        // B+ = 0.1, B− = 0.2: t = 0.3/(10·0.4) = 0.075, 1/C = 7/30 (both
+        // ends on their budgets), whatever the eyes' offsets do to the view.
+        let s = quad_scene(&[(2.0, 0.3), (10.0, 100.0)]);
+        let sol = run(&s, &options()).unwrap();
+        let f = &sol.frames[0];
+        assert_eq!(f.bracket_after, Some(Bracket { near: 2.0, far: 10.0 }));
+        assert!((f.interaxial_after - 0.075).abs() < 1e-7, "{f:?}");
+        assert!((f.convergence_after - 30.0 / 7.0).abs() < 1e-5, "{f:?}");
+        let (near, far) = f.parallax_at(f.bracket_after, f.interaxial_after, f.convergence_after).unwrap();
+        assert!((far - 0.1).abs() < 1e-6 && (near + 0.2).abs() < 1e-6, "{near} {far}");
+    }
+
+    #[test]
+    fn a_single_wall_takes_the_cap_and_converges_on_it() {
+        let s = quad_scene(&[(5.0, 100.0)]);
+        let sol = run(&s, &options()).unwrap();
+        let f = &sol.frames[0];
+        assert_eq!(f.interaxial_after, 1.0);
+        assert!((f.convergence_after - 5.0).abs() < 1e-5, "{f:?}");
+    }
+
+    #[test]
+    fn a_toe_in_pair_is_refused_and_bad_options_are_typed() {
+        let (t, c) = (0.4_f64, 8.0_f64);
+        let a = (t / 2.0 / c).atan();
+        let mut s = quad_scene(&[(5.0, 100.0)]);
+        s.rig = RigInput::Pair {
+            parent: "/R".into(),
+            parent_to_world: vec![DAffine3::IDENTITY],
+            left: camera("/R/L", DAffine3::from_translation(DVec3::new(-0.2, 0.0, 0.0)) * DAffine3::from_rotation_y(-a), 0.0),
+            right: camera("/R/R", DAffine3::from_translation(DVec3::new(0.2, 0.0, 0.0)) * DAffine3::from_rotation_y(a), 0.0),
+            attributes: StereoAttributes { path: "/R".into(), ..Default::default() },
+        };
+        assert!(matches!(run(&s, &options()), Err(SolveError::ToeInPair { .. })));
+        let s = quad_scene(&[(5.0, 100.0)]);
+        assert_eq!(run(&s, &SolveOptions { ease_rate: 0.0, ..options() }).unwrap_err(), SolveError::BadRate(0.0));
+        let both = SolveOptions { keep_interaxial: true, convergence: ConvergenceTarget::Keep, ..options() };
+        assert_eq!(run(&s, &both).unwrap_err(), SolveError::NothingToSolve);
+        // --keep interaxial: an authored 0.5 is more than t_max = 0.075.
+        let mut s = quad_scene(&[(2.0, 0.3), (10.0, 100.0)]);
+        if let RigInput::Api { attributes, .. } = &mut s.rig {
+            attributes.interaxial = Some(vec![0.5]);
+        }
+        assert!(matches!(run(&s, &SolveOptions { keep_interaxial: true, ..options() }), Err(SolveError::InteraxialOverBudget { .. })));
+    }
+
+    #[test]
+    fn a_pair_is_moved_along_its_baseline_and_stays_off_axis() {
+        let mut s = quad_scene(&[(2.0, 0.3), (10.0, 100.0)]);
+        // An off-axis pair t = 0.4, C = 8 (offsets ±f t/(2C) = ±0.9).
+        s.rig = RigInput::Pair {
+            parent: "/R".into(),
+            parent_to_world: vec![DAffine3::IDENTITY],
+            left: camera("/R/L", DAffine3::from_translation(DVec3::new(-0.2, 0.0, 0.0)), 0.9),
+            right: camera("/R/R", DAffine3::from_translation(DVec3::new(0.2, 0.0, 0.0)), -0.9),
+            attributes: StereoAttributes { path: "/R".into(), ..Default::default() },
+        };
+        let sol = run(&s, &options()).unwrap();
+        let r = &sol.rigs[0];
+        assert_eq!(r.mode, ConvergenceMode::OffAxis);
+        assert!((r.interaxial - 0.075).abs() < 1e-7 && (r.convergence - 30.0 / 7.0).abs() < 1e-5, "{} {}", r.interaxial, r.convergence);
+        assert!(r.rig_to_world.translation.length() < 1e-12, "the midpoint stays");
+    }
+}

@@ -125,6 +125,10 @@ fn rig_keeps_the_interaxial_or_converges_on_a_prim() {
     for fr in rep["frames"].as_array().unwrap() {
         assert!((f(&fr["convergence_after"]) - f(&fr["convergence_before"])).abs() <= TOL * f(&fr["convergence_before"]));
     }
+    // Converging on the buildings' centre: the budget still holds.
+    let (rep, _, _dir) = solve_and_check(&shot, &["--converge-on", "/World/Buildings", "--converge-at", "centre"], authored, 0.02);
+    let c: Vec<f64> = rep["frames"].as_array().unwrap().iter().map(|fr| f(&fr["convergence_after"])).collect();
+    assert!(c.windows(2).any(|w| w[0] != w[1]), "the centre moves over the shot, so does the convergence: {c:?}");
     let r = usdstereo(["rig", shot.to_str().unwrap(), "--converge-on", "/World/NoSuchPrim", "-o", "/tmp/never.rig.usda"]);
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("/World/NoSuchPrim") && r.stderr.lines().count() == 1, "{}", r.stderr);
