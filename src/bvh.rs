@@ -82,8 +82,14 @@ impl TriangleBvh {
                     visit(t, bound);
                 }
             } else {
-                stack.push(node.first + 1);
-                stack.push(node.first);
+                // Nearer child first (popped first): the bound drops sooner
+                // and prunes more; the set of triangles that can matter is
+                // the same in any order.
+                let (a, b) = (node.first, node.first + 1);
+                let near_a = self.nodes[a as usize].bounds.min_of_linear(g, g0) <= self.nodes[b as usize].bounds.min_of_linear(g, g0);
+                let (first, second) = if near_a { (a, b) } else { (b, a) };
+                stack.push(second);
+                stack.push(first);
             }
         }
     }

@@ -108,13 +108,15 @@ pub fn placement_d_min(
     tol: &Tolerances,
     clipper: &mut Clipper,
 ) -> Option<f64> {
-    placement_depth_end(scene, index, placement, frame, world_to_rig, volume, DepthEnd::Nearest, culling, tol, clipper)
+    placement_depth_end(scene, index, placement, frame, world_to_rig, volume, DepthEnd::Nearest, f64::INFINITY, culling, tol, clipper)
 }
 
 /// The smallest ([`DepthEnd::Nearest`]) or largest ([`DepthEnd::Farthest`])
 /// depth of `mesh ∩ volume` for one placement on one frame, by the same exact
-/// clip; `None` when the intersection is empty. The farthest end is the
-/// nearest of the negated depth, so the BVH prunes the same way for both.
+/// clip; `None` when the intersection is empty or cannot beat `beat` (a
+/// depth already found elsewhere: with culling, work that cannot improve on
+/// it is skipped). The farthest end is the nearest of the negated depth, so
+/// the BVH prunes the same way for both.
 #[allow(clippy::too_many_arguments)]
 pub fn placement_depth_end(
     scene: &Scene,
@@ -124,6 +126,7 @@ pub fn placement_depth_end(
     world_to_rig: &DAffine3,
     volume: &ConvexVolume,
     end: DepthEnd,
+    beat: f64,
     culling: Culling,
     tol: &Tolerances,
     clipper: &mut Clipper,
@@ -145,7 +148,12 @@ pub fn placement_depth_end(
         DepthEnd::Farthest => -1.0,
     };
     let depth = LinearDepth { g: sign * depth.g, g0: sign * depth.g0 };
-    let mut best = f64::INFINITY;
+    // `beat` in the signed depth: only answers below it matter.
+    let bound = if beat.is_finite() { sign * beat } else { f64::INFINITY };
+    if culling == Culling::On && bound.is_finite() && mesh.bounds.at(frame).min_of_linear(depth.g, depth.g0) >= bound {
+        return None;
+    }
+    let mut best = bound;
     let mut visit = |t: u32, best: &mut f64| {
         let tri = mesh.triangle(frame, t as usize, None);
         if let Some(piece) = clipper.clip_triangle(tri, &planes, tol) {
@@ -162,7 +170,7 @@ pub fn placement_depth_end(
             }
         }
     }
-    best.is_finite().then_some(sign * best)
+    (best < bound).then_some(sign * best)
 }
 
 /// What detection keeps for a run to go faster: a triangle BVH for every
@@ -281,7 +289,11 @@ pub fn depth_end_in_view(scene: &Scene, index: &DetectIndex<'_>, placements: imp
     for eye in [frusta.left_eye, frusta.right_eye] {
         let volume = ConvexVolume { planes: eye.planes().to_vec() };
         for p in placements.clone() {
-            if let Some(d) = placement_depth_end(scene, index, p, frame, &world_to_rig, &volume, end, Culling::On, &tol, &mut clipper) {
+            let beat = best.unwrap_or(match end {
+                DepthEnd::Nearest => f64::INFINITY,
+                DepthEnd::Farthest => f64::NEG_INFINITY,
+            });
+            if let Some(d) = placement_depth_end(scene, index, p, frame, &world_to_rig, &volume, end, beat, Culling::On, &tol, &mut clipper) {
                 best = Some(best.map_or(d, |b: f64| match end {
                     DepthEnd::Nearest => b.min(d),
                     DepthEnd::Farthest => b.max(d),

@@ -378,7 +378,7 @@ fn prim_depths(scene: &Scene, index: &DetectIndex<'_>, placements: &[usize], rig
                     let w2r = r.world_to_rig();
                     placements
                         .iter()
-                        .filter_map(|&p| detect::placement_depth_end(scene, index, p, i, &w2r, &front, DepthEnd::Nearest, detect::Culling::On, &Default::default(), &mut clipper))
+                        .filter_map(|&p| detect::placement_depth_end(scene, index, p, i, &w2r, &front, DepthEnd::Nearest, f64::INFINITY, detect::Culling::On, &Default::default(), &mut clipper))
                         .reduce(f64::min)
                 }),
                 PrimPoint::Centre => {
