@@ -154,3 +154,27 @@ fn annotate_city_and_check_run_on_the_solved_shot() {
         assert!(folder.join(name).is_file(), "{name} missing: {}", r.stdout);
     }
 }
+
+#[test]
+fn the_visible_bracket_lies_within_the_exact_one_and_holds_its_budget() {
+    let shot = sample("street_offaxis.usda");
+    let dir = tempdir();
+    let (out, report) = (dir.path().join("v.rig.usda"), dir.path().join("v.json"));
+    usdstereo(["rig", shot.to_str().unwrap(), "--bracket", "visible", "--width", "320", "-o", out.to_str().unwrap(), "--report", report.to_str().unwrap()]).ok();
+    let rep = read_json(&report);
+    let frames = rep["frames"].as_array().unwrap();
+    let range = (f(&frames[0]["frame"]), f(&frames[frames.len() - 1]["frame"]));
+    let stage = composed(dir.path(), &out, &shot, range);
+    let reference = py_json("tests/support/reference_rig.py", [stage.to_string_lossy().to_string()]);
+    for (r, mine) in reference["frames"].as_array().unwrap().iter().zip(frames) {
+        let (b, p) = (&mine["bracket_after"], &mine["parallax_after"]);
+        // What an eye sees is part of what is in its frustum (the z-buffer
+        // stores depths as f32).
+        assert!(f(&b["near"]) >= f(&r["near"]) * (1.0 - 1e-5) && f(&b["far"]) <= f(&r["far"]) * (1.0 + 1e-5), "frame {}: {b} vs [{}, {}]", r["frame"], r["near"], r["far"]);
+        assert!(f(&p[1]) <= f(&mine["positive_budget"]) * (1.0 + TOL) && f(&p[0]) >= -f(&mine["negative_budget"]) * (1.0 + TOL), "frame {}: {p}", r["frame"]);
+    }
+    // A budget that is not one is one line, exit 2.
+    let r = usdstereo(["rig", shot.to_str().unwrap(), "--positive-budget", "0%"]);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("0%") && r.stderr.lines().count() == 1, "{}", r.stderr);
+}
