@@ -412,7 +412,8 @@ pub fn solved_input(input: &RigInput, rigs: &[StereoRig], t: &[f64], u: &[f64]) 
         }
         RigInput::Pair { parent_to_world, left, right, .. } => {
             for i in 0..t.len() {
-                if !(parent_to_world[i].matrix3.determinant().abs() > 0.0) {
+                let det = parent_to_world[i].matrix3.determinant();
+                if det == 0.0 || !det.is_finite() {
                     return Err(SolveError::EyeNotOverridable { prim: left.path.clone(), frame: rigs[i].time });
                 }
                 let (pl, pr) = (left.local_to_world[i].translation, right.local_to_world[i].translation);
