@@ -19,7 +19,6 @@
 //! `expandAperture` conform policy does.
 
 use glam::{DAffine3, DVec3};
-use rayon::prelude::*;
 
 use super::{Image, Resolution};
 use crate::frustum::Side;
@@ -171,17 +170,41 @@ fn clip_one(poly: &[DVec3], f: impl Fn(DVec3) -> f64, out: &mut Vec<DVec3>) {
     }
 }
 
-/// The z-buffer: inverse eye depth and the shaded colour per pixel.
+/// The z-buffer of one eye: inverse eye depth and the shaded sRGB colour per
+/// pixel (each triangle's flat colour is converted to sRGB once).
 struct Target {
     width: u32,
     height: u32,
     inv_depth: Vec<f64>,
-    color: Vec<[f32; 3]>,
+    color: Vec<[u8; 3]>,
+}
+
+/// One edge of a screen-space triangle as `e(p) = a·x + b·y + c`, positive
+/// inside; `top_left` says whether a pixel centre exactly on it is inside.
+#[derive(Clone, Copy)]
+struct Edge {
+    a: f64,
+    b: f64,
+    c: f64,
+    top_left: bool,
 }
 
 impl Target {
+    fn new(width: u32, height: u32) -> Target {
+        let n = width as usize * height as usize;
+        Target { width, height, inv_depth: vec![0.0; n], color: vec![[0; 3]; n] }
+    }
+
     /// Rasterises one screen-space triangle (x, y, 1/s) with a flat colour.
-    fn triangle(&mut self, v: [(f64, f64, f64); 3], color: [f32; 3]) {
+    ///
+    /// Each row of the bounding box is walked only across the pixels the
+    /// triangle covers: each edge's `e`, evaluated in floating point, is
+    /// monotone along a row (a product and two sums, each monotone in x), so
+    /// the covered pixels of a row are one run. The walk starts at the
+    /// analytic left end of that run and steps from there with the exact
+    /// per-pixel test, so the guess only decides how far it walks, never
+    /// which pixels are covered.
+    fn triangle(&mut self, v: [(f64, f64, f64); 3], color: [u8; 3]) {
         let area = (v[1].0 - v[0].0) * (v[2].1 - v[0].1) - (v[1].1 - v[0].1) * (v[2].0 - v[0].0);
         if !(area.abs() > 1e-12) || !area.is_finite() {
             return;
@@ -201,122 +224,207 @@ impl Target {
             return;
         }
         // Edge k is the one opposite vertex k: e_k(p) = cross(b − a, p − a)
-        // for the edge a → b, written a·x + b·y + c; with this winding it is
-        // positive inside and e_0 + e_1 + e_2 = area.
-        let edge = |a: (f64, f64, f64), b: (f64, f64, f64)| {
-            let (ea, eb) = (-(b.1 - a.1), b.0 - a.0);
-            let ec = -(ea * a.0 + eb * a.1);
+        // for the edge a → b; with this winding it is positive inside and
+        // e_0 + e_1 + e_2 = area.
+        let edge = |p: (f64, f64, f64), q: (f64, f64, f64)| {
+            let (a, b) = (-(q.1 - p.1), q.0 - p.0);
+            let c = -(a * p.0 + b * p.1);
             // Top-left rule (y down, this winding): a top edge is horizontal
             // running in +x, a left edge runs upward (dy < 0); a pixel centre
             // exactly on an edge belongs to the triangle only for those.
-            let top_left = (b.1 - a.1) < 0.0 || ((b.1 - a.1) == 0.0 && (b.0 - a.0) > 0.0);
-            (ea, eb, ec, top_left)
+            let top_left = (q.1 - p.1) < 0.0 || ((q.1 - p.1) == 0.0 && (q.0 - p.0) > 0.0);
+            Edge { a, b, c, top_left }
         };
         let edges = [edge(v[1], v[2]), edge(v[2], v[0]), edge(v[0], v[1])];
         let w = [v[0].2, v[1].2, v[2].2];
+        let width = self.width as usize;
         for y in y0..=y1 {
             let py = y as f64 + 0.5;
-            for x in x0..=x1 {
+            let by = edges.map(|e| e.b * py);
+            // The pixel at x: the edges it fails (bit k for edge k) and its
+            // barycentric weights. `e` is evaluated as a·x + b·y + c, left
+            // to right, with b·y shared by the row.
+            let test = |x: i64| -> (u8, [f64; 3]) {
                 let px = x as f64 + 0.5;
                 let mut bary = [0.0; 3];
-                let mut inside = true;
-                for (k, &(a, b, c, tl)) in edges.iter().enumerate() {
-                    let e = a * px + b * py + c;
-                    if e < 0.0 || (e == 0.0 && !tl) {
-                        inside = false;
-                        break;
+                let mut fails = 0u8;
+                for (k, e) in edges.iter().enumerate() {
+                    let value = e.a * px + by[k] + e.c;
+                    if value < 0.0 || (value == 0.0 && !e.top_left) {
+                        fails |= 1 << k;
                     }
-                    bary[k] = e;
+                    bary[k] = value;
                 }
-                if !inside {
-                    continue;
+                (fails, bary)
+            };
+            // Failing edges that stepping right (a > 0) or left (a < 0) can
+            // cure; any other failing edge fails on the rest of the row too.
+            let mut cured_rightwards = 0u8;
+            let mut cured_leftwards = 0u8;
+            let mut lo = f64::NEG_INFINITY;
+            for (k, e) in edges.iter().enumerate() {
+                if e.a > 0.0 {
+                    cured_rightwards |= 1 << k;
+                    lo = lo.max(-(by[k] + e.c) / e.a);
+                } else if e.a < 0.0 {
+                    cured_leftwards |= 1 << k;
                 }
+            }
+            let guess = if lo.is_finite() { ((lo - 0.5).ceil() as i64).clamp(x0, x1) } else { x0 };
+            // A covered pixel of the row, if any: from the guess, step the
+            // one way that can cure every edge failing there.
+            let (mut fails, mut bary) = test(guess);
+            let (step, curable) = if fails & !cured_rightwards == 0 { (1, cured_rightwards) } else { (-1, cured_leftwards) };
+            let mut x = guess;
+            while fails != 0 && fails & !curable == 0 && (x0..=x1).contains(&(x + step)) {
+                x += step;
+                (fails, bary) = test(x);
+            }
+            if fails != 0 {
+                continue;
+            }
+            let seed = x;
+            let row = y as usize * width;
+            let mut shade = |x: i64, bary: [f64; 3]| {
                 let inv = (bary[0] * w[0] + bary[1] * w[1] + bary[2] * w[2]) / area;
-                let i = y as usize * self.width as usize + x as usize;
+                let i = row + x as usize;
                 if inv > self.inv_depth[i] {
                     self.inv_depth[i] = inv;
                     self.color[i] = color;
                 }
+            };
+            shade(seed, bary);
+            let mut x = seed - 1;
+            while x >= x0 {
+                let (fails, bary) = test(x);
+                if fails != 0 {
+                    break;
+                }
+                shade(x, bary);
+                x -= 1;
+            }
+            let mut x = seed + 1;
+            while x <= x1 {
+                let (fails, bary) = test(x);
+                if fails != 0 {
+                    break;
+                }
+                shade(x, bary);
+                x += 1;
             }
         }
+    }
+
+    /// Draws the placements `range` of the input on `frame` (hidden and
+    /// invisible ones skipped), in placement order.
+    fn draw(&mut self, input: &RenderInput, frame: usize, view: &EyeView, range: std::ops::Range<usize>) {
+        let scene = input.scene;
+        let [l, r, b, t] = view.slopes;
+        // Side planes of the eye frustum in eye space, for a quick reject.
+        let outside = |p: &DVec3| -> u8 {
+            let s = -p.z;
+            ((p.x < l * s) as u8) | (((p.x > r * s) as u8) << 1) | (((p.y < b * s) as u8) << 2) | (((p.y > t * s) as u8) << 3)
+        };
+        let mut eye_pts: Vec<DVec3> = Vec::new();
+        let (mut poly, mut tmp) = (Vec::with_capacity(8), Vec::with_capacity(8));
+        let mut proj: Vec<(f64, f64, f64)> = Vec::with_capacity(8);
+        for pi in range {
+            let p = &scene.placements[pi];
+            if input.hidden.get(pi).copied().unwrap_or(false) || !p.visible(frame) {
+                continue;
+            }
+            let mesh = &scene.meshes[p.mesh as usize];
+            let to_eye = view.world_to_eye * *p.local_to_world.at(frame);
+            let base = input.colors.get(p.mesh as usize).copied().unwrap_or([0.6; 3]);
+            eye_pts.clear();
+            eye_pts.extend(mesh.points.at(frame).iter().map(|q| to_eye.transform_point3(q.as_dvec3())));
+            for tri in &mesh.triangles {
+                let [a, bb, c] = tri.map(|i| eye_pts[i as usize]);
+                let sa = -a.z;
+                let (sb, sc) = (-bb.z, -c.z);
+                if (sa < view.near && sb < view.near && sc < view.near) || (sa > view.far && sb > view.far && sc > view.far) {
+                    continue;
+                }
+                if sa > 0.0 && sb > 0.0 && sc > 0.0 && (outside(&a) & outside(&bb) & outside(&c)) != 0 {
+                    continue;
+                }
+                let normal = (bb - a).cross(c - a);
+                let len = normal.length();
+                if !(len > 0.0) {
+                    continue;
+                }
+                let centroid = (a + bb + c) / 3.0;
+                let facing = (normal / len).dot(-centroid.normalize_or_zero()).abs();
+                let shade = (AMBIENT + (1.0 - AMBIENT) * facing) as f32;
+                let color = base.map(|k| srgb((k * shade) as f64));
+                clip_depth(&[a, bb, c], view.near, view.far, &mut poly, &mut tmp);
+                if poly.len() < 3 {
+                    continue;
+                }
+                proj.clear();
+                proj.extend(poly.iter().map(|q| {
+                    let (x, y, s) = view.project_eye(*q);
+                    (x, y, 1.0 / s)
+                }));
+                for k in 1..proj.len() - 1 {
+                    self.triangle([proj[0], proj[k], proj[k + 1]], color);
+                }
+            }
+        }
+    }
+
+    /// The picture: the drawn colour where anything was drawn, else the
+    /// sky's vertical gradient.
+    fn image(&self) -> Image {
+        let (w, h) = (self.width, self.height);
+        let mut image = Image::new(w, h, [0; 3]);
+        for y in 0..h {
+            let f = y as f64 / (h.max(2) - 1) as f64;
+            let sky: [u8; 3] = [0, 1, 2].map(|k| (SKY_TOP[k] as f64 * (1.0 - f) + SKY_BOTTOM[k] as f64 * f).round() as u8);
+            let row = y as usize * w as usize;
+            for (x, px) in image.rgb[3 * row..3 * (row + w as usize)].chunks_exact_mut(3).enumerate() {
+                let i = row + x;
+                px.copy_from_slice(if self.inv_depth[i] > 0.0 { &self.color[i] } else { &sky });
+            }
+        }
+        image
+    }
+
+    /// Per pixel, the rig depth of what is seen there (`f32::INFINITY` for
+    /// sky).
+    fn depth(&self, view: &EyeView) -> Vec<f32> {
+        let w = self.width as usize;
+        (0..self.inv_depth.len())
+            .map(|i| {
+                let inv = self.inv_depth[i];
+                if inv > 0.0 { view.rig_depth_at((i % w) as u32, (i / w) as u32, 1.0 / inv) as f32 } else { f32::INFINITY }
+            })
+            .collect()
     }
 }
 
 /// Renders one eye on one frame.
 pub fn render_eye(input: &RenderInput, frame: usize, view: &EyeView) -> Rendered {
-    let scene = input.scene;
-    let (w, h) = (view.width, view.height);
-    let n = w as usize * h as usize;
-    let mut target = Target { width: w, height: h, inv_depth: vec![0.0; n], color: vec![[0.0; 3]; n] };
-    let [l, r, b, t] = view.slopes;
-    // Side planes of the eye frustum in eye space, for a quick reject.
-    let outside = |p: &DVec3| -> u8 {
-        let s = -p.z;
-        ((p.x < l * s) as u8) | (((p.x > r * s) as u8) << 1) | (((p.y < b * s) as u8) << 2) | (((p.y > t * s) as u8) << 3)
-    };
-    let mut eye_pts: Vec<DVec3> = Vec::new();
-    let (mut poly, mut tmp) = (Vec::with_capacity(8), Vec::with_capacity(8));
-    for (pi, p) in scene.placements.iter().enumerate() {
-        if input.hidden.get(pi).copied().unwrap_or(false) || !p.visible(frame) {
-            continue;
-        }
-        let mesh = &scene.meshes[p.mesh as usize];
-        let to_eye = view.world_to_eye * *p.local_to_world.at(frame);
-        let base = input.colors.get(p.mesh as usize).copied().unwrap_or([0.6; 3]);
-        eye_pts.clear();
-        eye_pts.extend(mesh.points.at(frame).iter().map(|q| to_eye.transform_point3(q.as_dvec3())));
-        for tri in &mesh.triangles {
-            let [a, bb, c] = tri.map(|i| eye_pts[i as usize]);
-            let sa = -a.z;
-            let (sb, sc) = (-bb.z, -c.z);
-            if (sa < view.near && sb < view.near && sc < view.near) || (sa > view.far && sb > view.far && sc > view.far) {
-                continue;
-            }
-            if sa > 0.0 && sb > 0.0 && sc > 0.0 && (outside(&a) & outside(&bb) & outside(&c)) != 0 {
-                continue;
-            }
-            let normal = (bb - a).cross(c - a);
-            let len = normal.length();
-            if !(len > 0.0) {
-                continue;
-            }
-            let centroid = (a + bb + c) / 3.0;
-            let facing = (normal / len).dot(-centroid.normalize_or_zero()).abs();
-            let shade = (AMBIENT + (1.0 - AMBIENT) * facing) as f32;
-            let color = base.map(|k| k * shade);
-            clip_depth(&[a, bb, c], view.near, view.far, &mut poly, &mut tmp);
-            if poly.len() < 3 {
-                continue;
-            }
-            let proj: Vec<(f64, f64, f64)> = poly
-                .iter()
-                .map(|q| {
-                    let (x, y, s) = view.project_eye(*q);
-                    (x, y, 1.0 / s)
-                })
-                .collect();
-            for k in 1..proj.len() - 1 {
-                target.triangle([proj[0], proj[k], proj[k + 1]], color);
-            }
-        }
-    }
-    let mut image = Image::new(w, h, [0; 3]);
-    let mut depth = vec![f32::INFINITY; n];
-    for y in 0..h {
-        let f = y as f64 / (h.max(2) - 1) as f64;
-        let sky: [u8; 3] = [0, 1, 2].map(|k| (SKY_TOP[k] as f64 * (1.0 - f) + SKY_BOTTOM[k] as f64 * f).round() as u8);
-        for x in 0..w {
-            let i = y as usize * w as usize + x as usize;
-            if target.inv_depth[i] > 0.0 {
-                let c = target.color[i];
-                image.set(x, y, [srgb(c[0] as f64), srgb(c[1] as f64), srgb(c[2] as f64)]);
-                depth[i] = view.rig_depth_at(x, y, 1.0 / target.inv_depth[i]) as f32;
-            } else {
-                image.set(x, y, sky);
-            }
-        }
-    }
-    Rendered { image, depth }
+    let mut target = Target::new(view.width, view.height);
+    target.draw(input, frame, view, 0..input.scene.placements.len());
+    Rendered { image: target.image(), depth: target.depth(view) }
+}
+
+/// One eye's pictures after drawing the placements `0..stages[k]`, for each
+/// `k` (`stages` ascending): the same pictures separate renders of those
+/// placements give, from one z-buffer drawn once.
+pub fn render_eye_stages(input: &RenderInput, frame: usize, view: &EyeView, stages: &[usize]) -> Vec<Image> {
+    let mut target = Target::new(view.width, view.height);
+    let mut drawn = 0;
+    stages
+        .iter()
+        .map(|&end| {
+            let end = end.min(input.scene.placements.len()).max(drawn);
+            target.draw(input, frame, view, drawn..end);
+            drawn = end;
+            target.image()
+        })
+        .collect()
 }
 
 /// Both eyes of one frame, rendered in parallel, with `supersample`² samples
@@ -346,10 +454,20 @@ pub fn render_pair(input: &RenderInput, frame: usize, rig: &StereoRig, res: &Res
             Rendered { image: r.image.downsample(supersample), depth }
         }
     };
-    let mut out: Vec<Rendered> = [Side::Left, Side::Right].par_iter().map(|&s| one(s)).collect();
-    let right = out.pop().unwrap();
-    let left = out.pop().unwrap();
+    let (left, right) = rayon::join(|| one(Side::Left), || one(Side::Right));
     (left, right)
+}
+
+/// Both eyes' pictures of one frame (left, right) at each of `stages`, as
+/// [`render_eye_stages`], the eyes in parallel, with `supersample`² samples
+/// per pixel. No depth: for pictures only (thumbnails, previews).
+pub fn render_pair_stages(input: &RenderInput, frame: usize, rig: &StereoRig, res: &Resolution, supersample: u32, stages: &[usize]) -> Vec<(Image, Image)> {
+    let big = res.scaled(supersample.max(1));
+    let one = |side: Side| -> Vec<Image> {
+        render_eye_stages(input, frame, &EyeView::new(rig, side, &big), stages).into_iter().map(|i| if supersample <= 1 { i } else { i.downsample(supersample) }).collect()
+    };
+    let (left, right) = rayon::join(|| one(Side::Left), || one(Side::Right));
+    left.into_iter().zip(right).collect()
 }
 
 #[cfg(test)]

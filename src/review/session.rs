@@ -19,7 +19,7 @@ use rayon::prelude::*;
 
 use super::anaglyph::{anaglyph, contact_sheet, side_by_side, Tile};
 use super::chart::{self, ChartData, ChartFrame};
-use super::render::{render_pair, RenderInput};
+use super::render::{render_pair, render_pair_stages, RenderInput};
 use super::report::{self, Page, Row, Thumbs};
 use super::{export, write_atomic, write_png, Resolution};
 use crate::annotate::{self, layer::mask_quads, AnnotateOptions, Annotation, DetectionReport};
@@ -120,6 +120,12 @@ impl Review {
         Resolution { width, height: ((width as f64 * aspect).round() as u32).max(1), pixel_aspect: self.res.pixel_aspect }
     }
 
+    /// The placements detection counts: the floating windows come after
+    /// them.
+    pub fn counted(&self) -> usize {
+        self.is_mask.iter().position(|m| *m).unwrap_or(self.is_mask.len())
+    }
+
     pub fn mask_count(&self) -> usize {
         self.is_mask.iter().filter(|m| **m).count()
     }
@@ -187,6 +193,7 @@ pub fn preview(rv: &Review, options: &PreviewOptions) -> Result<Vec<PathBuf>, Re
     // Locals, not `rv`, cross into the parallel closures (the bridge in the
     // shot is not Sync).
     let (results, full) = (&rv.annotation.results, rv.res);
+    let placements = rv.shot.scene.placements.len();
     let n = rigs.len();
     let single = n == 1;
     let err = ReviewError::Output;
@@ -214,14 +221,17 @@ pub fn preview(rv: &Review, options: &PreviewOptions) -> Result<Vec<PathBuf>, Re
             let files: Vec<Vec<PathBuf>> = (0..n)
                 .into_par_iter()
                 .map(|i| -> Result<Vec<PathBuf>, String> {
-                    let (l, r) = render_pair(&input, i, &rigs[i], &full, options.supersample);
-                    let mut v = vec![];
-                    for (kind, img) in [("left", l.image.clone()), ("right", r.image.clone()), ("anaglyph", anaglyph(&l.image, &r.image)), ("side_by_side", side_by_side(&l.image, &r.image))] {
-                        let p = names(i, kind);
-                        write_png(&p, &img)?;
-                        v.push(p);
-                    }
-                    Ok(v)
+                    let (l, r) = render_pair_stages(&input, i, &rigs[i], &full, options.supersample, &[placements]).remove(0);
+                    let (anaglyph, side_by_side) = (anaglyph(&l, &r), side_by_side(&l, &r));
+                    let pictures = [("left", &l), ("right", &r), ("anaglyph", &anaglyph), ("side_by_side", &side_by_side)];
+                    pictures
+                        .par_iter()
+                        .map(|(kind, img)| -> Result<PathBuf, String> {
+                            let p = names(i, kind);
+                            write_png(&p, img)?;
+                            Ok(p)
+                        })
+                        .collect()
                 })
                 .collect::<Result<_, _>>()
                 .map_err(err)?;
@@ -259,7 +269,7 @@ fn chart_frames(rv: &Review, depth_width: u32) -> Vec<ChartFrame> {
     // come after them and are never part of what is "visible" here.
     let index = detect::DetectIndex::new(&rv.shot.scene);
     let rigs = rv.rigs();
-    let counted = rv.is_mask.iter().position(|m| *m).unwrap_or(rv.is_mask.len());
+    let counted = rv.counted();
     let (scene, annotation) = (&rv.shot.scene, &rv.annotation);
     (0..rigs.len())
         .into_par_iter()
@@ -287,8 +297,8 @@ pub fn report(rv: &Review, options: &ReportOptions, extra_layers: &[PathBuf]) ->
     let scene = &rv.shot.scene;
     let n = rigs.len();
     let no_hidden: Vec<bool> = vec![false; rv.is_mask.len()];
-    let before_input = rv.input(false, &no_hidden);
     let after_input = rv.input(true, &no_hidden);
+    let (counted, placements) = (rv.counted(), scene.placements.len());
 
     let frames = chart_frames(rv, options.depth_width);
     let stem = rv.shot.stem();
@@ -313,10 +323,12 @@ pub fn report(rv: &Review, options: &ReportOptions, extra_layers: &[PathBuf]) ->
         .map(|&i| -> Result<Thumbs, String> {
             let f = fmt_frame(rigs[i].time);
             let mut paths = vec![];
-            for (label, input) in [("before", &before_input), ("after", &after_input)] {
-                let (l, r) = render_pair(input, i, &rigs[i], &thumb_res, 2);
+            // "Before" is the z-buffer before the floating windows (the last
+            // placements) are drawn, "after" the same one with them.
+            let pictures = render_pair_stages(&after_input, i, &rigs[i], &thumb_res, 2, &[counted, placements]);
+            for (label, (l, r)) in ["before", "after"].into_iter().zip(pictures) {
                 let rel = format!("thumbs/{f}_{label}.png");
-                write_png(&out.join(&rel), &anaglyph(&l.image, &r.image))?;
+                write_png(&out.join(&rel), &anaglyph(&l, &r))?;
                 paths.push(rel);
             }
             let v = &results[i];
@@ -332,10 +344,9 @@ pub fn report(rv: &Review, options: &ReportOptions, extra_layers: &[PathBuf]) ->
 
     // A full-size preview of the first violating frame (or the first frame).
     let key = violating.first().copied().unwrap_or(0);
-    let (l, r) = render_pair(&after_input, key, &rigs[key], &rv.res, options.supersample);
-    write_png(&out.join("preview_left.png"), &l.image).map_err(err)?;
-    write_png(&out.join("preview_right.png"), &r.image).map_err(err)?;
-    write_png(&out.join("preview_anaglyph.png"), &anaglyph(&l.image, &r.image)).map_err(err)?;
+    let (l, r) = render_pair_stages(&after_input, key, &rigs[key], &rv.res, options.supersample, &[placements]).remove(0);
+    let previews = [("preview_left.png", &l), ("preview_right.png", &r), ("preview_anaglyph.png", &anaglyph(&l, &r))];
+    previews.par_iter().try_for_each(|(name, image)| write_png(&out.join(name), image)).map_err(err)?;
 
     // Numbers: the detection report and the 2D export.
     let detection = serde_json::to_value(DetectionReport::new(scene, rigs, &rv.annotation)).expect("the detection report serialises");
