@@ -49,6 +49,7 @@ bench: setup
 	$(VPY) bench/run.py
 	$(VPY) bench/drawn.py
 	$(VPY) bench/city_infinite.py
+	$(VPY) bench/review.py
 
 # The report test loads the page in a real headless browser (Debian's).
 browser:

@@ -42,10 +42,7 @@ pub struct Image {
 impl Image {
     pub fn new(width: u32, height: u32, color: [u8; 3]) -> Image {
         let n = width as usize * height as usize;
-        let mut rgb = Vec::with_capacity(3 * n);
-        for _ in 0..n {
-            rgb.extend_from_slice(&color);
-        }
+        let rgb = if color == [color[0]; 3] { vec![color[0]; 3 * n] } else { color.repeat(n) };
         Image { width, height, rgb }
     }
 
@@ -98,20 +95,23 @@ impl Image {
             return self.clone();
         }
         let (w, h) = (self.width / factor, self.height / factor);
-        let mut out = Image::new(w, h, [0; 3]);
+        let (f, stride) = (factor as usize, 3 * self.width as usize);
         let n = (factor * factor) as u32;
-        for y in 0..h {
-            for x in 0..w {
+        let mut out = Image::new(w, h, [0; 3]);
+        for y in 0..h as usize {
+            let rows: Vec<&[u8]> = (0..f).map(|dy| &self.rgb[(y * f + dy) * stride..(y * f + dy + 1) * stride]).collect();
+            let out_row = &mut out.rgb[3 * y * w as usize..3 * (y + 1) * w as usize];
+            for (x, px) in out_row.chunks_exact_mut(3).enumerate() {
                 let mut acc = [0u32; 3];
-                for dy in 0..factor {
-                    for dx in 0..factor {
-                        let p = self.get(x * factor + dx, y * factor + dy);
+                for row in &rows {
+                    for sample in row[3 * x * f..3 * (x + 1) * f].chunks_exact(3) {
                         for k in 0..3 {
-                            acc[k] += p[k] as u32;
+                            acc[k] += sample[k] as u32;
                         }
                     }
                 }
-                out.set(x, y, acc.map(|a| ((a + n / 2) / n) as u8));
+                // Rounded mean; a shift when n is a power of two (2x2, 4x4).
+                px.copy_from_slice(&acc.map(|a| if n.is_power_of_two() { (a + n / 2) >> n.trailing_zeros() } else { (a + n / 2) / n } as u8));
             }
         }
         out

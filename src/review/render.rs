@@ -176,7 +176,8 @@ struct Target {
     width: u32,
     height: u32,
     inv_depth: Vec<f64>,
-    color: Vec<[u8; 3]>,
+    /// `0x00RRGGBB`.
+    color: Vec<u32>,
 }
 
 /// One edge of a screen-space triangle as `e(p) = a·x + b·y + c`, positive
@@ -192,7 +193,7 @@ struct Edge {
 impl Target {
     fn new(width: u32, height: u32) -> Target {
         let n = width as usize * height as usize;
-        Target { width, height, inv_depth: vec![0.0; n], color: vec![[0; 3]; n] }
+        Target { width, height, inv_depth: vec![0.0; n], color: vec![0; n] }
     }
 
     /// Rasterises one screen-space triangle (x, y, 1/s) with a flat colour.
@@ -204,7 +205,7 @@ impl Target {
     /// analytic left end of that run and steps from there with the exact
     /// per-pixel test, so the guess only decides how far it walks, never
     /// which pixels are covered.
-    fn triangle(&mut self, v: [(f64, f64, f64); 3], color: [u8; 3]) {
+    fn triangle(&mut self, v: [(f64, f64, f64); 3], color: u32) {
         let area = (v[1].0 - v[0].0) * (v[2].1 - v[0].1) - (v[1].1 - v[0].1) * (v[2].0 - v[0].0);
         if !(area.abs() > 1e-12) || !area.is_finite() {
             return;
@@ -237,80 +238,91 @@ impl Target {
         };
         let edges = [edge(v[1], v[2]), edge(v[2], v[0]), edge(v[0], v[1])];
         let w = [v[0].2, v[1].2, v[2].2];
+        let inv_a = edges.map(|e| 1.0 / e.a);
         let width = self.width as usize;
         for y in y0..=y1 {
             let py = y as f64 + 0.5;
             let by = edges.map(|e| e.b * py);
-            // The pixel at x: the edges it fails (bit k for edge k) and its
-            // barycentric weights. `e` is evaluated as a·x + b·y + c, left
-            // to right, with b·y shared by the row.
-            let test = |x: i64| -> (u8, [f64; 3]) {
+            // The edges the pixel at x fails (bit k for edge k). `e` is
+            // evaluated as a·x + b·y + c, left to right, with b·y shared by
+            // the row.
+            let test = |x: i64| -> u8 {
                 let px = x as f64 + 0.5;
-                let mut bary = [0.0; 3];
                 let mut fails = 0u8;
                 for (k, e) in edges.iter().enumerate() {
                     let value = e.a * px + by[k] + e.c;
                     if value < 0.0 || (value == 0.0 && !e.top_left) {
                         fails |= 1 << k;
                     }
-                    bary[k] = value;
                 }
-                (fails, bary)
+                fails
             };
             // Failing edges that stepping right (a > 0) or left (a < 0) can
             // cure; any other failing edge fails on the rest of the row too.
-            let mut cured_rightwards = 0u8;
-            let mut cured_leftwards = 0u8;
-            let mut lo = f64::NEG_INFINITY;
+            // `lo`, `hi`: where the run starts and ends, analytically (only
+            // a guess of where to start walking).
+            let (mut cured_rightwards, mut cured_leftwards) = (0u8, 0u8);
+            let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
             for (k, e) in edges.iter().enumerate() {
+                let at = -(by[k] + e.c) * inv_a[k];
                 if e.a > 0.0 {
                     cured_rightwards |= 1 << k;
-                    lo = lo.max(-(by[k] + e.c) / e.a);
+                    lo = lo.max(at);
                 } else if e.a < 0.0 {
                     cured_leftwards |= 1 << k;
+                    hi = hi.min(at);
                 }
             }
-            let guess = if lo.is_finite() { ((lo - 0.5).ceil() as i64).clamp(x0, x1) } else { x0 };
+            let near_pixel = |at: f64, fallback: i64| if at.is_finite() { ((at - 0.5).round() as i64).clamp(x0, x1) } else { fallback };
             // A covered pixel of the row, if any: from the guess, step the
             // one way that can cure every edge failing there.
-            let (mut fails, mut bary) = test(guess);
+            let guess = near_pixel(lo, x0);
+            let mut fails = test(guess);
             let (step, curable) = if fails & !cured_rightwards == 0 { (1, cured_rightwards) } else { (-1, cured_leftwards) };
             let mut x = guess;
             while fails != 0 && fails & !curable == 0 && (x0..=x1).contains(&(x + step)) {
                 x += step;
-                (fails, bary) = test(x);
+                fails = test(x);
             }
             if fails != 0 {
                 continue;
             }
+            // The run's ends: from the seed leftwards, and from the guess
+            // of the right end towards the seed or away from it.
             let seed = x;
-            let row = y as usize * width;
-            let mut shade = |x: i64, bary: [f64; 3]| {
-                let inv = (bary[0] * w[0] + bary[1] * w[1] + bary[2] * w[2]) / area;
-                let i = row + x as usize;
-                if inv > self.inv_depth[i] {
-                    self.inv_depth[i] = inv;
-                    self.color[i] = color;
-                }
-            };
-            shade(seed, bary);
-            let mut x = seed - 1;
-            while x >= x0 {
-                let (fails, bary) = test(x);
-                if fails != 0 {
-                    break;
-                }
-                shade(x, bary);
-                x -= 1;
+            let mut start = seed;
+            while start > x0 && test(start - 1) == 0 {
+                start -= 1;
             }
-            let mut x = seed + 1;
-            while x <= x1 {
-                let (fails, bary) = test(x);
-                if fails != 0 {
-                    break;
+            let mut end = near_pixel(hi, x1).max(seed);
+            if test(end) == 0 {
+                while end < x1 && test(end + 1) == 0 {
+                    end += 1;
                 }
-                shade(x, bary);
-                x += 1;
+            } else {
+                while test(end - 1) != 0 {
+                    end -= 1;
+                }
+                end -= 1;
+            }
+            // Every pixel of the run is covered: the same `e` and depth as
+            // the test computes, without the test.
+            let row = y as usize * width;
+            let range = row + start as usize..row + end as usize + 1;
+            // `px` steps by 1.0 from x + 0.5: exact (half-integers far
+            // below 2^52), the same values as `x as f64 + 0.5`.
+            let mut px = start as f64 + 0.5;
+            for (depth, rgb) in self.inv_depth[range.clone()].iter_mut().zip(&mut self.color[range]) {
+                let e = [0, 1, 2].map(|k| edges[k].a * px + by[k] + edges[k].c);
+                px += 1.0;
+                let inv = (e[0] * w[0] + e[1] * w[1] + e[2] * w[2]) / area;
+                // Branch-free (whether the nearer wins is data, not control):
+                // `inv > depth` as an all-ones mask; `max` keeps the stored
+                // depth on a tie, as the strict test does (never NaN: the
+                // area test above rules out non-finite vertices).
+                let nearer = ((inv > *depth) as u32).wrapping_neg();
+                *rgb = (color & nearer) | (*rgb & !nearer);
+                *depth = depth.max(inv);
             }
         }
     }
@@ -356,7 +368,8 @@ impl Target {
                 let centroid = (a + bb + c) / 3.0;
                 let facing = (normal / len).dot(-centroid.normalize_or_zero()).abs();
                 let shade = (AMBIENT + (1.0 - AMBIENT) * facing) as f32;
-                let color = base.map(|k| srgb((k * shade) as f64));
+                let [red, green, blue] = base.map(|k| srgb((k * shade) as f64) as u32);
+                let color = red << 16 | green << 8 | blue;
                 clip_depth(&[a, bb, c], view.near, view.far, &mut poly, &mut tmp);
                 if poly.len() < 3 {
                     continue;
@@ -384,7 +397,8 @@ impl Target {
             let row = y as usize * w as usize;
             for (x, px) in image.rgb[3 * row..3 * (row + w as usize)].chunks_exact_mut(3).enumerate() {
                 let i = row + x;
-                px.copy_from_slice(if self.inv_depth[i] > 0.0 { &self.color[i] } else { &sky });
+                let c = self.color[i];
+                px.copy_from_slice(&if self.inv_depth[i] > 0.0 { [(c >> 16) as u8, (c >> 8) as u8, c as u8] } else { sky });
             }
         }
         image
