@@ -196,7 +196,9 @@ def annotate_once(scene_path, out_layer, timings_path, report=None):
 
 
 def city_once(shot, out, density, timings_path):
-    argv = [BIN, "city", shot, "-o", out, "--density", str(density), "--seed", str(make_scenes.CITY_SEED), "-v"]
+    # Scene b (565k buildings) is past the default --max-buildings (the
+    # bound for 60 s and 2 GB): it is a size test, so it raises it.
+    argv = [BIN, "city", shot, "-o", out, "--density", str(density), "--seed", str(make_scenes.CITY_SEED), "--max-buildings", "1000000", "-v"]
     if timings_path:
         argv += ["--timings", timings_path]
     r = measured(argv)

@@ -64,6 +64,9 @@ pub struct CityParams {
     /// The most buildings the survey lets the city have (estimated before
     /// anything is generated).
     pub max_buildings: usize,
+    /// Stop (before generating) when the survey finds more candidate
+    /// blocks (grid cells) than this.
+    pub max_blocks: usize,
     /// Height of the ground plane along the up axis, in scene units.
     pub ground_height: f64,
     /// Multiplies every length above (not the ground height): a city for a
@@ -88,15 +91,27 @@ impl Default for CityParams {
             clearance_m: 2.0,
             set_margin_m: 1.0,
             max_buildings: DEFAULT_MAX_BUILDINGS,
+            max_blocks: DEFAULT_MAX_BLOCKS,
             ground_height: 0.0,
             scale: 1.0,
         }
     }
 }
 
-/// `--max-buildings` by default: about a million buildings (some 50 M
-/// triangles), which generates and writes within a minute and 2 GB.
-pub const DEFAULT_MAX_BUILDINGS: usize = 1_000_000;
+/// `--max-buildings` by default: 400,000 buildings (some 10 M triangles).
+/// Memory grows about 4.3 KB a building (the tool and the bridge together)
+/// and time about 85 µs a building on 2 cores under load: the paper-size
+/// city at density 100 (565,791 buildings) took 48 s and 2.4 GB, so this
+/// bound keeps what passes within a minute and 2 GB (bench/city_infinite.py,
+/// bench/run.py's scene b, which passes --max-buildings for its 565k).
+pub const DEFAULT_MAX_BUILDINGS: usize = 400_000;
+
+/// `--max-blocks` by default: street blocks (grid cells) the survey may lay
+/// out. The layer's prims, and so pxr's authoring time (about 5 ms a kept
+/// block on 2 cores, more under load), grow with the blocks, not the
+/// buildings: 4000 blocks, all kept, write in about 20-40 s; shots keep
+/// 15-45 % of the cells laid out (the paper-size shot lays out 1613).
+pub const DEFAULT_MAX_BLOCKS: usize = 4000;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CityError {
@@ -114,6 +129,8 @@ pub enum CityError {
     BadDistance(&'static str, f64),
     #[error("the city would have {} buildings, more than --max-buildings {max}{cause}: raise --max-buildings, or bound the depth with --max-depth (or a lower --sff)", if *.at_least >= *.max as f64 { format!("at least {:.0}", .at_least) } else { format!("up to {:.0}", .lots) })]
     TooBig { at_least: f64, lots: f64, max: usize, cause: String },
+    #[error("the city would lay out at least {cells} street blocks, more than --max-blocks {max}{cause}: bound the depth with --max-depth (or a lower --sff), or raise --max-blocks (or --block-size)")]
+    TooManyBlocks { cells: usize, max: usize, cause: String },
 }
 
 /// What a face of the city is made of (selects its material).
@@ -282,11 +299,13 @@ pub fn generate(rigs: &[StereoRig], limits: Vec<FrameLimit>, up_axis: UpAxis, me
         heights: (SLAB_BOTTOM_M * ground.scale, params.height_max_m * ground.scale * TALLEST_FACTOR),
         base: params.sidewalk_height_m * ground.scale,
     };
-    let surveyed = survey::survey(&grid, &ground, &volumes, lots_per_cell(params), params.max_buildings).map_err(|t| CityError::TooBig {
-        at_least: t.at_least,
-        lots: t.lots,
-        max: params.max_buildings,
-        cause: far_cause(&limits),
+    let budget = survey::Budget { buildings: params.max_buildings, cells: params.max_blocks };
+    let surveyed = survey::survey(&grid, &ground, &volumes, lots_per_cell(params), budget).map_err(|t| {
+        if t.cells > params.max_blocks {
+            CityError::TooManyBlocks { cells: t.cells, max: params.max_blocks, cause: far_cause(&limits) }
+        } else {
+            CityError::TooBig { at_least: t.at_least, lots: t.lots, max: params.max_buildings, cause: far_cause(&limits) }
+        }
     })?;
     let cells = surveyed.cells;
     let keep = keepout::keep_out(

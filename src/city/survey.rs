@@ -31,7 +31,9 @@ use crate::polytope::ConvexVolume;
 
 /// Candidate (undecided) cells may hold up to this many times the budget's
 /// lots before the survey stops: most of them are on the limit and keep few.
-pub const CANDIDATE_LOTS_FACTOR: f64 = 4.0;
+/// (Generation costs per candidate lot: the paper-size city at density 100,
+/// about 1.5 M candidate lots, generates in 20-25 s on 2 cores.)
+pub const CANDIDATE_LOTS_FACTOR: f64 = 3.0;
 
 /// Containment slack, as a fraction of the column's size: a vertex of
 /// `column ∩ seen` on a forbidden volume's face counts as inside.
@@ -55,6 +57,17 @@ pub struct TooBig {
     pub at_least: f64,
     /// Lots in the cells found so far (sure and undecided).
     pub lots: f64,
+    /// Cells found so far (sure and undecided): each is up to one block of
+    /// the layer.
+    pub cells: usize,
+}
+
+/// What the survey may lay out: buildings (their triangles) and cells (the
+/// layer's blocks: its prims, and so the time pxr takes to author it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Budget {
+    pub buildings: usize,
+    pub cells: usize,
 }
 
 /// The grid: cell (i, j) spans `[i·pitch, (i+1)·pitch] × [j·pitch, (j+1)·pitch]`
@@ -141,9 +154,11 @@ fn verdict(node: &Node, grid: &Grid, ground: &Ground, volumes: &WorldVolumes) ->
     }
 }
 
-/// Surveys `grid`; `lots_per_cell` estimates the lots of a cell and
-/// `max_buildings` is the budget.
-pub fn survey(grid: &Grid, ground: &Ground, volumes: &WorldVolumes, lots_per_cell: f64, max_buildings: usize) -> Result<Survey, TooBig> {
+/// Surveys `grid`; `lots_per_cell` estimates the lots of a cell. Stops
+/// (before any lot is laid out) as soon as the sure cells hold more
+/// buildings than the budget, the candidate cells more than
+/// [`CANDIDATE_LOTS_FACTOR`] times its lots, or more cells than its cells.
+pub fn survey(grid: &Grid, ground: &Ground, volumes: &WorldVolumes, lots_per_cell: f64, budget: Budget) -> Result<Survey, TooBig> {
     let (ni, nj) = (grid.i.1 - grid.i.0, grid.j.1 - grid.j.0);
     let mut out = Survey::default();
     if ni <= 0 || nj <= 0 {
@@ -154,7 +169,7 @@ pub fn survey(grid: &Grid, ground: &Ground, volumes: &WorldVolumes, lots_per_cel
         size *= 2;
     }
     let mut level = vec![Node { i: grid.i.0, j: grid.j.0, size }];
-    let budget = max_buildings as f64;
+    let max_lots = budget.buildings as f64;
     while !level.is_empty() {
         out.nodes += level.len();
         let verdicts: Vec<Verdict> = level.par_iter().map(|n| verdict(n, grid, ground, volumes)).collect();
@@ -182,8 +197,8 @@ pub fn survey(grid: &Grid, ground: &Ground, volumes: &WorldVolumes, lots_per_cel
             }
             let at_least = out.sure_cells as f64 * lots_per_cell;
             let lots = out.cells.len() as f64 * lots_per_cell;
-            if at_least > budget || lots > CANDIDATE_LOTS_FACTOR * budget {
-                return Err(TooBig { at_least, lots });
+            if at_least > max_lots || lots > CANDIDATE_LOTS_FACTOR * max_lots || out.cells.len() > budget.cells {
+                return Err(TooBig { at_least, lots, cells: out.cells.len() });
             }
         }
         level = next;

@@ -83,6 +83,10 @@ pub struct CityArgs {
     /// Stop (before generating) when the city would have more buildings.
     #[arg(long, default_value_t = CityParams::default().max_buildings)]
     max_buildings: usize,
+    /// Stop (before generating) when the city would lay out more street
+    /// blocks (the layer's prims grow with them).
+    #[arg(long, default_value_t = CityParams::default().max_blocks)]
+    max_blocks: usize,
 }
 
 /// `--scale`: automatic, or a factor.
@@ -121,6 +125,7 @@ pub fn run(a: CityArgs) -> Result<u8, CliError> {
         clearance_m: a.clearance,
         set_margin_m: a.set_margin,
         max_buildings: a.max_buildings,
+        max_blocks: a.max_blocks,
         ..CityParams::default()
     };
     // Parameters are checked before the (slower) shot is read.

@@ -9,6 +9,15 @@
 //! (top-left fill rule, so shared edges are drawn once). Depth is tested on
 //! `1/s`, which is affine in screen space, so it is exact per pixel.
 //!
+//! Cost: each row of a triangle is walked only across the pixels it covers
+//! (found with the same exact test, see `Target::triangle`), the flat
+//! colour is converted to sRGB once per triangle, and
+//! [`render_pair_stages`] gives the pictures after several prefixes of the
+//! placements from one z-buffer (review's "before" and "after" thumbnails:
+//! the floating windows are the last placements), the same pictures
+//! separate renders give. The eyes render in parallel (rayon), and callers
+//! run frames in parallel.
+//!
 //! Shading is deliberately simple: each mesh's review colour (displayColor,
 //! else its material's diffuse, else grey) times a headlight term
 //! `ambient + (1 − ambient)·|n·v|`, flat per triangle. The floating-window

@@ -116,28 +116,29 @@ fn infinite_zmpp_under_a_far_plane_of_a_million_stops_at_once_or_is_bounded() {
     let (_d, dir) = shots();
     let stage = dir.join("offaxis_infinite.usda");
     let layer = dir.join("inf.city.usda");
-    // Within 5 s: on this shared 2-core machine other tests run alongside,
-    // so the fastest of up to three tries counts.
-    let mut tries = Vec::new();
-    let run = loop {
-        let (run, took) = city(&stage, &layer, &[]);
-        assert_eq!(run.code, 2, "{}{}", run.stdout, run.stderr);
-        tries.push(took);
-        if took < Duration::from_secs(5) || tries.len() == 3 {
-            break run;
-        }
-    };
-    assert!(tries.iter().any(|t| *t < Duration::from_secs(5)), "took {tries:?} to stop");
+    // The stop comes from the survey, before any lot is laid out; how fast
+    // (within 5 s) is measured by bench/city_infinite.py, not asserted here.
+    let (run, _) = city(&stage, &layer, &[]);
+    assert_eq!(run.code, 2, "{}{}", run.stdout, run.stderr);
     let line = run.stderr.trim();
     assert_eq!(line.lines().count(), 1, "{line}");
-    for word in ["--max-buildings", "--max-depth", "infinite"] {
+    // Under a far plane of 10^6 the blocks are what runs out first.
+    for word in ["--max-blocks 4000", "--max-depth", "infinite", "street blocks"] {
+        assert!(line.contains(word), "{word} not named: {line}");
+    }
+    assert!(!layer.exists(), "no layer is written when the city stops");
+    // With room for the blocks, the buildings' budget stops it, named.
+    let (run, _) = city(&stage, &layer, &["--max-blocks", "100000000", "--max-buildings", "1000"]);
+    assert_eq!(run.code, 2, "{}{}", run.stdout, run.stderr);
+    let line = run.stderr.trim();
+    assert_eq!(line.lines().count(), 1, "{line}");
+    for word in ["--max-buildings 1000", "--max-depth", "infinite"] {
         assert!(line.contains(word), "{word} not named: {line}");
     }
     assert!(!layer.exists(), "no layer is written when the city stops");
     // Bounded by --max-depth: finishes, said once, within the rule.
-    let (run, took) = city(&stage, &layer, &["--max-depth", "2000"]);
+    let (run, _) = city(&stage, &layer, &["--max-depth", "2000"]);
     run.ok();
-    assert!(took < Duration::from_secs(60), "took {took:?}");
     assert_eq!(run.stdout.matches("z_MPP is infinite").count(), 1, "{}", run.stdout);
     assert_eq!(run.stdout.matches("auto, from the whole shot").count(), 1, "{}", run.stdout);
     let json = dir.join("sff.json");
