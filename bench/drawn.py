@@ -3,6 +3,10 @@
 add to `usdstereo annotate`.
 
     .venv/bin/python bench/drawn.py [--frames 480] [--out bench/out]
+    .venv/bin/python bench/drawn.py --build-only --frames 6 --points 20000 --triangles 100000 --out DIR
+
+(--build-only writes the three shots and stops: the integration test of
+streamed detection, tests/integration/drawn.rs, uses small ones.)
 
 Three shots of the same 480-frame off-axis camera (tests/support/
 make_drawn_shot.py's rig) over the same static set, measured in one run:
@@ -56,7 +60,9 @@ def base_stage(path, frames):
     return stage
 
 
-def character(stage, frames, rings=500, around=200, joints=12):
+def character(stage, frames, points=100_000, joints=12):
+    around = 200
+    rings = max(2, points // around)
     make_drawn_shot.xform(stage, "/World/Char", make_drawn_shot.at_edge(3.0, 0.1) + Gf.Vec3d(0, -1.0, 0))
     UsdSkel.Root.Define(stage, "/World/Char/Root")
     skel = UsdSkel.Skeleton.Define(stage, "/World/Char/Root/Skel")
@@ -115,18 +121,25 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=480)
     ap.add_argument("--out", default=os.path.join(HERE, "out"))
+    ap.add_argument("--points", type=int, default=100_000, help="the character's points")
+    ap.add_argument("--triangles", type=int, default=200_000, help="the FX cache's triangles per frame")
+    ap.add_argument("--build-only", action="store_true", help="write the shots, annotate nothing")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     frames = [float(f) for f in range(1, a.frames + 1)]
     shots = {}
-    for name, extra in (("base", None), ("char", character), ("fx", fx_cache)):
-        path = os.path.join(a.out, f"drawn_{name}_{a.frames}.usdc")
+    parts = (("base", None), ("char", lambda st, fr: character(st, fr, a.points)), ("fx", lambda st, fr: fx_cache(st, fr, a.triangles)))
+    for name, extra in parts:
+        sized = "" if (a.points, a.triangles) == (100_000, 200_000) else f"_{a.points}_{a.triangles}"
+        path = os.path.join(a.out, f"drawn_{name}_{a.frames}{sized}.usdc")
         if not os.path.exists(path):
             stage = base_stage(path, frames)
             if extra:
                 extra(stage, frames)
             stage.GetRootLayer().Save()
         shots[name] = path
+    if a.build_only:
+        return 0
     rows = {}
     for name, path in shots.items():
         timings = os.path.join(a.out, f"drawn_{name}.timings.json")

@@ -17,9 +17,10 @@ Data contract (what `SkinnedPrims.deform` returns for a skinned prim):
   joint, constant influence, no blend shapes); its own local geometry
   travels by this transform (row-vector layout), so nothing is sent per
   frame beyond one matrix.
-* `("points", array [F,n,3] or [n,3])`: the deformed points of a PointBased
-  prim per frame (blend shapes and inbetweens first, then skinning); a
-  single array when no frame differs from the first (nothing animates).
+* `("points", SkinnedFrames)`: the deformed points of a PointBased prim,
+  one [n,3] array per frame as it is iterated (blend shapes and inbetweens
+  first, then skinning). Frames are computed one at a time, so a caller
+  that streams them holds one frame, not the whole range.
 
 Prims inside instance prototypes are not skinned (UsdSkel does not populate
 through instancing); they are read in their authored pose.
@@ -82,53 +83,59 @@ class SkinnedPrims:
         return ("points", self._skinned_points(prim, skel_query, query, xforms))
 
     def _skinned_points(self, prim, skel_query, query, xforms):
-        points_attr = UsdGeom.PointBased(prim).GetPointsAttr()
-        blend = _BlendShapes(prim, skel_query, query) if query.HasBlendShapes() else None
+        """A `SkinnedFrames`: the deformed points, produced one frame at a
+        time as they are read (never all frames at once)."""
+        return SkinnedFrames(self, prim, skel_query, query, xforms)
+
+
+class SkinnedFrames:
+    """The skinned points of one prim over the frames, computed lazily:
+    iterating yields one f32 [n,3] array per frame (each a fresh array, a
+    view of the Vt array UsdSkel wrote, not a copy). `shape` is the rest
+    point count's [n, 3] when the rest points do not move (the count is
+    then the same on every frame), else None."""
+
+    def __init__(self, owner, prim, skel_query, query, xforms):
+        self.times = owner.times
+        self.query, self.xforms = query, xforms
+        self.points_attr = UsdGeom.PointBased(prim).GetPointsAttr()
+        self.blend = _BlendShapes(prim, skel_query, query) if query.HasBlendShapes() else None
         # Rest points that do not move are read once (a character's usually).
-        rest = None if points_attr.ValueMightBeTimeVarying() else points_attr.Get(Usd.TimeCode(self.times[0]))
-        frames, stacked = [], None
+        self.rest = None if self.points_attr.ValueMightBeTimeVarying() else self.points_attr.Get(Usd.TimeCode(self.times[0]))
+        self.shape = (len(self.rest), 3) if self.rest is not None else None
         # Constant influences in the skeleton's own joint order are read
         # once and handed to UsdSkel.SkinPoints (the function
         # ComputeSkinnedPoints calls), which would otherwise re-read and
         # check them on every frame (10x the time on a 100k-point mesh).
-        influences, method = None, query.GetSkinningMethod()
+        self.influences, self.method = None, query.GetSkinningMethod()
         mapper = query.GetJointMapper()
         if query.HasJointInfluences() and (mapper is None or mapper.IsNull() or mapper.IsIdentity()) \
                 and not query.GetJointIndicesPrimvar().ValueMightBeTimeVarying() \
                 and not query.GetJointWeightsPrimvar().ValueMightBeTimeVarying():
-            influences = query.ComputeJointInfluences(Usd.TimeCode(self.times[0]))
+            self.influences = query.ComputeJointInfluences(Usd.TimeCode(self.times[0]))
+
+    def __len__(self):
+        return len(self.times)
+
+    def __iter__(self):
+        query = self.query
         for i, t in enumerate(self.times):
             tc = Usd.TimeCode(t)
-            pts = points_attr.Get(tc) if rest is None else rest
+            pts = self.points_attr.Get(tc) if self.rest is None else self.rest
             pts = Vt.Vec3fArray(pts) if pts is not None else Vt.Vec3fArray()
-            if blend is not None:
-                blend.apply(pts, tc)
-            if query.HasJointInfluences() and xforms[i] is not None:
-                if influences is not None:
-                    UsdSkel.SkinPoints(method, query.GetGeomBindTransform(tc), xforms[i], influences[0], influences[1],
-                                       query.GetNumInfluencesPerComponent(), pts)
+            if self.blend is not None:
+                self.blend.apply(pts, tc)
+            if query.HasJointInfluences() and self.xforms[i] is not None:
+                if self.influences is not None:
+                    UsdSkel.SkinPoints(self.method, query.GetGeomBindTransform(tc), self.xforms[i], self.influences[0],
+                                       self.influences[1], query.GetNumInfluencesPerComponent(), pts)
                 else:
-                    query.ComputeSkinnedPoints(xforms[i], pts, tc)
+                    query.ComputeSkinnedPoints(self.xforms[i], pts, tc)
             elif query.HasJointInfluences():
                 # No skinning transforms on this frame: UsdSkel leaves the
                 # points in their geomBind pose.
                 pts = Vt.Vec3fArray.FromNumpy(_transform(np.asarray(pts), query.GetGeomBindTransform(tc)))
-            a = np.asarray(pts, dtype=np.float32).reshape(-1, 3)
-            if stacked is None and i == 0:
-                # One preallocated [F, n, 3] block while the count holds.
-                stacked = np.empty((len(self.times),) + a.shape, dtype=np.float32)
-            if stacked is not None and a.shape == stacked.shape[1:]:
-                stacked[i] = a
-            else:
-                if stacked is not None:
-                    frames = [stacked[k].copy() for k in range(i)]
-                    stacked = None
-                frames.append(a.copy())
-        if stacked is None:
-            return frames  # the point count changes: the caller reads per frame
-        if all(np.array_equal(stacked[k], stacked[0]) for k in range(1, len(stacked))):
-            return stacked[0].copy()
-        return stacked
+            yield np.asarray(pts, dtype=np.float32).reshape(-1, 3)
 
 
 class _BlendShapes:

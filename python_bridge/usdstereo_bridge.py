@@ -19,6 +19,13 @@ import traceback
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+# Crate files are read with pread rather than mapped: a mapped file's pages
+# count in the bridge's resident memory as it reads them (a 600 MB FX cache
+# made the bridge 700 MB instead of 170 MB), for no gain in speed measured
+# on the bench (docs/PLATFORM.md). Set before pxr loads; a caller's own
+# setting wins.
+os.environ.setdefault("USDC_USE_PREAD", "1")
+
 import numpy as np  # noqa: E402
 
 import composition  # noqa: E402
@@ -43,7 +50,44 @@ STEREO_ATTRS = {
     "max_negative_parallax": "stereo:maxNegativeParallax",
 }
 # Batches of mesh data are flushed at about this size, so memory stays flat.
-BATCH_BYTES = 64 << 20
+BATCH_BYTES = 16 << 20
+# `_emit_mesh`'s mark for a mesh whose per-frame points follow its batch.
+STREAMED = object()
+_END = object()
+
+
+def _joined(arrays):
+    """The arrays one after another (the only one as it is, no copy)."""
+    if len(arrays) == 1:
+        return arrays[0]
+    return np.concatenate(arrays) if arrays else np.zeros(0)
+
+
+class MeshPointsChunks:
+    """Sends one mesh's per-frame points as `mesh_points` messages of about
+    BATCH_BYTES each (consecutive frames), filled frame by frame."""
+
+    def __init__(self, out, mesh, n_points):
+        self.out, self.mesh = out, mesh
+        self.block = np.empty((max(1, BATCH_BYTES // max(1, 12 * n_points)), n_points, 3), dtype=np.float32)
+        self.filled = self.first = 0
+
+    def add(self, points):
+        self.block[self.filled] = points
+        self.filled += 1
+        if self.filled == len(self.block):
+            self.flush()
+
+    def flush(self):
+        if self.filled:
+            w = protocol.Writer()
+            w.send(self.out, {"type": "mesh_points", "mesh": self.mesh, "first_frame": self.first,
+                              "points": w.blob(self.block[:self.filled], "f32")})
+            self.first += self.filled
+            self.filled = 0
+
+    def close(self):
+        self.flush()
 
 
 class BridgeError(Exception):
@@ -137,8 +181,9 @@ def _fmt(v):
 
 def is_generated(prim):
     # The key holds a ':' and GetCustomDataByKey reads ':' as a key path
-    # (a nested dictionary), so look the flat key up in the whole dictionary.
-    return bool(prim.GetCustomData().get(GENERATED_KEY))
+    # (a nested dictionary), so look the flat key up in the whole dictionary
+    # (only on the prims that have any: most have none).
+    return prim.HasCustomData() and bool(prim.GetCustomData().get(GENERATED_KEY))
 
 
 def _has_stereo_attrs(prim):
@@ -352,8 +397,18 @@ class SceneReader:
         self.placements = []
         self.stats = {"meshes": 0, "shapes": 0, "placements": 0, "prototypes": 0}
         self.include_generated = False
+        # Review colours (display_color) cost a primvar and a material
+        # lookup per gprim; a run that draws nothing asks for none (grey).
+        self.colors = True
         self.skinning = skinning.SkinnedPrims(times)
+        # The stage's placements in order, and how many are sent; meshes
+        # emitted for a gprim outside any prototype have exactly one.
+        self.placed, self.placed_sent = [], 0
+        self.placing_once = False
         self._new_batch()
+
+    def display_color(self, prim):
+        return display_color(prim) if self.colors else list(GREY)
 
     def _in_excluded(self, prim):
         path = prim.GetPath()
@@ -416,10 +471,12 @@ class SceneReader:
 
     # -- traversal
 
-    def collect(self, root, in_prototype):
+    def collect(self, root, in_prototype, items=None):
         """Items (mesh id, transform Track relative to root, visibility Track,
-        label suffix) of every drawable gprim under `root`."""
-        items = []
+        label suffix) of every drawable gprim under `root`, appended to
+        `items` (the stage's placements, sent as batches flush) or to a new
+        list."""
+        items = [] if items is None else items
         rel_root = root if in_prototype else None
         if in_prototype and root.IsInstance():
             return self.prototype_items(root.GetPrototype())
@@ -457,9 +514,11 @@ class SceneReader:
                 # One gprim may draw several meshes (one per topology over
                 # the range), each on its own frames, or travel with its
                 # skeleton instead of its own transform (UsdSkel).
+                own = None
                 for mesh, xf, frames in self.add_gprim(prim, in_prototype):
-                    items.append((mesh, xf if xf is not None else self.transform(prim, rel_root),
-                                  vis if frames is None else both(vis, frames), suffix))
+                    if xf is None:
+                        own = own or self.transform(prim, rel_root)
+                    items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
             elif prim.IsA(UsdSkel.Root) and not in_prototype:
                 self.skinning.add_root(prim)
         return items
@@ -539,6 +598,7 @@ class SceneReader:
         deformed points, or its own geometry moved by its rigid skinning
         transform, then the Skeleton prim's local-to-world."""
         path = str(prim.GetPath())
+        self.placing_once = not in_prototype
         if not in_prototype and self.skinning.is_skinned(prim):
             deformed = self.skinning.deform(prim)
             if deformed is not None:
@@ -547,15 +607,17 @@ class SceneReader:
                 self.stats["skinned"] = self.stats.get("skinned", 0) + 1
                 if kind == "rigid":
                     rigid = Track(value) if value.ndim == 2 else Track(frames=value)
-                    return [(m, compose(rigid, skel_to_world), f) for m, _, f in self.add_geometry(prim, path, None)]
-                return [(m, skel_to_world, f) for m, _, f in self.add_geometry(prim, path, value)]
+                    return ((m, compose(rigid, skel_to_world), f) for m, _, f in self.add_geometry(prim, path, None))
+                return ((m, skel_to_world, f) for m, _, f in self.add_geometry(prim, path, value))
         return self.add_geometry(prim, path, None)
 
     def add_geometry(self, prim, path, points):
-        """`points` replaces the prim's own points (skinned: one [n,3] array,
-        [F,n,3], or a list of per-frame arrays)."""
+        """`points` replaces the prim's own points (skinned: one [n,3] array
+        or a `skinning.SkinnedFrames`)."""
         if prim.IsA(UsdGeom.Mesh):
             return self.add_mesh(prim, path, points)
+        if isinstance(points, skinning.SkinnedFrames):
+            points = list(points)  # curves and points are re-meshed per frame anyway
         if drawn.draws_as_triangles(prim):
             return self.add_drawn(prim, path, points)
         return self.add_shape(prim, path)
@@ -580,26 +642,36 @@ class SceneReader:
     def add_mesh(self, prim, path, points=None):
         mesh = UsdGeom.Mesh(prim)
         attrs = (mesh.GetPointsAttr(), mesh.GetFaceVertexCountsAttr(), mesh.GetFaceVertexIndicesAttr(), mesh.GetHoleIndicesAttr())
-
-        def read(i):
-            t = Usd.TimeCode(self.times[i])
-            given = self._points_at(points, i)
-            pts = given if given is not None else attrs[0].Get(t)
-            counts, indices, holes = (a.Get(t) for a in attrs[1:])
-            if pts is None or counts is None or indices is None or len(pts) == 0 or len(counts) == 0:
-                return None
-            return (np.asarray(pts, dtype=np.float32).reshape(-1, 3), np.asarray(counts, dtype=np.int32),
-                    np.asarray(indices, dtype=np.int32), np.asarray(holes if holes is not None else [], dtype=np.int32))
         left_handed = mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded
-        if isinstance(points, np.ndarray) and points.ndim == 3 and not any(a.ValueMightBeTimeVarying() for a in attrs[1:]):
-            # Skinned points over a fixed topology: the topology is read once
-            # and the [F, n, 3] block is sent as it is.
-            first = read(0)
-            if first is None or len(first[0]) != points.shape[1]:
-                return self.emit_frames(path, display_color(prim), left_handed, [read(i) for i in range(len(self.times))])
-            return [(self._emit_mesh(path, display_color(prim), left_handed, first, points), None, None)]
-        frames = [read(i) for i in self._per_frame(attrs, points)]
-        return self.emit_frames(path, display_color(prim), left_handed, frames)
+        color = self.display_color(prim)
+
+        def topology(i):
+            t = Usd.TimeCode(self.times[i])
+            counts, indices, holes = (a.Get(t) for a in attrs[1:])
+            if counts is None or indices is None or len(counts) == 0:
+                return None
+            return (np.asarray(counts, dtype=np.int32), np.asarray(indices, dtype=np.int32),
+                    np.asarray(holes if holes is not None else [], dtype=np.int32))
+
+        def frame(pts, topo):
+            if pts is None or topo is None or len(pts) == 0:
+                return None
+            return (np.asarray(pts, dtype=np.float32).reshape(-1, 3),) + topo
+        if isinstance(points, skinning.SkinnedFrames):
+            if points.shape is not None and not any(a.ValueMightBeTimeVarying() for a in attrs[1:]):
+                # Skinned points over a fixed topology: the topology is read
+                # once and the points streamed frame by frame.
+                topo = topology(0)
+                if topo is None:
+                    return []
+                return self.emit_streamed(path, color, left_handed, topo, iter(points))
+            skinned = iter(points)
+            return self.emit_frames(path, color, left_handed,
+                                    (frame(next(skinned), topology(i)) for i in range(len(self.times))))
+        frames = self._per_frame(attrs, points)
+        return self.emit_frames(path, color, left_handed,
+                                (frame(points if points is not None else attrs[0].Get(Usd.TimeCode(self.times[i])), topology(i))
+                                 for i in frames))
 
     def add_drawn(self, prim, path, points=None):
         """Curves, points and NURBS, as the closed triangle meshes of
@@ -611,65 +683,136 @@ class SceneReader:
                 return None
             pts, tris = got
             return (pts, np.full(len(tris), 3, dtype=np.int32), tris.reshape(-1).astype(np.int32), np.zeros(0, np.int32))
-        frames = [read(i) for i in self._per_frame(drawn.varying_attributes(prim), points)]
+        frames = self._per_frame(drawn.varying_attributes(prim), points)
         self.stats["drawn"] = self.stats.get("drawn", 0) + 1
-        return self.emit_frames(path, display_color(prim), False, frames)
+        return self.emit_frames(path, self.display_color(prim), False, (read(i) for i in frames))
+
+    def emit_streamed(self, path, color, left_handed, topo, points):
+        """A mesh of fixed topology whose points come one frame at a time
+        (skinned): static when no frame differs from the first, else sent
+        as one mesh whose per-frame points follow in `mesh_points` chunks,
+        so neither side ever holds more than a chunk beyond the frames."""
+        first = next(points)
+        if len(first) == 0:
+            return []
+        first = first.copy()
+        same = 1
+        moved = None
+        for p in points:
+            if p.shape == first.shape and np.array_equal(p, first):
+                same += 1
+                continue
+            moved = p
+            break
+        if moved is None:
+            return [(self._emit_mesh(path, color, left_handed, (first,) + topo, None), None, None)]
+        if moved.shape != first.shape:
+            raise BridgeError("geometry", f"{path}: the skinned point count changes over the frame range")
+        mid = self._emit_mesh(path, color, left_handed, (first,) + topo, STREAMED)
+        self.flush_batch()
+        chunk = MeshPointsChunks(self.out, mid, first.shape[0])
+        for _ in range(same):
+            chunk.add(first)
+        chunk.add(moved)
+        for p in points:
+            if p.shape != first.shape:
+                raise BridgeError("geometry", f"{path}: the skinned point count changes over the frame range")
+            chunk.add(p)
+        chunk.close()
+        return [(mid, None, None)]
 
     def emit_frames(self, path, color, left_handed, frames):
         """Sends the meshes of a gprim read on one frame (static) or on every
-        frame (`frames[i]` = (points, counts, indices, holes) or None when it
-        draws nothing then). Constant topology is one mesh (its points per
-        frame only if they move); a topology or point count that changes
-        gives one static mesh per run of identical frames, drawn on those
-        frames only."""
-        if len(frames) == 1:
-            if frames[0] is None:
-                return []
-            return [(self._emit_mesh(path, color, left_handed, frames[0], None), None, None)]
-        first = frames[0]
-
+        frame: `frames` yields, in frame order, (points, counts, indices,
+        holes) or None when it draws nothing then. Constant topology is one
+        mesh (its points per frame only if they move); a topology or point
+        count that changes gives one static mesh per run of identical
+        frames, drawn on those frames only. Frames are consumed one at a
+        time: once the topology has changed, only the previous frame is
+        kept (an FX cache is never held whole)."""
         def same_topology(f):
             return f is not None and f[0].shape == first[0].shape and all(np.array_equal(a, b) for a, b in zip(f[1:], first[1:]))
-        if first is not None and all(same_topology(f) for f in frames[1:]):
-            if all(np.array_equal(f[0], first[0]) for f in frames[1:]):
-                return [(self._emit_mesh(path, color, left_handed, first, None), None, None)]
-            return [(self._emit_mesh(path, color, left_handed, first, np.stack([f[0] for f in frames])), None, None)]
-        out, run = [], None
-        for i, f in enumerate(frames):
-            if f is None:
-                run = None
-                continue
-            if run is not None and all(np.array_equal(a, b) for a, b in zip(f, frames[i - 1])) and f[0].shape == frames[i - 1][0].shape:
+        frames = iter(frames)
+        first = next(frames)
+        held = [first]  # frames with the first frame's topology, in order
+        if first is None:
+            changed = next(frames, _END)
+            if changed is _END:
+                return
+        else:
+            changed = None
+            for f in frames:
+                if not same_topology(f):
+                    changed = f
+                    break
+                held.append(f)
+        if changed is None:
+            if len(held) == 1 or all(np.array_equal(f[0], first[0]) for f in held[1:]):
+                yield (self._emit_mesh(path, color, left_handed, first, None), None, None)
+            else:
+                yield (self._emit_mesh(path, color, left_handed, first, np.stack([f[0] for f in held])), None, None)
+            return
+        # The topology changes: one static mesh per run of identical frames,
+        # each handed on as soon as its run ends (its placement is then
+        # complete and can be sent before the next frames are read).
+        self.stats["topology_changes"] = self.stats.get("topology_changes", 0) + 1
+        n = len(self.times)
+        run, prev = None, None
+
+        def later():
+            yield from enumerate(held)
+            if changed is not _END:
+                yield len(held), changed
+                yield from enumerate(frames, len(held) + 1)
+        for i, f in later():
+            if f is not None and run is not None and f[0].shape == prev[0].shape \
+                    and all(np.array_equal(a, b) for a, b in zip(f, prev)):
                 run[i] = True
                 continue
-            run = np.zeros(len(frames), dtype=bool)
+            if run is not None:
+                yield (mid, None, Track(frames=run))
+            run, prev = None, None
+            if f is None:
+                continue
+            run = np.zeros(n, dtype=bool)
             run[i] = True
-            out.append((self._emit_mesh(path, color, left_handed, f, None), None, Track(frames=run)))
-        self.stats["topology_changes"] = self.stats.get("topology_changes", 0) + 1
-        return out
+            prev = f
+            mid = self._emit_mesh(path, color, left_handed, f, None)
+        if run is not None:
+            yield (mid, None, Track(frames=run))
 
     def _emit_mesh(self, path, color, left_handed, data, animated):
+        """Adds one mesh to the pending batch and returns its id. `animated`
+        is its [F,n,3] points, STREAMED when `mesh_points` chunks follow the
+        batch, or None (static)."""
         # Mesh ids are the order of arrival: shapes read before this mesh
         # must be sent before it (a shape flushes pending meshes likewise).
-        if self.shapes:
-            self.flush_batch()
         pts, counts, indices, holes = data
+        size = pts.nbytes + 4 * (len(counts) + len(indices))
+        # A big mesh (a frame of an FX cache) travels in a batch of its own:
+        # its arrays are sent as they are, not copied into a joined one.
+        big = size >= BATCH_BYTES // 8
+        if self.shapes or (big and self.batch["paths"]):
+            self.flush_batch()
         b = self.batch
         b["paths"].append(path)
         b["colors"].append(color)
         b["left_handed"].append(left_handed)
+        b["placed_once"].append(self.placing_once)
         b["points"].append(pts)
         b["counts"].append(counts)
         b["indices"].append(indices)
         b["holes"].append(holes)
-        b["bytes"] += pts.nbytes + 4 * (len(counts) + len(indices))
-        if animated is not None:
+        b["bytes"] += size
+        if animated is STREAMED:
+            b["streamed"].append(len(b["paths"]) - 1)
+        elif animated is not None:
             b["animated"].append((len(b["paths"]) - 1, animated))
             b["bytes"] += animated.nbytes
         self.stats["meshes"] += 1
         mid = self.mesh_count
         self.mesh_count += 1
-        if b["bytes"] > BATCH_BYTES:
+        if big or b["bytes"] > BATCH_BYTES:
             self.flush_batch()
         return mid
 
@@ -683,7 +826,7 @@ class SceneReader:
         params = [self.shape_params(prim, Usd.TimeCode(self.times[i])) for i in frames]
         if params[0] is None:
             return []  # volumes and other gprims that are not surfaces
-        color = display_color(prim)
+        color = self.display_color(prim)
         groups = {}
         for i, p in enumerate(params):
             groups.setdefault(tuple(sorted(p.items())), []).append(i)
@@ -734,8 +877,8 @@ class SceneReader:
         return None
 
     def _new_batch(self):
-        self.batch = {"paths": [], "left_handed": [], "points": [], "counts": [], "indices": [],
-                      "holes": [], "animated": [], "colors": [], "bytes": 0}
+        self.batch = {"paths": [], "left_handed": [], "placed_once": [], "points": [], "counts": [], "indices": [],
+                      "holes": [], "animated": [], "streamed": [], "colors": [], "bytes": 0}
 
     def flush_batch(self):
         """Sends pending meshes (and shapes), keeping mesh ids in order."""
@@ -747,14 +890,16 @@ class SceneReader:
                 "paths": b["paths"],
                 "left_handed": b["left_handed"],
                 "point_counts": w.blob([len(p) for p in b["points"]], "u32"),
-                "points": w.blob(np.concatenate(b["points"]), "f32"),
+                "points": w.blob(_joined(b["points"]), "f32"),
                 "face_counts_len": w.blob([len(c) for c in b["counts"]], "u32"),
-                "face_counts": w.blob(np.concatenate(b["counts"]), "i32"),
+                "face_counts": w.blob(_joined(b["counts"]), "i32"),
                 "indices_len": w.blob([len(c) for c in b["indices"]], "u32"),
-                "indices": w.blob(np.concatenate(b["indices"]), "i32"),
+                "indices": w.blob(_joined(b["indices"]), "i32"),
                 "holes_len": w.blob([len(c) for c in b["holes"]], "u32"),
-                "holes": w.blob(np.concatenate(b["holes"]) if b["holes"] else np.zeros(0), "i32"),
+                "holes": w.blob(_joined(b["holes"]), "i32"),
                 "animated": [{"mesh": i, "points": w.blob(a, "f32")} for i, a in b["animated"]],
+                "streamed": b["streamed"],
+                "placed_once": b["placed_once"],
                 "display_colors": w.blob(np.asarray(b["colors"], dtype=np.float32).reshape(-1, 3), "f32"),
             }
             w.send(self.out, header)
@@ -762,6 +907,11 @@ class SceneReader:
         if self.shapes:
             protocol.send(self.out, {"type": "shapes", "shapes": self.shapes})
             self.shapes = []
+        # The stage's placements found so far follow the meshes they draw,
+        # so the tool can finish with a mesh drawn once as soon as it has it.
+        if len(self.placed) > self.placed_sent:
+            self.send_placements(self.placed[self.placed_sent:])
+            self.placed_sent = len(self.placed)
 
     def send_placements(self, items):
         w = protocol.Writer()
@@ -785,9 +935,10 @@ class SceneReader:
         self.stats["placements"] += n
 
     def run(self):
-        items = self.collect(self.stage.GetPseudoRoot(), False)
+        self.collect(self.stage.GetPseudoRoot(), False, self.placed)
         self.flush_batch()
-        self.send_placements(items)
+        if not self.placed:
+            self.send_placements([])
 
 
 # ---------------------------------------------------------------- review
@@ -914,6 +1065,7 @@ def read_scene(out, request):
         return
     reader = SceneReader(stage, times, out, rig_prims)
     reader.include_generated = bool(request.get("include_generated"))
+    reader.colors = request.get("display_colors", True) is not False
     reader.run()
     reader.stats["seconds"] = time.perf_counter() - t_start
     protocol.send(out, {"type": "done", "stats": reader.stats})

@@ -1,8 +1,12 @@
 //! A bounding volume hierarchy over a mesh's triangles, for finding the
 //! triangles that may meet a convex volume without testing every one.
 //!
-//! Built once per static mesh, in the mesh's own space (so every instance of
-//! a prototype shares it). A query visits the nodes whose box is not culled
+//! Built once per mesh, in the mesh's own space (so every instance of a
+//! prototype shares it). A mesh whose points move (a skinned character)
+//! keeps the tree built on its first frame and refits the boxes to each
+//! frame's points ([`TriangleBvh::refit`]): a looser tree on a frame that
+//! deformed far, never a wrong one, since every refitted box holds its
+//! triangles on that frame. A query visits the nodes whose box is not culled
 //! by the volume's half-spaces ([`Aabb::culled_by`], conservative) and whose
 //! smallest value of a linear function (the depth) may still beat a bound;
 //! it never skips a triangle that could change the answer.
@@ -70,11 +74,48 @@ impl TriangleBvh {
     /// Calls `visit` with every triangle index that may meet the volume and
     /// whose depth `g·p + g0` may be below `*bound` (which `visit` lowers as
     /// it finds answers).
-    pub fn query(&self, planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, mut visit: impl FnMut(u32, &mut f64)) {
+    pub fn query(&self, planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, visit: impl FnMut(u32, &mut f64)) {
+        self.query_boxes(|n| &self.nodes[n].bounds, planes, g, g0, bound, visit)
+    }
+
+    /// The node boxes of this tree for other positions of the same
+    /// triangles (a moved frame of the mesh it was built on), for
+    /// [`TriangleBvh::query_refitted`].
+    pub fn refit(&self, points: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Aabb> {
+        let mut boxes = vec![Aabb::EMPTY; self.nodes.len()];
+        // Children always come after their parent, so a reverse sweep sees
+        // both children of a node before the node.
+        for n in (0..self.nodes.len()).rev() {
+            let node = &self.nodes[n];
+            boxes[n] = if node.count > 0 {
+                // In f32 (the points' own precision, so exact), widened once.
+                let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+                for &t in &self.order[node.first as usize..(node.first + node.count) as usize] {
+                    for &i in &triangles[t as usize] {
+                        let p = points[i as usize];
+                        lo = lo.min(p);
+                        hi = hi.max(p);
+                    }
+                }
+                Aabb { min: lo.as_dvec3(), max: hi.as_dvec3() }
+            } else {
+                boxes[node.first as usize].union(&boxes[node.first as usize + 1])
+            };
+        }
+        boxes
+    }
+
+    /// [`TriangleBvh::query`] with the boxes of [`TriangleBvh::refit`].
+    pub fn query_refitted(&self, boxes: &[Aabb], planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, visit: impl FnMut(u32, &mut f64)) {
+        self.query_boxes(|n| &boxes[n], planes, g, g0, bound, visit)
+    }
+
+    fn query_boxes<'b>(&self, node_box: impl Fn(usize) -> &'b Aabb, planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, mut visit: impl FnMut(u32, &mut f64)) {
         let mut stack = vec![0u32];
         while let Some(n) = stack.pop() {
             let node = &self.nodes[n as usize];
-            if node.bounds.culled_by(planes) || node.bounds.min_of_linear(g, g0) >= *bound {
+            let b = node_box(n as usize);
+            if b.culled_by(planes) || b.min_of_linear(g, g0) >= *bound {
                 continue;
             }
             if node.count > 0 {
@@ -118,5 +159,21 @@ mod tests {
         found.sort();
         assert!(scan.iter().all(|t| found.binary_search(t).is_ok()), "the query skipped a candidate");
         assert!(found.len() < tris.len() / 2, "the query pruned nothing: {} of {}", found.len(), tris.len());
+        // Refitted to the grid moved 3 to the left, the tree finds the
+        // triangles now in the slab (columns 11-14).
+        let moved: Vec<Vec3> = points.iter().map(|p| *p - Vec3::new(3.0, 0.0, 0.0)).collect();
+        let boxes = bvh.refit(&moved, &tris);
+        let mut found_moved = Vec::new();
+        let mut bound = f64::INFINITY;
+        bvh.query_refitted(&boxes, &planes, DVec3::Z, 0.0, &mut bound, |t, _| found_moved.push(t));
+        found_moved.sort();
+        let scan_moved: Vec<u32> = (0..tris.len() as u32)
+            .filter(|&t| !Aabb::from_points(tris[t as usize].iter().map(|&i| moved[i as usize].as_dvec3())).culled_by(&planes))
+            .collect();
+        assert_eq!(scan_moved.len(), 4 * 20, "columns 11..=14 meet the slab");
+        assert!(scan_moved.iter().all(|t| found_moved.binary_search(t).is_ok()), "the refitted query skipped a candidate");
+        assert!(found_moved.len() < tris.len() / 2);
+        // The refitted root is the moved grid's box.
+        assert_eq!(boxes[0], Aabb::from_points(moved.iter().map(|p| p.as_dvec3())));
     }
 }

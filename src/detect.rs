@@ -121,8 +121,12 @@ pub fn placement_d_min(
             }
         }
     };
-    match (culling, index.bvh(p.mesh)) {
-        (Culling::On, Some(bvh)) => bvh.query(&planes, depth.g, depth.g0, &mut best, visit),
+    match (culling, index.bvh(p.mesh), &mesh.points) {
+        (Culling::On, Some(bvh), Track::Static(_)) => bvh.query(&planes, depth.g, depth.g0, &mut best, visit),
+        (Culling::On, Some(bvh), Track::PerFrame(frames)) => {
+            let boxes = bvh.refit(&frames[frame], &mesh.triangles);
+            bvh.query_refitted(&boxes, &planes, depth.g, depth.g0, &mut best, visit)
+        }
         _ => {
             for t in 0..mesh.triangles.len() as u32 {
                 visit(t, &mut best);
@@ -133,8 +137,9 @@ pub fn placement_d_min(
 }
 
 /// What detection keeps for a run to go faster: a triangle BVH for every
-/// static mesh big enough for one to pay ([`bvh::MIN_TRIANGLES`]), built the
-/// first time one of its placements touches a rivalry frustum.
+/// mesh big enough for one to pay ([`bvh::MIN_TRIANGLES`]), built the first
+/// time one of its placements touches a rivalry frustum (on the first
+/// frame's points of a mesh that moves, refitted per frame).
 pub struct DetectIndex<'a> {
     scene: &'a Scene,
     accelerate: bool,
@@ -169,6 +174,15 @@ impl<'a> DetectIndex<'a> {
         DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds, drawn_frames }
     }
 
+    /// The index for one placement alone (its mesh drawn by it only), for
+    /// [`detect_placement`].
+    fn of_placement(scene: &'a Scene, placement: usize) -> DetectIndex<'a> {
+        let p = &scene.placements[placement];
+        let mut drawn_frames = vec![0usize; scene.meshes.len()];
+        drawn_frames[p.mesh as usize] = p.visibility.as_ref().map_or(scene.frames.len(), |v| v.iter().filter(|&&b| b).count());
+        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds: vec![], drawn_frames }
+    }
+
     /// No acceleration: every triangle of every candidate is clipped.
     pub fn none(scene: &'a Scene) -> DetectIndex<'a> {
         DetectIndex { accelerate: false, ..DetectIndex::new(scene) }
@@ -181,12 +195,8 @@ impl<'a> DetectIndex<'a> {
         self.bvhs[mesh as usize]
             .get_or_init(|| {
                 let m = &self.scene.meshes[mesh as usize];
-                match &m.points {
-                    Track::Static(points) if m.triangles.len() >= bvh::MIN_TRIANGLES && self.drawn_frames[mesh as usize] >= BVH_MIN_DRAWN_FRAMES => {
-                        Some(TriangleBvh::build(points, &m.triangles))
-                    }
-                    _ => None,
-                }
+                (m.triangles.len() >= bvh::MIN_TRIANGLES && self.drawn_frames[mesh as usize] >= BVH_MIN_DRAWN_FRAMES)
+                    .then(|| TriangleBvh::build(m.points.at(0), &m.triangles))
             })
             .as_ref()
     }
@@ -246,6 +256,29 @@ pub fn nearest_in_view(scene: &Scene, index: &DetectIndex<'_>, placements: usize
         }
     }
     best
+}
+
+/// One placement's smallest depth inside RF− on every frame, `[left,
+/// right]` (`None`: outside it or hidden): the `d_min` its [`Violation`]
+/// has in [`detect`]'s results, found the same way. A reader that streams
+/// detects a big mesh drawn once as soon as it arrives and drops its
+/// geometry (`crate::shot`).
+pub fn detect_placement(scene: &Scene, placement: usize, rigs: &[StereoRig], tol: &Tolerances) -> Vec<[Option<f64>; 2]> {
+    let index = DetectIndex::of_placement(scene, placement);
+    let p = &scene.placements[placement];
+    rigs.par_iter()
+        .enumerate()
+        .map(|(frame, rig)| {
+            if !p.visible(frame) {
+                return [None, None];
+            }
+            let frusta = rig.frusta();
+            let world_to_rig = rig.world_to_rig();
+            let mut clipper = Clipper::default();
+            [&frusta.negative_left, &frusta.negative_right]
+                .map(|volume| placement_d_min(scene, &index, placement, frame, &world_to_rig, volume, Culling::On, tol, &mut clipper))
+        })
+        .collect()
 }
 
 /// Detection on every frame (in parallel over frames).
@@ -352,5 +385,50 @@ mod tests {
         let off = detect(&scene, std::slice::from_ref(&r), Culling::Off, &tol);
         assert_eq!(on, off);
         assert!(!on[0].left.violations.is_empty());
+    }
+
+    /// A moving mesh of 2 x 20 x 20 triangles (above bvh::MIN_TRIANGLES, so
+    /// its tree is refitted per frame) sweeping through the left wedge.
+    fn moving_grid_scene() -> Scene {
+        let grid = |shift: f32| -> Vec<Vec3> {
+            (0..=20).flat_map(|i| (0..=20).map(move |j| Vec3::new(-6.0 + 0.3 * i as f32 + shift, -1.0 + 0.1 * j as f32, -2.0 - 0.25 * i as f32))).collect()
+        };
+        let mut tris = Vec::new();
+        for i in 0..20u32 {
+            for j in 0..20u32 {
+                let a = i * 21 + j;
+                tris.push([a, a + 21, a + 1]);
+                tris.push([a + 1, a + 21, a + 22]);
+            }
+        }
+        let frames = vec![grid(0.0), grid(1.5), grid(3.0)];
+        let mut scene = test_scene(Mesh::from_triangles("/m".into(), Track::PerFrame(frames), tris).unwrap(), vec![DAffine3::IDENTITY]);
+        scene.frames = vec![1.0, 2.0, 3.0];
+        scene
+    }
+
+    #[test]
+    fn a_moving_mesh_refits_its_tree_and_finds_what_a_scan_finds() {
+        let scene = moving_grid_scene();
+        let rigs = vec![rig(); 3];
+        let tol = Tolerances::default();
+        let on = detect(&scene, &rigs, Culling::On, &tol);
+        let off = detect(&scene, &rigs, Culling::Off, &tol);
+        assert_eq!(on, off);
+        let left: Vec<Option<f64>> = on.iter().map(|r| r.left.d_min).collect();
+        assert!(left.iter().all(Option::is_some), "the grid crosses the left wedge on every frame: {left:?}");
+        assert_ne!(left[0], left[2], "the grid moved");
+    }
+
+    #[test]
+    fn one_placement_detected_alone_gives_its_violations() {
+        let scene = moving_grid_scene();
+        let rigs = vec![rig(); 3];
+        let tol = Tolerances::default();
+        let whole = detect(&scene, &rigs, Culling::Off, &tol);
+        let alone = detect_placement(&scene, 0, &rigs, &tol);
+        for (r, d) in whole.iter().zip(&alone) {
+            assert_eq!([r.left.d_min, r.right.d_min], *d);
+        }
     }
 }

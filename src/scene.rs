@@ -23,6 +23,7 @@
 //!   frame, purpose `default` or `render`, and not the tool's own output.
 
 use glam::{DAffine3, DVec3, Vec3};
+use rayon::prelude::*;
 
 use crate::clip::Aabb;
 
@@ -201,25 +202,31 @@ impl Mesh {
 
     /// Builds a mesh from triangles whose indices the caller guarantees.
     pub fn from_triangles(source: String, points: PointsTrack, triangles: Vec<[u32; 3]>) -> Result<Mesh, TopologyError> {
-        let bound = |pts: &[Vec3]| -> Result<Aabb, TopologyError> {
-            if pts.iter().any(|p| !p.is_finite()) {
-                return Err(TopologyError::NonFinitePoint);
-            }
-            Ok(Aabb::from_points(pts.iter().map(|p| p.as_dvec3())))
-        };
-        let bounds = match &points {
-            Track::Static(p) => Track::Static(bound(p)?),
-            Track::PerFrame(frames) => {
-                let expected = frames[0].len();
-                for (i, f) in frames.iter().enumerate() {
-                    if f.len() != expected {
-                        return Err(TopologyError::PointCountChanged { frame: i as f64, got: f.len(), expected });
-                    }
-                }
-                Track::PerFrame(frames.iter().map(|p| bound(p)).collect::<Result<_, _>>()?)
-            }
-        };
+        let bounds = track_bounds(&points)?;
         Ok(Mesh { source, points, triangles, bounds })
+    }
+
+    /// Gives the mesh per-frame points (one array per frame, each as long
+    /// as the points it has): a moving mesh whose frames arrived after its
+    /// topology (the bridge streams a skinned character's).
+    pub fn move_points(&mut self, frames: Vec<Vec<Vec3>>) -> Result<(), TopologyError> {
+        let expected = self.points.at(0).len();
+        if let Some((i, f)) = frames.iter().enumerate().find(|(_, f)| f.len() != expected) {
+            return Err(TopologyError::PointCountChanged { frame: i as f64, got: f.len(), expected });
+        }
+        let points = Track::PerFrame(frames);
+        self.bounds = track_bounds(&points)?;
+        self.points = points;
+        Ok(())
+    }
+
+    /// Drops the geometry of a mesh whose placements are done with it (a
+    /// streamed read detected on it): no points, no triangles, empty
+    /// bounds, so it meets nothing afterwards.
+    pub fn drop_geometry(&mut self) {
+        self.points = Track::Static(vec![]);
+        self.triangles = vec![];
+        self.bounds = Track::Static(Aabb::EMPTY);
     }
 
     /// The triangle `t` on frame `frame`, widened to f64 and mapped by `map`.
@@ -235,6 +242,29 @@ impl Mesh {
             }
         };
         [f(a), f(b), f(c)]
+    }
+}
+
+/// Local bounds of every frame of `points`, refusing non-finite points and
+/// a point count that changes.
+fn track_bounds(points: &PointsTrack) -> Result<Track<Aabb>, TopologyError> {
+    let bound = |pts: &[Vec3]| -> Result<Aabb, TopologyError> {
+        if pts.iter().any(|p| !p.is_finite()) {
+            return Err(TopologyError::NonFinitePoint);
+        }
+        Ok(Aabb::from_points(pts.iter().map(|p| p.as_dvec3())))
+    };
+    match points {
+        Track::Static(p) => Ok(Track::Static(bound(p)?)),
+        Track::PerFrame(frames) => {
+            let expected = frames[0].len();
+            for (i, f) in frames.iter().enumerate() {
+                if f.len() != expected {
+                    return Err(TopologyError::PointCountChanged { frame: i as f64, got: f.len(), expected });
+                }
+            }
+            Ok(Track::PerFrame(frames.par_iter().map(|p| bound(p)).collect::<Result<_, _>>()?))
+        }
     }
 }
 
@@ -393,5 +423,21 @@ mod tests {
         // [10, -4] sums to the 6 indices, but face 0 would run past them.
         let e = Mesh::from_polygons("/m".into(), quad_points(), &[10, -4], &[0, 1, 2, 3, 4, 0], &[], false).unwrap_err();
         assert_eq!(e, TopologyError::ShortFace { face: 1, count: -4 });
+    }
+
+    #[test]
+    fn points_that_arrive_later_move_the_mesh() {
+        let mut m = Mesh::from_polygons("/m".into(), quad_points(), &[4], &[0, 1, 2, 3], &[], false).unwrap();
+        let moved: Vec<Vec3> = quad_points().at(0).iter().map(|p| *p + Vec3::X).collect();
+        m.move_points(vec![quad_points().at(0).clone(), moved]).unwrap();
+        assert_eq!(m.bounds.at(1).min, DVec3::new(1.0, 0.0, 0.0));
+        assert_eq!(m.bounds.at(1).max, DVec3::new(3.0, 2.0, 2.0));
+        let e = m.move_points(vec![vec![Vec3::ZERO]]).unwrap_err();
+        assert_eq!(e, TopologyError::PointCountChanged { frame: 0.0, got: 1, expected: 5 });
+        let e = m.move_points(vec![vec![Vec3::NAN; 5]]).unwrap_err();
+        assert_eq!(e, TopologyError::NonFinitePoint);
+        m.drop_geometry();
+        assert!(m.triangles.is_empty() && m.points.at(0).is_empty());
+        assert_eq!(*m.bounds.at(0), Aabb::EMPTY);
     }
 }

@@ -20,7 +20,7 @@ use crate::bridge::{Bridge, BridgeError, Environment, ReadStats, SceneOptions, S
 use crate::clip::Tolerances;
 use crate::composition::StageOptions;
 use crate::layer::LayerMetadata;
-use crate::detect::{self, Culling, FrameResult};
+use crate::detect::{self, Culling, FrameResult, Violation};
 use crate::rig::{self, RigError, ScreenOverrides, StereoRig};
 use crate::scene::{Placement, Scene};
 
@@ -73,7 +73,19 @@ pub enum Read {
     /// The rig and stage info only: for commands that generate (city) or
     /// merge (finalize) rather than detect.
     RigOnly,
+    /// What [`Read::Geometry`] reads, for commands that need only the
+    /// detection (annotate without `--verify`, the farm's pass 1): a mesh
+    /// drawn by one placement and holding at least [`STREAM_MIN_BYTES`]
+    /// (a skinned character, a frame of an FX cache) is detected as it
+    /// arrives and its geometry dropped, so the run never holds all of
+    /// them. [`Shot::detect`] gives the same results either way.
+    Detection,
 }
+
+/// The smallest mesh (points of every frame and triangles, in bytes) that
+/// [`Read::Detection`] detects on arrival instead of keeping: below it,
+/// keeping costs less than the per-mesh work.
+pub const STREAM_MIN_BYTES: usize = 1 << 20;
 
 /// Why a shot could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -101,6 +113,20 @@ pub struct Shot {
     pub read_stats: ReadStats,
     /// Wall time of starting the bridge, reading and building the rigs.
     pub read_seconds: f64,
+    /// [`Read::Detection`]: the placements detected as they arrived (their
+    /// meshes' geometry dropped), in placement order.
+    pub detected: Vec<DetectedOnArrival>,
+}
+
+/// A placement [`Read::Detection`] detected as it arrived.
+#[derive(Clone, Debug)]
+pub struct DetectedOnArrival {
+    /// Index into [`Scene::placements`].
+    pub placement: u32,
+    /// The triangles its mesh had (the scene no longer holds them).
+    pub triangles: usize,
+    /// Per frame, `[left, right]`: its smallest depth inside RF−.
+    pub d_min: Vec<[Option<f64>; 2]>,
 }
 
 impl ShotOptions {
@@ -129,10 +155,36 @@ impl Shot {
         let mut bridge = Bridge::start_with_timeout(env, options.bridge_timeout)?;
         bridge.set_stage_options(&options.resolve)?;
         let request = options.request();
-        let scene_options = SceneOptions { layers: options.absolute_layers(), include_generated: options.include_generated };
+        let scene_options =
+            SceneOptions { layers: options.absolute_layers(), include_generated: options.include_generated, without_colors: read == Read::Detection };
+        let mut detected = Vec::new();
         let (mut scene, colors, read_stats) = match read {
             Read::Geometry => {
                 let (scene, extras, stats) = bridge.read_scene_with(&request, &scene_options)?;
+                (scene, extras.mesh_colors, stats)
+            }
+            Read::Detection => {
+                // The rigs are built from the rig samples, which arrive
+                // before any geometry; a rig that fails is reported below.
+                let mut rigs: Option<Option<Vec<StereoRig>>> = None;
+                let mut on_placed = |scene: &mut Scene, j: usize| {
+                    let p = &scene.placements[j];
+                    let mesh = &scene.meshes[p.mesh as usize];
+                    let frames = if mesh.points.is_static() { 1 } else { scene.frames.len() };
+                    // With the floating windows read too, placement indices
+                    // shift when they are set apart: nothing is streamed.
+                    if options.include_generated || frames * mesh.points.at(0).len() * 12 + mesh.triangles.len() * 12 < STREAM_MIN_BYTES {
+                        return;
+                    }
+                    let rigs = rigs.get_or_insert_with(|| rig::build_rigs(&scene.rig, &scene.frames, &options.screen).ok());
+                    if let Some(rigs) = rigs {
+                        let d_min = detect::detect_placement(scene, j, rigs, &Tolerances::default());
+                        let mesh = &mut scene.meshes[scene.placements[j].mesh as usize];
+                        detected.push(DetectedOnArrival { placement: j as u32, triangles: mesh.triangles.len(), d_min });
+                        mesh.drop_geometry();
+                    }
+                };
+                let (scene, extras, stats) = bridge.read_scene_streamed(&request, &scene_options, &mut on_placed)?;
                 (scene, extras.mesh_colors, stats)
             }
             Read::RigOnly => (bridge.read_rig_only(&request)?, vec![], ReadStats::default()),
@@ -143,7 +195,7 @@ impl Shot {
         let prefix = floating_window_prefix(scene.rig.anchor_path());
         let (generated, counted): (Vec<Placement>, Vec<Placement>) = std::mem::take(&mut scene.placements).into_iter().partition(|p| p.label.starts_with(&prefix));
         scene.placements = counted;
-        Ok(Shot { options, bridge, scene, rigs, generated, colors, read_stats, read_seconds: t0.elapsed().as_secs_f64() })
+        Ok(Shot { options, bridge, scene, rigs, generated, colors, read_stats, read_seconds: t0.elapsed().as_secs_f64(), detected })
     }
 
     pub fn stage(&self) -> &Path {
@@ -158,11 +210,29 @@ impl Shot {
     /// Window violations on every frame (exact; see [`crate::detect`]).
     /// `on_frame` is called once per frame done, from any thread.
     pub fn detect(&self, on_frame: &(dyn Fn() + Sync)) -> Vec<FrameResult> {
-        detect::detect_with_progress(&self.scene, &self.rigs, Culling::On, &Tolerances::default(), on_frame)
+        let mut results = detect::detect_with_progress(&self.scene, &self.rigs, Culling::On, &Tolerances::default(), on_frame);
+        if !self.detected.is_empty() {
+            for (frame, result) in results.iter_mut().enumerate() {
+                for (side, sided) in [&mut result.left, &mut result.right].into_iter().enumerate() {
+                    let more = self.detected.iter().filter_map(|d| d.d_min[frame][side].map(|d_min| Violation { placement: d.placement, d_min }));
+                    sided.violations.extend(more);
+                    sided.violations.sort_by_key(|v| v.placement);
+                    sided.d_min = sided.violations.iter().map(|v| v.d_min).reduce(f64::min);
+                }
+            }
+        }
+        results
     }
 
     /// The shot's file name without its extension (`shot` for `shot.usda`),
     /// for the names of files written next to it or into a folder.
+    /// Triangles drawn, counting every placement, including the meshes
+    /// detected on arrival ([`Scene::placed_triangle_count`] no longer
+    /// sees those).
+    pub fn placed_triangle_count(&self) -> usize {
+        self.scene.placed_triangle_count() + self.detected.iter().map(|d| d.triangles).sum::<usize>()
+    }
+
     pub fn stem(&self) -> String {
         stage_stem(&self.options.stage)
     }

@@ -206,6 +206,9 @@ impl SceneRequest {
                 let layers: Vec<String> = o.layers.iter().map(|p| p.to_string_lossy().into_owned()).collect();
                 m["layers"] = json!(layers);
                 m["include_generated"] = json!(o.include_generated);
+                if o.without_colors {
+                    m["display_colors"] = json!(false);
+                }
             }
             None => m["geometry"] = json!(false),
         }
@@ -220,6 +223,9 @@ pub struct SceneOptions {
     pub layers: Vec<PathBuf>,
     /// Also read the tool's own prims (the floating-window meshes).
     pub include_generated: bool,
+    /// No review colours: every mesh is grey (a run that draws nothing
+    /// saves the bridge a primvar and material lookup per gprim).
+    pub without_colors: bool,
 }
 
 /// What a read brings beside the [`Scene`]: one review colour per mesh.
@@ -339,11 +345,30 @@ impl Bridge {
     /// [`Bridge::read_scene`] with the optional review fields, returning the
     /// per-mesh colours too.
     pub fn read_scene_with(&mut self, req: &SceneRequest, opts: &SceneOptions) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
-        let r = self.read_scene_unsupervised(req, opts);
+        self.read_scene_streamed(req, opts, &mut |_: &mut Scene, _: usize| {})
+    }
+
+    /// [`Bridge::read_scene_with`], handing `placed_once(scene, j)` each
+    /// placement `j` whose mesh it alone draws as soon as both are complete
+    /// (the scene read so far: stage, frames, rig, the meshes and placements
+    /// up to it). The callback may detect on it and drop the mesh's
+    /// geometry; every later message is decoded as usual.
+    pub fn read_scene_streamed(
+        &mut self,
+        req: &SceneRequest,
+        opts: &SceneOptions,
+        placed_once: &mut dyn FnMut(&mut Scene, usize),
+    ) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
+        let r = self.read_scene_unsupervised(req, opts, placed_once);
         self.supervised(r)
     }
 
-    fn read_scene_unsupervised(&mut self, req: &SceneRequest, opts: &SceneOptions) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
+    fn read_scene_unsupervised(
+        &mut self,
+        req: &SceneRequest,
+        opts: &SceneOptions,
+        placed_once: &mut dyn FnMut(&mut Scene, usize),
+    ) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
         self.send(Message::new(req.to_json(Some(opts))))?;
         let mut colors: Vec<[f32; 3]> = Vec::new();
         let stage_name = req.stage.display().to_string();
@@ -353,22 +378,56 @@ impl Bridge {
         let nf = frames.len();
         let rig_msg = self.receive()?;
         let rig = decode_rig(&rig_msg, nf)?;
-        let mut meshes: Vec<Mesh> = Vec::new();
-        let mut placements: Vec<Placement> = Vec::new();
+        let mut scene = Scene { stage, frames, rig, meshes: vec![], placements: vec![] };
+        // Per mesh: drawn by one placement only; its per-frame points still
+        // arriving in `mesh_points` (the frames so far).
+        let mut once: Vec<bool> = Vec::new();
+        let mut pending: std::collections::HashMap<usize, Vec<Vec<Vec3>>> = Default::default();
         let stats;
         loop {
             let m = self.receive()?;
             match m.kind() {
                 "meshes" => {
-                    meshes.extend(decode_meshes(&m, nf, &stage_name)?);
-                    colors.extend(decode_colors(&m, meshes.len() - colors.len())?);
+                    let first = scene.meshes.len();
+                    let (meshes, placed_once_flags, streamed) = decode_meshes(&m, nf, &stage_name)?;
+                    scene.meshes.extend(meshes);
+                    once.extend(placed_once_flags);
+                    pending.extend(streamed.into_iter().map(|i| (first + i, Vec::with_capacity(nf))));
+                    colors.extend(decode_colors(&m, scene.meshes.len() - colors.len())?);
+                }
+                "mesh_points" => {
+                    let mesh = m.get("mesh").as_u64().map(|i| i as usize).filter(|i| pending.contains_key(i)).ok_or_else(|| perr("mesh_points for a mesh that expects none"))?;
+                    let frames = pending.get_mut(&mesh).expect("checked above");
+                    let (v, shape) = m.f32s(m.get("points"))?;
+                    let n = scene.meshes[mesh].points.at(0).len();
+                    if m.get("first_frame").as_u64() != Some(frames.len() as u64) || shape.len() != 3 || shape[1] != n || shape[2] != 3 || frames.len() + shape[0] > nf {
+                        return Err(perr(format!("mesh_points of shape {shape:?} from frame {}", m.get("first_frame"))));
+                    }
+                    frames.extend(v.chunks_exact((3 * n).max(1)).take(shape[0]).map(to_vec3));
+                    if frames.len() == nf {
+                        let frames = pending.remove(&mesh).expect("checked above");
+                        let target = &mut scene.meshes[mesh];
+                        target
+                            .move_points(frames)
+                            .map_err(|source| BridgeError::Topology { stage: stage_name.clone(), prim: target.source.clone(), source })?;
+                    }
                 }
                 "shapes" => {
-                    meshes.extend(decode_shapes(&m, &stage_name)?);
+                    scene.meshes.extend(decode_shapes(&m, &stage_name)?);
+                    once.resize(scene.meshes.len(), false);
                     let list = m.get("shapes").as_array().cloned().unwrap_or_default();
                     colors.extend(list.iter().map(|s| color_json(&s["display_color"])));
                 }
-                "placements" => placements.extend(decode_placements(&m, nf, meshes.len())?),
+                "placements" => {
+                    let first = scene.placements.len();
+                    scene.placements.extend(decode_placements(&m, nf, scene.meshes.len())?);
+                    for j in first..scene.placements.len() {
+                        let mesh = scene.placements[j].mesh as usize;
+                        if once[mesh] && !pending.contains_key(&mesh) {
+                            placed_once(&mut scene, j);
+                        }
+                    }
+                }
                 "done" => {
                     stats = ReadStats { bridge: m.get("stats").clone() };
                     break;
@@ -376,8 +435,11 @@ impl Bridge {
                 other => return Err(perr(format!("unexpected message {other}"))),
             }
         }
-        colors.resize(meshes.len(), GREY);
-        Ok((Scene { stage, frames, rig, meshes, placements }, SceneExtras { mesh_colors: colors }, stats))
+        if let Some(mesh) = pending.keys().min() {
+            return Err(perr(format!("the per-frame points of mesh {mesh} stopped short")));
+        }
+        colors.resize(scene.meshes.len(), GREY);
+        Ok((scene, SceneExtras { mesh_colors: colors }, stats))
     }
 
     /// The stage's render resolution (its RenderSettings prim), if any.
@@ -594,7 +656,10 @@ fn to_vec3(v: &[f32]) -> Vec<Vec3> {
     v.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
 }
 
-fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<Vec<Mesh>, BridgeError> {
+/// A `meshes` batch: its meshes, whether each is drawn by one placement
+/// only (`placed_once`), and the batch indices of those whose per-frame
+/// points follow in `mesh_points` (`streamed`; static until they arrive).
+fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<(Vec<Mesh>, Vec<bool>, Vec<usize>), BridgeError> {
     let paths: Vec<String> = m.get("paths").as_array().ok_or_else(|| perr("meshes without paths"))?.iter().map(|p| p.as_str().unwrap_or("").to_string()).collect();
     let left: Vec<bool> = m.get("left_handed").as_array().map(|a| a.iter().map(|v| v.as_bool().unwrap_or(false)).collect()).unwrap_or_default();
     let (point_counts, _) = m.u32s(m.get("point_counts"))?;
@@ -624,10 +689,16 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<Vec<Mesh>, Bridg
         let per = shape[1] * 3;
         animated[i] = Some(v.chunks_exact(per.max(1)).map(to_vec3).collect());
     }
+    let flag_list = |key: &str| m.get(key).as_array().map(|a| a.iter().map(|v| v.as_bool().unwrap_or(false)).collect::<Vec<bool>>());
+    let once = flag_list("placed_once").unwrap_or_else(|| vec![false; n]);
+    let streamed: Vec<usize> = m.get("streamed").as_array().into_iter().flatten().map(|v| v.as_u64().map(|i| i as usize).filter(|&i| i < n)).collect::<Option<_>>().ok_or_else(|| perr("streamed mesh index"))?;
+    if once.len() != n {
+        return Err(perr("mesh batch arrays disagree in length"));
+    }
     // The per-frame points are moved into their tracks, not copied (a
     // skinned character's are hundreds of MB).
     let animated: Vec<std::sync::Mutex<Option<Vec<Vec<Vec3>>>>> = animated.into_iter().map(std::sync::Mutex::new).collect();
-    (0..n)
+    let meshes = (0..n)
         .into_par_iter()
         .map(|i| {
             let track = match animated[i].lock().unwrap().take() {
@@ -637,7 +708,8 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<Vec<Mesh>, Bridg
             Mesh::from_polygons(paths[i].clone(), track, fcs[i], ixs[i], hs[i], left[i])
                 .map_err(|source| BridgeError::Topology { stage: stage.into(), prim: paths[i].clone(), source })
         })
-        .collect()
+        .collect::<Result<Vec<Mesh>, BridgeError>>()?;
+    Ok((meshes, once, streamed))
 }
 
 fn decode_shapes(m: &Message, stage: &str) -> Result<Vec<Mesh>, BridgeError> {

@@ -66,7 +66,8 @@ pub fn run(a: AnnotateArgs) -> Result<u8, CliError> {
     let shot_options = a.shot.options()?;
     let options = a.layer.annotate_options();
     let t0 = Instant::now();
-    let mut shot = super::load_shot(&a.shot, shot_options, Read::Geometry)?;
+    let read = if a.verify { Read::Geometry } else { Read::Detection };
+    let mut shot = super::load_shot(&a.shot, shot_options, read)?;
     let t_detect = Instant::now();
     let detecting = Progress::start(&a.shot, "detecting window violations", Some(shot.rigs.len() as u64));
     let annotation = Annotation::of(&shot, &options, &|| detecting.inc());

@@ -89,7 +89,7 @@ pub fn annotate_partial(args: &ShotArgs, partial: &Path) -> Result<u8, CliError>
     }
     super::check_writable(partial, "--partial")?;
     let t0 = Instant::now();
-    let shot = super::load_shot(args, args.options()?, Read::Geometry)?;
+    let shot = super::load_shot(args, args.options()?, Read::Detection)?;
     let t_detect = Instant::now();
     let results = shot.detect(&|| {});
     let detect_s = t_detect.elapsed().as_secs_f64();

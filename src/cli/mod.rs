@@ -345,7 +345,10 @@ pub fn load_shot(args: &ShotArgs, options: crate::shot::ShotOptions, read: crate
 pub fn print_read(args: &ShotArgs, shot: &crate::shot::Shot) {
     if args.verbose && !shot.read_stats.bridge.is_null() {
         let scene = &shot.scene;
-        eprintln!("usdstereo: read {} meshes, {} placements ({} triangles placed): {}", scene.meshes.len(), scene.placements.len(), scene.placed_triangle_count(), shot.read_stats.bridge);
+        eprintln!("usdstereo: read {} meshes, {} placements ({} triangles placed): {}", scene.meshes.len(), scene.placements.len(), shot.placed_triangle_count(), shot.read_stats.bridge);
+        if !shot.detected.is_empty() {
+            eprintln!("usdstereo: {} big meshes drawn once were detected as they arrived (their geometry not kept)", shot.detected.len());
+        }
     }
 }
 

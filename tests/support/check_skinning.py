@@ -52,6 +52,8 @@ def main():
             continue
         kind, value = skinned.deform(prim)
         skel = skinned.skeleton_prim(prim)
+        if kind == "points":
+            value = [f.copy() for f in value]  # a SkinnedFrames yields one frame at a time
         per_frame = []
         for i, t in enumerate(times):
             tc = Usd.TimeCode(t)
@@ -60,8 +62,7 @@ def main():
                 m = value if value.ndim == 2 else value[i]
                 per_frame.append(world(local_points(prim, tc), m @ np.asarray(skel_world)))
             else:
-                pts = value if value.ndim == 2 else value[i]
-                per_frame.append(world(pts, skel_world))
+                per_frame.append(world(value[i], skel_world))
         ours[prim.GetPath()] = per_frame
         kinds[str(prim.GetPath())] = kind
     for r in roots:
