@@ -44,10 +44,11 @@ BLENDER_VENV := .venv-blender
 blender:
 	@sh tests/support/setup_blender.sh $(BLENDER_VENV)
 
-# Benchmarks of issues 6 and 13 (never part of `make test`): scenes in bench/out/, tables.
+# Benchmarks of issues 6, 13 and 16 (never part of `make test`): scenes in bench/out/, tables.
 bench: setup
 	$(VPY) bench/run.py
 	$(VPY) bench/drawn.py
+	$(VPY) bench/scaling.py
 	$(VPY) bench/city_infinite.py
 
 # The report test loads the page in a real headless browser (Debian's).

@@ -25,6 +25,15 @@ proto_rock.usdc, scene_c.usdc
     (scene_c sublayers shot_camera.usda). Some instances sit near the frame
     edges in front of the screen plane, so detection has real work.
 
+scene_d.usdc, scene_e.usdc (issue 16)
+    Many separate prims over the same camera: (d) 25,000 meshes of 192
+    triangles (a box with each face cut 4 x 4, its own height and
+    translate), 4.8 M triangles; (e) 250,000 boxes of 12 triangles in
+    groups of 1000 Xforms, 3 M triangles. Every mesh has its own points
+    (nothing is shared or instanced), so a reader must read them all.
+    Written with Sdf directly (the Usd API would take minutes). `--count`
+    scales them for bench/scaling.py.
+
 The numbers that matter (buildings, triangles) are printed by the tool.
 """
 import argparse
@@ -274,10 +283,73 @@ def write_scene_c(path, asset_name, shot_name, n_pi=5000, n_native=500):
     stage.GetRootLayer().Save()
 
 
+def box_mesh(cuts):
+    """A unit box (x, z in [-0.5, 0.5], y in [0, 1]) with each face cut
+    `cuts` x `cuts`: points [n,3], faceVertexCounts, faceVertexIndices
+    (quads, outward)."""
+    g = np.linspace(-0.5, 0.5, cuts + 1)
+    u, v = np.meshgrid(g, g, indexing="ij")
+    u, v = u.ravel(), v.ravel()
+    h = np.full_like(u, 0.5)
+    # (axis of the normal, sign): each face's points as (a, b, c) permuted
+    faces = [np.stack([u, h, v], 1), np.stack([u, -h, -v], 1), np.stack([h, -u, v], 1), np.stack([-h, u, v], 1),
+             np.stack([v, u, h], 1), np.stack([-v, u, -h], 1)]
+    i, j = np.meshgrid(np.arange(cuts), np.arange(cuts), indexing="ij")
+    a = (i * (cuts + 1) + j).ravel()
+    quad = np.stack([a, a + 1, a + cuts + 2, a + cuts + 1], 1)
+    n = (cuts + 1) ** 2
+    pts = np.concatenate(faces) + [0.0, 0.5, 0.0]
+    idx = np.concatenate([quad + k * n for k in range(6)])
+    return pts.astype(np.float32), np.full(len(idx), 4, np.int32), idx.ravel().astype(np.int32)
+
+
+def write_many_prims(path, shot_name, count, cuts, group):
+    """`count` separate box meshes (see the module docs) on a grid over the
+    shot's area, each with its own height and translate; in Xform groups of
+    `group` when `group` is set."""
+    rng = np.random.default_rng(16)
+    base, counts, indices = box_mesh(cuts)
+    layer = Sdf.Layer.CreateNew(path)
+    layer.subLayerPaths.append("./" + shot_name)
+    side = int(math.ceil(math.sqrt(count)))
+    pitch = 240.0 / side  # over x in [-120, 120], z in [-300, -60]
+    xs = -120.0 + pitch * (np.arange(count) % side + 0.5)
+    zs = -300.0 + pitch * (np.arange(count) // side + 0.5)
+    heights = rng.uniform(0.3, 3.0, count) * pitch
+    widths = 0.6 * pitch
+    with Sdf.ChangeBlock():
+        world = Sdf.CreatePrimInLayer(layer, "/World")
+        world.specifier = Sdf.SpecifierOver
+        Sdf.CreatePrimInLayer(layer, "/World/Set").specifier = Sdf.SpecifierDef
+        layer.GetPrimAtPath("/World/Set").typeName = "Xform"
+        v3f, i_arr = Sdf.ValueTypeNames.Point3fArray, Sdf.ValueTypeNames.IntArray
+        for k in range(count):
+            parent = "/World/Set"
+            if group:
+                parent = f"/World/Set/G{k // group:04d}"
+                if k % group == 0:
+                    g = Sdf.CreatePrimInLayer(layer, parent)
+                    g.specifier, g.typeName = Sdf.SpecifierDef, "Xform"
+            prim = Sdf.CreatePrimInLayer(layer, f"{parent}/M{k:06d}")
+            prim.specifier, prim.typeName = Sdf.SpecifierDef, "Mesh"
+            pts = base * np.array([widths, heights[k], widths], np.float32)
+            Sdf.AttributeSpec(prim, "points", v3f).default = Vt.Vec3fArray.FromNumpy(pts)
+            Sdf.AttributeSpec(prim, "faceVertexCounts", i_arr).default = Vt.IntArray.FromNumpy(counts)
+            Sdf.AttributeSpec(prim, "faceVertexIndices", i_arr).default = Vt.IntArray.FromNumpy(indices)
+            Sdf.AttributeSpec(prim, "xformOp:translate", Sdf.ValueTypeNames.Double3).default = Gf.Vec3d(float(xs[k]), 0.0, float(zs[k]))
+            Sdf.AttributeSpec(prim, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Sdf.VariabilityUniform).default = \
+                Vt.TokenArray(["xformOp:translate"])
+    layer.Save()
+    return count, count * len(counts) * 2
+
+
+MANY_PRIMS = {"d": (25_000, 4, None), "e": (250_000, 1, 1000)}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(HERE, "out"))
-    ap.add_argument("--only", default="shot,a,b,c", help="comma list of shot, a, b, c")
+    ap.add_argument("--only", default="shot,a,b,c,d,e", help="comma list of shot, a, b, c, d, e")
     ap.add_argument("--force", action="store_true", help="rewrite existing files")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
@@ -301,6 +373,10 @@ def main():
         if need("scene_c.usdc"):
             write_scene_c(p("scene_c.usdc"), "proto_rock.usdc", "shot_camera.usda")
             print(f"wrote {p('scene_c.usdc')}: 5000 PointInstancer + 500 native instances")
+    for scene, (count, cuts, group) in MANY_PRIMS.items():
+        if scene in want and need(f"scene_{scene}.usdc"):
+            n, t = write_many_prims(p(f"scene_{scene}.usdc"), "shot_camera.usda", count, cuts, group)
+            print(f"wrote {p(f'scene_{scene}.usdc')}: {n} meshes, {t} triangles")
     return 0
 
 

@@ -12,6 +12,15 @@ Scenes (bench/make_scenes.py writes them; the cities are written by
   b  the same city at density 100
   c  5000 PointInstancer instances + 500 native instances of a 10k-triangle
      referenced rock, on the same shot
+  d  25,000 separate meshes (4.8 M triangles), on the same shot (issue 16)
+  e  250,000 small separate meshes (3 M triangles) in 250 Xform groups
+
+For d and e the pxr floor (bench/pxr_floor.py: open, compose, read every
+mesh's points and topology once into numpy, write a one-prim layer) is run
+alternately with annotate, --repeat times each, in the same run; the
+ratios annotate / floor (wall time, medians) and bridge peak / floor peak
+(memory, largest of each) are printed, and the tool's own peak per placed
+triangle.
 
 For each, `usdstereo annotate` is run --repeat times (median reported): the
 end-to-end wall time, its split (read: bridge start and scene read;
@@ -59,7 +68,14 @@ TARGETS = {
     ("c", "annotate_s"): (20.0, "max", "annotate ≤ 20 s"),
     ("c", "rss_mb"): (2048.0, "max", "peak memory ≤ 2 GB"),
     ("c", "not_expanded"): (1.0, "min", "instances never expanded"),
+    ("d", "floor_ratio"): (1.5, "max", "annotate ≤ 1.5x the pxr floor (same run)"),
+    ("d", "floor_memory_ratio"): (1.3, "max", "bridge peak ≤ 1.3x the pxr floor's"),
+    ("d", "tool_bytes_per_triangle"): (35.0, "max", "tool ≤ 35 bytes per placed triangle"),
+    ("e", "floor_ratio"): (1.5, "max", "annotate ≤ 1.5x the pxr floor (same run)"),
+    ("e", "floor_memory_ratio"): (1.3, "max", "bridge peak ≤ 1.3x the pxr floor's"),
+    ("e", "tool_bytes_per_triangle"): (35.0, "max", "tool ≤ 35 bytes per placed triangle"),
 }
+MANY_PRIM_SCENES = ("d", "e")
 
 
 # --------------------------------------------------------------------------
@@ -195,6 +211,16 @@ def annotate_once(scene_path, out_layer, timings_path, report=None):
     return row
 
 
+def floor_once(scene_path, out_layer):
+    """bench/pxr_floor.py on the scene: its wall time and peak memory."""
+    r = measured([PY, os.path.join(HERE, "pxr_floor.py"), scene_path, out_layer])
+    if r["rc"] != 0:
+        raise RuntimeError(f"pxr_floor.py {scene_path} exited {r['rc']}:\n{r['stderr']}")
+    row = json.loads(r["stdout"].strip().splitlines()[-1])
+    row.update(wall_s=r["wall_s"], peak_mb=max(r["time_maxrss_mb"] or 0, r["tree_peak_mb"]), load_avg_1min=r["load_avg_1min"])
+    return row
+
+
 def city_once(shot, out, density, timings_path):
     argv = [BIN, "city", shot, "-o", out, "--density", str(density), "--seed", str(make_scenes.CITY_SEED), "-v"]
     if timings_path:
@@ -296,7 +322,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(HERE, "out"))
     ap.add_argument("--repeat", type=int, default=3, help="annotate runs per scene (median reported)")
-    ap.add_argument("--only", default="a,b,c")
+    ap.add_argument("--only", default="a,b,c,d,e")
     ap.add_argument("--skip-manifold", action="store_true")
     ap.add_argument("--reuse-cities", action="store_true", help="do not regenerate (and time) existing city layers")
     a = ap.parse_args()
@@ -336,16 +362,25 @@ def main():
         if not os.path.exists(p("scene_c.usdc")):
             make_scenes.write_scene_c(p("scene_c.usdc"), "proto_rock.usdc", "shot_camera.usda")
         results["scenes"].setdefault("c", {})["city"] = None
+    for s in MANY_PRIM_SCENES:
+        if s in scenes:
+            if not os.path.exists(p(f"scene_{s}.usdc")):
+                count, cuts, group = make_scenes.MANY_PRIMS[s]
+                make_scenes.write_many_prims(p(f"scene_{s}.usdc"), "shot_camera.usda", count, cuts, group)
+            results["scenes"].setdefault(s, {})["city"] = None
 
     # ---- annotate
-    scene_file = {"a": "scene_a.usda", "b": "scene_b.usda", "c": "scene_c.usdc"}
+    scene_file = {"a": "scene_a.usda", "b": "scene_b.usda", "c": "scene_c.usdc", "d": "scene_d.usdc", "e": "scene_e.usdc"}
     for s in scenes:
         res = results["scenes"][s]
         path = p(scene_file[s])
         res["file"] = path
         res.update(unique_triangles(path))
-        runs = []
+        runs, floors = [], []
         for k in range(a.repeat):
+            if s in MANY_PRIM_SCENES:
+                print(f"[{s}] pxr floor, run {k + 1}/{a.repeat} ...", file=sys.stderr, flush=True)
+                floors.append(floor_once(path, p(f"{s}.floor.usda")))
             print(f"[{s}] usdstereo annotate, run {k + 1}/{a.repeat} ...", file=sys.stderr, flush=True)
             runs.append(annotate_once(path, p(f"{s}.stereo.usdc"), p(f"{s}.timings.json") if t_timings["annotate"] else None))
         # one more run for the answer (its --report is not timed)
@@ -362,6 +397,14 @@ def main():
         for key in ("meshes", "placements", "placed_triangles"):
             res[key] = runs[0].get(key)
         log.write(f"annotate {s}: {json.dumps(runs)}\n")
+        if floors:
+            res["floor"] = {"wall_s": med(floors, "wall_s"), "peak_mb": max(f["peak_mb"] for f in floors), "runs": floors}
+            res["floor_ratio"] = res["wall_s"] / res["floor"]["wall_s"]
+            bridge = max((r.get("timings_json") or {}).get("bridge_peak_rss_mb") or 0 for r in runs)
+            res["bridge_peak_mb"] = bridge or None
+            res["floor_memory_ratio"] = bridge / res["floor"]["peak_mb"] if bridge else None
+            tool = max((r.get("timings_json") or {}).get("tool_peak_rss_mb") or 0 for r in runs)
+            res["tool_bytes_per_triangle"] = tool * 2 ** 20 / res["placed_triangles"] if tool and res.get("placed_triangles") else None
     if "c" in results["scenes"]:
         c = results["scenes"]["c"]
         # never expanded: the tool reads each prototype's mesh once and places it
@@ -441,7 +484,8 @@ def fmt(v, spec=".3f", none="-"):
 
 def print_table(results):
     sc = results["scenes"]
-    names = {"a": "(a) paper-size city", "b": "(b) city x100", "c": "(c) heavy instancing"}
+    names = {"a": "(a) paper-size city", "b": "(b) city x100", "c": "(c) heavy instancing", "d": "(d) 25k meshes",
+             "e": "(e) 250k small prims"}
     print()
     print(f"usdstereo bench: {results['tool']}, {results['machine']['cores']} cores, "
           f"load average {results['machine']['load_avg_start'][0]:.2f} -> {results['machine']['load_avg_end'][0]:.2f}"
@@ -450,7 +494,7 @@ def print_table(results):
            f"{'write s':>7s} {'peak MB':>8s} {'city s (gen)':>14s} {'vs m3d all':>10s} {'vs m3d bbox':>11s}")
     print(hdr)
     print("-" * len(hdr))
-    for s in ("a", "b", "c"):
+    for s in ("a", "b", "c", "d", "e"):
         if s not in sc:
             continue
         r = sc[s]
@@ -480,7 +524,14 @@ def print_table(results):
             print(f"    d_min vs the tool ({v}): {'agree' if c['agree'] else 'DISAGREE'}, max relative difference "
                   f"{c['max_rel_diff']:.1e} over {c['violating_sides']} violating frame-sides, "
                   f"{len(c['presence_mismatch'])} presence mismatches, {c['prim_set_mismatches']} prim-set mismatches")
-    for s in ("a", "b", "c"):
+    for s in MANY_PRIM_SCENES:
+        if s in sc and sc[s].get("floor"):
+            r, f = sc[s], sc[s]["floor"]
+            print(f"{names[s]}: annotate {r['wall_s']:.2f} s vs the pxr floor {f['wall_s']:.2f} s: {r['floor_ratio']:.2f}x; "
+                  f"bridge peak {fmt(r.get('bridge_peak_mb'), '.0f')} MB vs the floor's {f['peak_mb']:.0f} MB: "
+                  f"{fmt(r.get('floor_memory_ratio'), '.2f')}x; tool {fmt(r.get('tool_bytes_per_triangle'), '.1f')} bytes per placed triangle "
+                  f"(medians of {len(f['runs'])} alternating runs, load average {f['runs'][0]['load_avg_1min']:.1f})")
+    for s in ("a", "b", "c", "d", "e"):
         if s in sc:
             r = sc[s]
             procs = ", ".join(f"{n} {h:.0f}" for n, h in r.get("procs", [])[:3])

@@ -19,13 +19,6 @@ import traceback
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-# Crate files are read with pread rather than mapped: a mapped file's pages
-# count in the bridge's resident memory as it reads them (a 600 MB FX cache
-# made the bridge 700 MB instead of 170 MB), for no gain in speed measured
-# on the bench (docs/PLATFORM.md). Set before pxr loads; a caller's own
-# setting wins.
-os.environ.setdefault("USDC_USE_PREAD", "1")
-
 import numpy as np  # noqa: E402
 
 import composition  # noqa: E402

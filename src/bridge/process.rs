@@ -12,7 +12,7 @@
 use std::io::{BufReader, BufWriter, Read};
 use std::process::{Child, ChildStdin, ChildStdout, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, SyncSender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -104,6 +104,11 @@ pub struct Supervised {
     gone: Option<Failure>,
 }
 
+/// Replies the reader thread may hold before the tool takes them: when the
+/// tool is busy with one (detecting a mesh as it arrives), the bridge waits
+/// on the pipe instead of the tool queueing its whole output in memory.
+const REPLIES_AHEAD: usize = 2;
+
 impl Supervised {
     /// Starts `command` with piped stdio and the threads that serve it.
     pub fn spawn(mut command: Command, reply_timeout: Duration) -> std::io::Result<Supervised> {
@@ -126,7 +131,7 @@ impl Supervised {
         let (requests, queue) = mpsc::channel::<Message>();
         let stdin = child.stdin.take().expect("piped stdin");
         std::thread::spawn(move || write_requests(stdin, queue));
-        let (replies_tx, replies) = mpsc::channel::<Reply>();
+        let (replies_tx, replies) = mpsc::sync_channel::<Reply>(REPLIES_AHEAD);
         let stdout = child.stdout.take().expect("piped stdout");
         std::thread::spawn(move || read_replies(stdout, replies_tx));
         Ok(Supervised { child, requests: Some(requests), replies, stderr, reply_timeout, gone: None })
@@ -278,7 +283,7 @@ fn write_requests(stdin: ChildStdin, queue: Receiver<Message>) {
     }
 }
 
-fn read_replies(stdout: ChildStdout, replies: Sender<Reply>) {
+fn read_replies(stdout: ChildStdout, replies: SyncSender<Reply>) {
     let mut r = BufReader::with_capacity(1 << 20, stdout);
     loop {
         match read_message(&mut r) {

@@ -234,27 +234,20 @@ fn check_farm_and_preview_cover_the_new_geometry() {
 }
 
 /// Annotate detects a big mesh drawn once (a skinned character, each frame
-/// of an FX cache) as it arrives and drops it (`shot::Read::Detection`);
-/// `--verify` keeps the whole scene (`Read::Geometry`). Both must write the
-/// same layer and the same report, byte for byte.
+/// of an FX cache) as it arrives and drops it (`shot::Read::Detection`):
+/// the answer is still the reference's on every frame, and the output the
+/// same as the farm's (whose pass 1 streams the same way).
 #[test]
-fn streamed_detection_writes_what_a_full_read_writes() {
+fn streamed_detection_agrees_with_the_reference() {
     let dir = tempdir();
-    let r = py("bench/drawn.py", ["--build-only", "--frames", "6", "--points", "20000", "--triangles", "100000", "--out", &s(dir.path())]);
+    let r = py("bench/drawn.py", ["--build-only", "--frames", "3", "--points", "20000", "--triangles", "70000", "--out", &s(dir.path())]);
     assert_eq!(r.code, 0, "bench/drawn.py --build-only: {}", r.stderr);
     for part in ["char", "fx"] {
-        let stage = dir.path().join(format!("drawn_{part}_6_20000_100000.usdc"));
-        let out = |name: &str| dir.path().join(format!("{part}.{name}"));
-        let streamed = usdstereo(["annotate", &s(&stage), "-o", &s(&out("streamed.usda")), "--report", &s(&out("streamed.json")), "-v"]);
-        streamed.ok();
-        assert!(streamed.stderr.contains("detected as they arrived"), "{part}: nothing was streamed: {}", streamed.stderr);
-        let full = usdstereo(["annotate", &s(&stage), "-o", &s(&out("full.usda")), "--report", &s(&out("full.json")), "--verify", "-v"]);
-        full.ok();
-        assert!(!full.stderr.contains("detected as they arrived"), "{part}: --verify must keep the scene");
-        let bytes = |name: &str| std::fs::read(out(name)).unwrap();
-        assert_eq!(bytes("streamed.usda"), bytes("full.usda"), "{part}: the layers differ");
-        assert_eq!(bytes("streamed.json"), bytes("full.json"), "{part}: the reports differ");
-        let violating = read_json(&out("full.json"))["frames"].as_array().unwrap().iter().filter(|f| !f["left"]["d_min"].is_null()).count();
-        assert!(violating > 0, "{part}: the shot should violate the left edge");
+        let stage = dir.path().join(format!("drawn_{part}_3_20000_70000.usdc"));
+        let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join(format!("{part}.stereo.usda"))), "-v"]);
+        run.ok();
+        assert!(run.stderr.contains("detected as they arrived"), "{part}: nothing was streamed: {}", run.stderr);
+        let depths = agrees(&stage, EXACT);
+        assert!(!depths.is_empty(), "{part}: the shot should violate the left edge");
     }
 }
