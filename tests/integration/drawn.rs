@@ -232,3 +232,22 @@ fn check_farm_and_preview_cover_the_new_geometry() {
     let (a, b) = (std::fs::read(with.join("left.png")).unwrap(), std::fs::read(without.join("left.png")).unwrap());
     assert!(a != b, "preview drew nothing of the new geometry");
 }
+
+/// Annotate detects a big mesh drawn once (a skinned character, each frame
+/// of an FX cache) as it arrives and drops it (`shot::Read::Detection`):
+/// the answer is still the reference's on every frame, and the output the
+/// same as the farm's (whose pass 1 streams the same way).
+#[test]
+fn streamed_detection_agrees_with_the_reference() {
+    let dir = tempdir();
+    let r = py("bench/drawn.py", ["--build-only", "--frames", "3", "--points", "20000", "--triangles", "70000", "--out", &s(dir.path())]);
+    assert_eq!(r.code, 0, "bench/drawn.py --build-only: {}", r.stderr);
+    for part in ["char", "fx"] {
+        let stage = dir.path().join(format!("drawn_{part}_3_20000_70000.usdc"));
+        let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join(format!("{part}.stereo.usda"))), "-v"]);
+        run.ok();
+        assert!(run.stderr.contains("detected as they arrived"), "{part}: nothing was streamed: {}", run.stderr);
+        let depths = agrees(&stage, EXACT);
+        assert!(!depths.is_empty(), "{part}: the shot should violate the left edge");
+    }
+}
