@@ -191,8 +191,8 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
     }
     let mut rv = prepare(&a.shot, &a.render, true)?;
     let options = ReportOptions { supersample: a.render.supersample, sff: a.sff, thumb_width: a.thumb_width, depth_width: a.depth_width };
-    let written = session::report(&rv, &options, &a.render.layers)?;
-    let rig_charts = rig_solve_charts(&mut rv, &a)?;
+    let rig_charts = crate::solve::chart::report_charts(&mut rv, &a.render.layers, &a.render.output).map_err(|e| usage(e.to_string()))?;
+    let written = session::report(&rv, &options, &a.render.layers, &rig_charts)?;
     if !a.shot.quiet {
         let frames = &rv.shot.scene.frames;
         let n = frames.len();
@@ -208,8 +208,8 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
         );
     }
     if !a.shot.quiet {
-        for p in &rig_charts {
-            println!("  the rig solve before and after: {}", p.display());
+        if let Some(chart) = &rig_charts {
+            println!("  the rig solve before and after: {}", a.render.output.join(&chart.png).display());
         }
     }
     super::print_composition_summary(&a.shot, &rv.shot.scene.stage.composition);
@@ -217,38 +217,3 @@ pub fn run_report(a: ReportArgs) -> Result<u8, CliError> {
     Ok(EXIT_OK)
 }
 
-/// With a `usdstereo rig` layer among the `--layer`s: the rig chart
-/// (budget band, parallax of both bracket ends before and after the solve,
-/// the interaxial) as `rig_solve.png` and `.svg` in the report folder. The
-/// "before" rig is the shot's own, read again without the layers (the rig
-/// only, no geometry); the brackets are measured on the one composed scene.
-fn rig_solve_charts(rv: &mut Review, a: &ReportArgs) -> Result<Vec<PathBuf>, CliError> {
-    use crate::solve::{self, budget::BudgetSpec};
-    for layer in &a.render.layers {
-        let (data, _) = rv.shot.bridge.layer_info(layer)?;
-        let record = &data["usdstereo"];
-        if record["command"].as_str() != Some("rig") {
-            continue;
-        }
-        let base = rv.shot.bridge.read_rig_only(&rv.shot.options.request())?;
-        let stage = a.shot.stage.display().to_string();
-        let before = crate::rig::build_rigs(&base.rig, &base.frames, &rv.shot.options.screen).map_err(|e| usage(format!("{stage}: {e}")))?;
-        let after = rv.rigs();
-        if before.len() != after.len() {
-            return Err(usage(format!("{}: the rig layer covers other frames than the shot's", layer.display())));
-        }
-        let spec = |key: &str| record[key].as_str().and_then(|s| s.parse::<BudgetSpec>().ok());
-        let budgets = solve::frame_budgets(after, spec("positiveBudget"), spec("negativeBudget"), rv.res.width);
-        let counted = rv.is_mask.iter().position(|m| *m).unwrap_or(rv.is_mask.len());
-        let cap = record["maxInteraxial"].as_f64().unwrap_or(f64::INFINITY);
-        let rate = record["easeRate"].as_f64().unwrap_or(solve::DEFAULT_EASE_RATE);
-        let frames = solve::compare(&rv.shot.scene, counted, &before, after, &budgets, cap, rate);
-        let title = format!("{}: the rig solve, before and after ({})", rv.shot.stem(), rv.shot.camera());
-        let paths: Vec<PathBuf> = ["png", "svg"].iter().map(|e| a.render.output.join(format!("rig_solve.{e}"))).collect();
-        for p in &paths {
-            solve::chart::write(p, &title, &frames, cap, rv.res.width).map_err(usage)?;
-        }
-        return Ok(paths);
-    }
-    Ok(vec![])
-}

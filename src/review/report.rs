@@ -27,6 +27,15 @@ pub struct Thumbs {
     pub sides: String,
 }
 
+/// A chart beside the depth chart (the rig solve's), as SVG with a PNG.
+#[derive(Clone, Debug)]
+pub struct Figure {
+    pub heading: String,
+    pub svg: String,
+    pub png: String,
+    pub caption: String,
+}
+
 pub struct Page {
     pub title: String,
     pub stage: String,
@@ -34,6 +43,7 @@ pub struct Page {
     pub facts: Vec<(String, String)>,
     pub chart_svg: String,
     pub chart_png: String,
+    pub figures: Vec<Figure>,
     pub rows: Vec<Row>,
     pub thumbs: Vec<Thumbs>,
     pub files: Vec<(String, String)>,
@@ -83,6 +93,16 @@ pub fn html(p: &Page) -> String {
         svg = esc(&p.chart_svg),
         png = esc(&p.chart_png)
     ));
+    for f in &p.figures {
+        h.push_str(&format!(
+            "<h2>{}</h2>\n<p><a href=\"{svg}\"><img class=\"chart\" src=\"{svg}\" width=\"1200\" height=\"800\" alt=\"{alt}\"></a><br><small>{caption} Also as <a href=\"{png}\">PNG</a>.</small></p>\n",
+            esc(&f.heading),
+            svg = esc(&f.svg),
+            png = esc(&f.png),
+            alt = esc(&f.heading),
+            caption = esc(&f.caption)
+        ));
+    }
 
     h.push_str("<h2 id=\"violations\">Violating frames, before and after the masks</h2>\n");
     if p.thumbs.is_empty() {

@@ -290,7 +290,7 @@ fn chart_frames(rv: &Review, depth_width: u32) -> Vec<ChartFrame> {
 
 /// Writes the report folder: chart, thumbnails, preview, detection, 2D
 /// export and `index.html`.
-pub fn report(rv: &Review, options: &ReportOptions, extra_layers: &[PathBuf]) -> Result<ReportWritten, ReviewError> {
+pub fn report(rv: &Review, options: &ReportOptions, extra_layers: &[PathBuf], figure: &Option<report::Figure>) -> Result<ReportWritten, ReviewError> {
     let out = &rv.options.folder;
     let err = ReviewError::Output;
     let rigs = rv.rigs();
@@ -387,6 +387,7 @@ pub fn report(rv: &Review, options: &ReportOptions, extra_layers: &[PathBuf]) ->
         ],
         chart_svg: "depth_chart.svg".into(),
         chart_png: "depth_chart.png".into(),
+        figures: figure.iter().cloned().collect(),
         rows,
         thumbs,
         files: vec![

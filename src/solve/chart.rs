@@ -4,14 +4,18 @@
 //! function draws the PNG and the SVG, with the shipped font
 //! ([`crate::picture`]).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::SolvedFrame;
 use crate::picture::{self, Raster};
+use crate::bridge::BridgeError;
+use crate::review::report::Figure;
+use crate::review::session::Review;
 use crate::review::{write_atomic, write_png, Image};
+use crate::rig::RigError;
 
 const WIDTH: u32 = 1200;
 const HEIGHT: u32 = 800;
@@ -130,4 +134,56 @@ pub fn write(path: &Path, title: &str, frames: &[SolvedFrame], max_interaxial: f
         }
         write_png(path, &image)
     }
+}
+
+/// Why the report's rig chart cannot be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum RigChartError {
+    #[error(transparent)]
+    Bridge(#[from] BridgeError),
+    #[error("{stage}: {source}")]
+    Rig { stage: String, source: RigError },
+    #[error("{layer}: the rig layer covers other frames than the shot's")]
+    Frames { layer: String },
+    #[error("{0}")]
+    Write(String),
+}
+
+/// With a `usdstereo rig` layer among `layers` (composed in `rv`): the rig
+/// chart (budget band, parallax of both bracket ends before and after the
+/// solve, the interaxial) written as `rig_solve.png` and `.svg` into
+/// `folder`, for the report page. The "before" rig is the shot's own, read
+/// again without the layers (the rig only, no geometry); the brackets are
+/// measured on the one composed scene. `None` without a rig layer.
+pub fn report_charts(rv: &mut Review, layers: &[PathBuf], folder: &Path) -> Result<Option<Figure>, RigChartError> {
+    for layer in layers {
+        let (data, _) = rv.shot.bridge.layer_info(layer)?;
+        let record = &data["usdstereo"];
+        if record["command"].as_str() != Some("rig") {
+            continue;
+        }
+        let base = rv.shot.bridge.read_rig_only(&rv.shot.options.request())?;
+        let stage = rv.shot.stage().display().to_string();
+        let before = crate::rig::build_rigs(&base.rig, &base.frames, &rv.shot.options.screen).map_err(|source| RigChartError::Rig { stage, source })?;
+        let after = rv.rigs();
+        if before.len() != after.len() {
+            return Err(RigChartError::Frames { layer: layer.display().to_string() });
+        }
+        let spec = |key: &str| record[key].as_str().and_then(|s| s.parse::<super::budget::BudgetSpec>().ok());
+        let budgets = super::frame_budgets(after, spec("positiveBudget"), spec("negativeBudget"), rv.res.width);
+        let cap = record["maxInteraxial"].as_f64().unwrap_or(f64::INFINITY);
+        let rate = record["easeRate"].as_f64().unwrap_or(super::DEFAULT_EASE_RATE);
+        let frames = super::compare(&rv.shot.scene, rv.counted(), &before, after, &budgets, cap, rate);
+        let title = format!("{}: the rig solve, before and after ({})", rv.shot.stem(), rv.shot.camera());
+        for ext in ["png", "svg"] {
+            write(&folder.join(format!("rig_solve.{ext}")), &title, &frames, cap, rv.res.width).map_err(RigChartError::Write)?;
+        }
+        return Ok(Some(Figure {
+            heading: "Rig solve".into(),
+            svg: "rig_solve.svg".into(),
+            png: "rig_solve.png".into(),
+            caption: format!("The budget band and the parallax of the nearest and farthest depth in view, before ({}) and after ({}) the solve, and the interaxial.", base.rig.anchor_path(), layer.display()),
+        }));
+    }
+    Ok(None)
 }

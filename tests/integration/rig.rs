@@ -153,6 +153,8 @@ fn annotate_city_and_check_run_on_the_solved_shot() {
     for name in ["rig_solve.png", "rig_solve.svg", "index.html"] {
         assert!(folder.join(name).is_file(), "{name} missing: {}", r.stdout);
     }
+    let page = std::fs::read_to_string(folder.join("index.html")).unwrap();
+    assert!(page.contains("<h2>Rig solve</h2>") && page.contains("src=\"rig_solve.svg\"") && page.contains("href=\"rig_solve.png\""), "the page does not show the rig solve");
 }
 
 #[test]
