@@ -13,12 +13,16 @@
 //!    `--converge-on`'s depth, or as authored).
 //! 3. **Re-measure.** A new `t` and `C` move the eye frusta (off-axis
 //!    offsets and eye positions depend on both), so the bracket of the
-//!    solved rig is measured again; the solve is repeated on the union of
-//!    every bracket measured so far until the solved rig's own bracket is
-//!    within budget on every frame (and, with `--converge-on`, the prim's
-//!    depth has settled to [`FIXED_POINT_TOLERANCE`]). The union only grows,
-//!    so the interaxial only shrinks and the iteration stops;
-//!    [`MAX_ITERATIONS`] caps it.
+//!    solved rig is measured again. Over budget, the solve is repeated on the
+//!    union of that bracket and the one it used (the interaxial shrinks).
+//!    Within budget but below [`ENVELOPE_SHARE`] of what the solved rig's
+//!    own bracket allows (a wider rig saw nearer geometry than the solved
+//!    one does), it is repeated on the solved rig's own bracket, the
+//!    solution kept as a fallback. It stops when the solved rig's own
+//!    bracket is within budget on every frame, close to its own envelope
+//!    (and, with `--converge-on`, the prim's depth has settled to
+//!    [`FIXED_POINT_TOLERANCE`]); after [`MAX_ITERATIONS`] the best solution
+//!    that held the budget is returned.
 //!
 //! The solved rig is rebuilt with [`crate::rig::build_rigs`] from the shot's
 //! own rig input with the solved values written in, rounded to the `float`
@@ -62,6 +66,10 @@ pub const BUDGET_MARGIN: f64 = 1e-6;
 /// The interaxial eases at this fraction below `--ease-rate`, for the same
 /// reason.
 pub const RATE_MARGIN: f64 = 1e-4;
+/// A solution that holds the budget is taken when its interaxial is at
+/// least this share of the envelope its own bracket allows on every frame;
+/// below, it is solved again on that bracket.
+pub const ENVELOPE_SHARE: f64 = 0.95;
 /// `--ease-rate`'s default: 2 % per frame.
 pub const DEFAULT_EASE_RATE: f64 = 0.02;
 
@@ -269,6 +277,8 @@ pub fn solve(scene: &Scene, rigs: &[StereoRig], screen: &ScreenOverrides, colors
     let mut bracket = before.clone();
     let mut current: Vec<StereoRig> = rigs.to_vec();
     let mut last_depths: Option<Vec<f64>> = None;
+    // The best solution that held the budget on its own bracket so far.
+    let mut fallback: Option<Solution> = None;
     for pass in 1..=MAX_ITERATIONS {
         // The convergence each frame must have, if one is imposed.
         let fixed_u: Option<Vec<f64>> = match &options.convergence {
@@ -295,6 +305,15 @@ pub fn solve(scene: &Scene, rigs: &[StereoRig], screen: &ScreenOverrides, colors
             }
             _ => true,
         };
+        // A solve on a bracket wider than the solved rig's own (the authored
+        // rig's, or one remembered from a wider pass) can hold the budget far
+        // below what the rig's own bracket allows: then it is solved again
+        // on that bracket, keeping this solution as the fallback.
+        let conservative = over.is_none() && !options.keep_interaxial && {
+            let (own_max, _, _) = solve_values(rigs, &measured, &aims, fixed_u.as_deref(), options, max_interaxial)?;
+            let own = envelope::rate_limited_envelope(&own_max, options.ease_rate * (1.0 - RATE_MARGIN));
+            (0..t.len()).any(|i| t[i] < ENVELOPE_SHARE * own[i])
+        };
         if over.is_none() && settled {
             let frames = (0..rigs.len())
                 .map(|i| SolvedFrame {
@@ -311,10 +330,20 @@ pub fn solve(scene: &Scene, rigs: &[StereoRig], screen: &ScreenOverrides, colors
                     envelope: envelope[i],
                 })
                 .collect();
-            return Ok(Solution { frames, input, rigs: solved, max_interaxial, iterations: pass });
+            let solution = Solution { frames, input, rigs: solved.clone(), max_interaxial, iterations: pass };
+            if !conservative || pass == MAX_ITERATIONS {
+                return Ok(solution);
+            }
+            let total = |s: &Solution| s.rigs.iter().map(|r| r.interaxial).sum::<f64>();
+            if fallback.as_ref().is_none_or(|f| total(&solution) > total(f)) {
+                fallback = Some(solution);
+            }
+            bracket = measured;
+            current = solved;
+            continue;
         }
         if pass == MAX_ITERATIONS {
-            return Err(SolveError::NotSettled { frame: rigs[over.unwrap_or(0)].time });
+            return fallback.ok_or(SolveError::NotSettled { frame: rigs[over.unwrap_or(0)].time });
         }
         for (b, m) in bracket.iter_mut().zip(measured) {
             *b = Bracket::union(*b, m);
