@@ -204,19 +204,25 @@ pub fn compare(scene: &Scene, counted: usize, before: &[StereoRig], after: &[Ste
     let (b0, b1) = (meter.measure(before), meter.measure(after));
     let t_max: Vec<f64> = (0..after.len()).map(|i| envelope::t_max_free(b1[i], &budgets[i]).min(cap)).collect();
     let env = envelope::rate_limited_envelope(&t_max, rate);
+    solved_frames(before, after, budgets, (&b0, &b1), &t_max, &env)
+}
+
+/// The per-frame record of a solve: `before`/`after` rigs with their
+/// brackets, the budget, each frame's maximum and the envelope.
+fn solved_frames(before: &[StereoRig], after: &[StereoRig], budgets: &[FrameBudget], brackets: (&[Option<Bracket>], &[Option<Bracket>]), t_max: &[f64], envelope: &[f64]) -> Vec<SolvedFrame> {
     (0..after.len())
         .map(|i| SolvedFrame {
             frame: after[i].time,
             screen_width: after[i].screen_width,
             budget: budgets[i],
-            bracket_before: b0[i],
-            bracket_after: b1[i],
+            bracket_before: brackets.0[i],
+            bracket_after: brackets.1[i],
             interaxial_before: before[i].interaxial,
             interaxial_after: after[i].interaxial,
             convergence_before: before[i].convergence,
             convergence_after: after[i].convergence,
             t_max: t_max[i],
-            envelope: env[i],
+            envelope: envelope[i],
         })
         .collect()
 }
@@ -315,21 +321,7 @@ pub fn solve(scene: &Scene, rigs: &[StereoRig], screen: &ScreenOverrides, colors
             (0..t.len()).any(|i| t[i] < ENVELOPE_SHARE * own[i])
         };
         if over.is_none() && settled {
-            let frames = (0..rigs.len())
-                .map(|i| SolvedFrame {
-                    frame: rigs[i].time,
-                    screen_width: rigs[i].screen_width,
-                    budget: budgets[i],
-                    bracket_before: before[i],
-                    bracket_after: measured[i],
-                    interaxial_before: rigs[i].interaxial,
-                    interaxial_after: solved[i].interaxial,
-                    convergence_before: rigs[i].convergence,
-                    convergence_after: solved[i].convergence,
-                    t_max: t_max[i],
-                    envelope: envelope[i],
-                })
-                .collect();
+            let frames = solved_frames(rigs, &solved, &budgets, (&before, &measured), &t_max, &envelope);
             let solution = Solution { frames, input, rigs: solved.clone(), max_interaxial, iterations: pass };
             if !conservative || pass == MAX_ITERATIONS {
                 return Ok(solution);
