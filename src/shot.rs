@@ -224,8 +224,6 @@ impl Shot {
         results
     }
 
-    /// The shot's file name without its extension (`shot` for `shot.usda`),
-    /// for the names of files written next to it or into a folder.
     /// Triangles drawn, counting every placement, including the meshes
     /// detected on arrival ([`Scene::placed_triangle_count`] no longer
     /// sees those).
@@ -233,6 +231,8 @@ impl Shot {
         self.scene.placed_triangle_count() + self.detected.iter().map(|d| d.triangles).sum::<usize>()
     }
 
+    /// The shot's file name without its extension (`shot` for `shot.usda`),
+    /// for the names of files written next to it or into a folder.
     pub fn stem(&self) -> String {
         stage_stem(&self.options.stage)
     }
