@@ -86,18 +86,24 @@ def overlaps(a, b):
     return bool(np.all(a[0] <= b[1]) and np.all(b[0] <= a[1]))
 
 
-def with_tube(prim, t, bbox):
-    """pxr's bound of a curve or points prim joined with the box of the
-    balls (widened to cover the tube between samples) it draws."""
+def tube_box(prim, t):
+    """The world box (a Gf.BBox3d) of the balls, widened to cover the tube
+    between samples, that a curve or points prim draws, or None."""
+    from pxr import Gf
     got = reference_drawn.round_balls(prim, Usd.TimeCode(t))
     if got is None or len(got[0]) == 0:
-        return bbox
+        return None
     centres, radii, gaps = got
     r = reference_drawn.widen(radii, gaps)[:, None]
-    from pxr import Gf
     local = Gf.Range3d(Gf.Vec3d(*(centres - r).min(axis=0)), Gf.Vec3d(*(centres + r).max(axis=0)))
-    tube = Gf.BBox3d(local, UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode(t)))
-    return Gf.BBox3d.Combine(bbox, tube)
+    return Gf.BBox3d(local, UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode(t)))
+
+
+def with_tube(prim, t, bbox):
+    """pxr's bound of a curve or points prim joined with its tube_box."""
+    tube = tube_box(prim, t)
+    from pxr import Gf
+    return bbox if tube is None else Gf.BBox3d.Combine(bbox, tube)
 
 
 def set_boxes(stage, times, exclude, keep_out, with_set):
