@@ -110,8 +110,7 @@ impl Image {
                         }
                     }
                 }
-                // Rounded mean; a shift when n is a power of two (2x2, 4x4).
-                px.copy_from_slice(&acc.map(|a| if n.is_power_of_two() { (a + n / 2) >> n.trailing_zeros() } else { (a + n / 2) / n } as u8));
+                px.copy_from_slice(&box_mean(acc, n));
             }
         }
         out
@@ -150,6 +149,13 @@ impl Image {
 }
 
 pub use crate::picture::encode_png;
+
+/// The rounded mean of `n` samples summed in `acc` (a shift when `n` is a
+/// power of two: 2x2, 4x4), as every box filter of the pictures takes it.
+#[inline]
+pub fn box_mean(acc: [u32; 3], n: u32) -> [u8; 3] {
+    acc.map(|a| if n.is_power_of_two() { (a + n / 2) >> n.trailing_zeros() } else { (a + n / 2) / n } as u8)
+}
 
 /// Writes bytes with the one output writer ([`crate::output`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {

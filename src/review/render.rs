@@ -181,12 +181,47 @@ fn clip_one(poly: &[DVec3], f: impl Fn(DVec3) -> f64, out: &mut Vec<DVec3>) {
 
 /// The z-buffer of one eye: inverse eye depth and the shaded sRGB colour per
 /// pixel (each triangle's flat colour is converted to sRGB once).
+///
+/// Targets are reused: [`with_target`] keeps each thread's last ones, so a
+/// render clears buffers it already owns instead of faulting in new pages.
 struct Target {
     width: u32,
     height: u32,
     inv_depth: Vec<f64>,
-    /// `0x00RRGGBB`.
-    color: Vec<u32>,
+    /// `0x00RRGGBB`, one per 64-bit lane so that the depth test's select
+    /// is the same width as the depth's (the compiler vectorises both).
+    color: Vec<u64>,
+    /// Column `x`'s pixel centre `x + 0.5`.
+    centers: Vec<f64>,
+    /// One row run's `1/s`, reused from row to row.
+    run: Vec<f64>,
+    /// The pixels drawn over since the last [`Target::take_dirty`]: columns
+    /// and rows, inclusive (`None`: none).
+    dirty: Option<[usize; 4]>,
+    /// The screen-space triangles of one [`Target::draw`], in order, with
+    /// their colours, reused from draw to draw.
+    queue: Vec<([(f64, f64, f64); 3], u32)>,
+}
+
+/// How many bytes of the depth and colour buffers (16 per pixel) one band
+/// of rows holds: small enough to stay in a core's cache while every
+/// triangle crossing it is drawn.
+const BAND_BYTES: usize = 256 * 1024;
+
+thread_local! {
+    /// Each thread's idle targets (at most a few: one per nesting level of
+    /// the renders running on the thread).
+    static IDLE_TARGETS: std::cell::RefCell<Vec<Target>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` on a cleared target of `width` × `height`, one of this thread's
+/// idle targets when there is one.
+fn with_target<R>(width: u32, height: u32, f: impl FnOnce(&mut Target) -> R) -> R {
+    let mut target = IDLE_TARGETS.with(|idle| idle.borrow_mut().pop()).unwrap_or_else(Target::empty);
+    target.reset(width, height);
+    let result = f(&mut target);
+    IDLE_TARGETS.with(|idle| idle.borrow_mut().push(target));
+    result
 }
 
 /// One edge of a screen-space triangle as `e(p) = a·x + b·y + c`, positive
@@ -200,9 +235,28 @@ struct Edge {
 }
 
 impl Target {
-    fn new(width: u32, height: u32) -> Target {
+    fn empty() -> Target {
+        Target { width: 0, height: 0, inv_depth: vec![], color: vec![], centers: vec![], run: vec![], dirty: None, queue: vec![] }
+    }
+
+    /// Nothing drawn, at `width` × `height`.
+    fn reset(&mut self, width: u32, height: u32) {
         let n = width as usize * height as usize;
-        Target { width, height, inv_depth: vec![0.0; n], color: vec![0; n] }
+        self.inv_depth.clear();
+        self.inv_depth.resize(n, 0.0);
+        self.color.clear();
+        self.color.resize(n, 0);
+        if self.width != width {
+            self.centers.clear();
+            self.centers.extend((0..width).map(|x| x as f64 + 0.5));
+        }
+        (self.width, self.height, self.dirty) = (width, height, None);
+    }
+
+    /// The pixels drawn over since the last call (columns and rows,
+    /// inclusive), and none from now on.
+    fn take_dirty(&mut self) -> Option<[usize; 4]> {
+        self.dirty.take()
     }
 
     /// Rasterises one screen-space triangle (x, y, 1/s) with a flat colour.
@@ -214,7 +268,7 @@ impl Target {
     /// analytic left end of that run and steps from there with the exact
     /// per-pixel test, so the guess only decides how far it walks, never
     /// which pixels are covered.
-    fn triangle(&mut self, v: [(f64, f64, f64); 3], color: u32) {
+    fn triangle(&mut self, v: [(f64, f64, f64); 3], color: u32, rows: (i64, i64)) {
         let area = (v[1].0 - v[0].0) * (v[2].1 - v[0].1) - (v[1].1 - v[0].1) * (v[2].0 - v[0].0);
         if !(area.abs() > 1e-12) || !area.is_finite() {
             return;
@@ -230,6 +284,9 @@ impl Target {
         let x1 = ((max_x - 0.5).floor().min(self.width as f64 - 1.0)) as i64;
         let y0 = ((min_y - 0.5).ceil().max(0.0)) as i64;
         let y1 = ((max_y - 0.5).floor().min(self.height as f64 - 1.0)) as i64;
+        // Only the rows of the band being drawn (each row is drawn the same
+        // whichever band draws it).
+        let (y0, y1) = (y0.max(rows.0), y1.min(rows.1));
         if x0 > x1 || y0 > y1 {
             return;
         }
@@ -282,7 +339,10 @@ impl Target {
                     hi = hi.min(at);
                 }
             }
-            let near_pixel = |at: f64, fallback: i64| if at.is_finite() { ((at - 0.5).round() as i64).clamp(x0, x1) } else { fallback };
+            // The pixel whose centre is nearest `at` (truncation is that
+            // pixel's floor for the positive `at` that matter; any other
+            // lands on the clamp).
+            let near_pixel = |at: f64, fallback: i64| if at.is_finite() { (at as i64).clamp(x0, x1) } else { fallback };
             // A covered pixel of the row, if any: from the guess, step the
             // one way that can cure every edge failing there.
             let guess = near_pixel(lo, x0);
@@ -315,23 +375,35 @@ impl Target {
                 end -= 1;
             }
             // Every pixel of the run is covered: the same `e` and depth as
-            // the test computes, without the test.
+            // the test computes, without the test, in two passes over the
+            // run that the compiler vectorises: the run's `1/s` into the
+            // scratch row (the same operations in the same order as the
+            // test, at the same pixel centres), then the depth test.
             let row = y as usize * width;
             let range = row + start as usize..row + end as usize + 1;
-            // `px` steps by 1.0 from x + 0.5: exact (half-integers far
-            // below 2^52), the same values as `x as f64 + 0.5`.
-            let mut px = start as f64 + 0.5;
-            for (depth, rgb) in self.inv_depth[range.clone()].iter_mut().zip(&mut self.color[range]) {
-                let e = [0, 1, 2].map(|k| edges[k].a * px + by[k] + edges[k].c);
-                px += 1.0;
-                let inv = (e[0] * w[0] + e[1] * w[1] + e[2] * w[2]) / area;
-                // Branch-free (whether the nearer wins is data, not control):
-                // `inv > depth` as an all-ones mask; `max` keeps the stored
-                // depth on a tie, as the strict test does (never NaN: the
-                // area test above rules out non-finite vertices).
-                let nearer = ((inv > *depth) as u32).wrapping_neg();
+            let Target { inv_depth, color: colors, centers, run, dirty, .. } = self;
+            let (x_start, x_end, row_y) = (start as usize, end as usize, y as usize);
+            *dirty = Some(match *dirty {
+                None => [x_start, x_end, row_y, row_y],
+                Some([a, b, c, d]) => [a.min(x_start), b.max(x_end), c.min(row_y), d.max(row_y)],
+            });
+            run.clear();
+            run.extend(centers[start as usize..end as usize + 1].iter().map(|&px| {
+                let e0 = edges[0].a * px + by[0] + edges[0].c;
+                let e1 = edges[1].a * px + by[1] + edges[1].c;
+                let e2 = edges[2].a * px + by[2] + edges[2].c;
+                (e0 * w[0] + e1 * w[1] + e2 * w[2]) / area
+            }));
+            // Branch-free selects (whether the nearer wins is data, not
+            // control): `inv > depth` as an all-ones 64-bit mask picks both
+            // the depth's and the colour's bits; a tie keeps what is
+            // stored, as the strict test does (never NaN: the area test
+            // above rules out non-finite vertices).
+            let color = color as u64;
+            for ((depth, rgb), &inv) in inv_depth[range.clone()].iter_mut().zip(&mut colors[range]).zip(run.iter()) {
+                let nearer = ((inv > *depth) as u64).wrapping_neg();
                 *rgb = (color & nearer) | (*rgb & !nearer);
-                *depth = depth.max(inv);
+                *depth = f64::from_bits((inv.to_bits() & nearer) | (depth.to_bits() & !nearer));
             }
         }
     }
@@ -349,6 +421,8 @@ impl Target {
         let mut eye_pts: Vec<DVec3> = Vec::new();
         let (mut poly, mut tmp) = (Vec::with_capacity(8), Vec::with_capacity(8));
         let mut proj: Vec<(f64, f64, f64)> = Vec::with_capacity(8);
+        let mut queue = std::mem::take(&mut self.queue);
+        queue.clear();
         for pi in range {
             let p = &scene.placements[pi];
             if input.hidden.get(pi).copied().unwrap_or(false) || !p.visible(frame) {
@@ -389,28 +463,73 @@ impl Target {
                     (x, y, 1.0 / s)
                 }));
                 for k in 1..proj.len() - 1 {
-                    self.triangle([proj[0], proj[k], proj[k + 1]], color);
+                    queue.push(([proj[0], proj[k], proj[k + 1]], color));
                 }
             }
         }
+        // Band by band, every triangle in placement order: each band's
+        // buffers stay in the cache while its triangles are drawn, and each
+        // pixel sees the same triangles in the same order as without bands.
+        let band = (BAND_BYTES / (16 * self.width.max(1) as usize)).max(1) as i64;
+        let mut top = 0i64;
+        while top < self.height as i64 {
+            let bottom = (top + band - 1).min(self.height as i64 - 1);
+            for &(v, color) in &queue {
+                let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+                if hi >= top as f64 && lo <= bottom as f64 + 1.0 {
+                    self.triangle(v, color, (top, bottom));
+                }
+            }
+            top = bottom + 1;
+        }
+        self.queue = queue;
     }
 
     /// The picture: the drawn colour where anything was drawn, else the
     /// sky's vertical gradient.
     fn image(&self) -> Image {
-        let (w, h) = (self.width, self.height);
-        let mut image = Image::new(w, h, [0; 3]);
-        for y in 0..h {
-            let f = y as f64 / (h.max(2) - 1) as f64;
-            let sky: [u8; 3] = [0, 1, 2].map(|k| (SKY_TOP[k] as f64 * (1.0 - f) + SKY_BOTTOM[k] as f64 * f).round() as u8);
-            let row = y as usize * w as usize;
-            for (x, px) in image.rgb[3 * row..3 * (row + w as usize)].chunks_exact_mut(3).enumerate() {
-                let i = row + x;
-                let c = self.color[i];
-                px.copy_from_slice(&if self.inv_depth[i] > 0.0 { [(c >> 16) as u8, (c >> 8) as u8, c as u8] } else { sky });
+        self.picture(1)
+    }
+
+    /// [`Target::image`]`.downsample(factor)`, made from the buffers without
+    /// the full-size picture in between.
+    fn picture(&self, factor: u32) -> Image {
+        let mut out = Image::new(self.width / factor, self.height / factor, [0; 3]);
+        let all = [0, self.width as usize - 1, 0, self.height as usize - 1];
+        self.paint(&mut out, factor, all);
+        out
+    }
+
+    /// Repaints the pixels of `out` (a [`Target::picture`] of `factor`)
+    /// that cover the full-size pixels `[x0, x1, y0, y1]` (inclusive):
+    /// each is the rounded box mean of its `factor`² full-size pixels, as
+    /// [`Image::downsample`] averages them.
+    fn paint(&self, out: &mut Image, factor: u32, [x0, x1, y0, y1]: [usize; 4]) {
+        let (w, h, f) = (self.width as usize, self.height, factor as usize);
+        let (cols, rows) = (x0 / f..(x1 / f + 1).min(out.width as usize), y0 / f..(y1 / f + 1).min(out.height as usize));
+        let skies: Vec<[u8; 3]> = (rows.start * f..rows.end * f)
+            .map(|y| {
+                let t = y as f64 / (h.max(2) - 1) as f64;
+                [0, 1, 2].map(|k| (SKY_TOP[k] as f64 * (1.0 - t) + SKY_BOTTOM[k] as f64 * t).round() as u8)
+            })
+            .collect();
+        for y in rows.clone() {
+            let out_row = &mut out.rgb[3 * y * out.width as usize..3 * (y + 1) * out.width as usize];
+            for x in cols.clone() {
+                let mut acc = [0u32; 3];
+                for dy in 0..f {
+                    let (fy, sky) = (y * f + dy, skies[(y - rows.start) * f + dy]);
+                    for i in fy * w + x * f..fy * w + x * f + f {
+                        let c = self.color[i];
+                        let rgb = if self.inv_depth[i] > 0.0 { [(c >> 16) as u8, (c >> 8) as u8, c as u8] } else { sky };
+                        for k in 0..3 {
+                            acc[k] += rgb[k] as u32;
+                        }
+                    }
+                }
+                out_row[3 * x..3 * x + 3].copy_from_slice(&super::box_mean(acc, factor * factor));
             }
         }
-        image
     }
 
     /// Per pixel, the rig depth of what is seen there (`f32::INFINITY` for
@@ -428,26 +547,41 @@ impl Target {
 
 /// Renders one eye on one frame.
 pub fn render_eye(input: &RenderInput, frame: usize, view: &EyeView) -> Rendered {
-    let mut target = Target::new(view.width, view.height);
-    target.draw(input, frame, view, 0..input.scene.placements.len());
-    Rendered { image: target.image(), depth: target.depth(view) }
+    with_target(view.width, view.height, |target| {
+        target.draw(input, frame, view, 0..input.scene.placements.len());
+        Rendered { image: target.image(), depth: target.depth(view) }
+    })
 }
 
 /// One eye's pictures after drawing the placements `0..stages[k]`, for each
-/// `k` (`stages` ascending): the same pictures separate renders of those
-/// placements give, from one z-buffer drawn once.
-pub fn render_eye_stages(input: &RenderInput, frame: usize, view: &EyeView, stages: &[usize]) -> Vec<Image> {
-    let mut target = Target::new(view.width, view.height);
-    let mut drawn = 0;
-    stages
-        .iter()
-        .map(|&end| {
+/// `k` (`stages` ascending), each box-filtered `factor` times smaller
+/// ([`Image::downsample`]): the same pictures separate renders of those
+/// placements give, from one z-buffer drawn once. Each picture after the
+/// first is the one before it with only the pixels drawn over since
+/// repainted.
+pub fn render_eye_stages(input: &RenderInput, frame: usize, view: &EyeView, stages: &[usize], factor: u32) -> Vec<Image> {
+    let factor = factor.max(1);
+    with_target(view.width, view.height, |target| {
+        let mut drawn = 0;
+        let mut pictures: Vec<Image> = Vec::with_capacity(stages.len());
+        for &end in stages {
             let end = end.min(input.scene.placements.len()).max(drawn);
             target.draw(input, frame, view, drawn..end);
             drawn = end;
-            target.image()
-        })
-        .collect()
+            let dirty = target.take_dirty();
+            let picture = match (pictures.last(), dirty) {
+                (None, _) => target.picture(factor),
+                (Some(before), None) => before.clone(),
+                (Some(before), Some(rect)) => {
+                    let mut picture = before.clone();
+                    target.paint(&mut picture, factor, rect);
+                    picture
+                }
+            };
+            pictures.push(picture);
+        }
+        pictures
+    })
 }
 
 /// Both eyes of one frame, rendered in parallel, with `supersample`² samples
@@ -486,9 +620,7 @@ pub fn render_pair(input: &RenderInput, frame: usize, rig: &StereoRig, res: &Res
 /// per pixel. No depth: for pictures only (thumbnails, previews).
 pub fn render_pair_stages(input: &RenderInput, frame: usize, rig: &StereoRig, res: &Resolution, supersample: u32, stages: &[usize]) -> Vec<(Image, Image)> {
     let big = res.scaled(supersample.max(1));
-    let one = |side: Side| -> Vec<Image> {
-        render_eye_stages(input, frame, &EyeView::new(rig, side, &big), stages).into_iter().map(|i| if supersample <= 1 { i } else { i.downsample(supersample) }).collect()
-    };
+    let one = |side: Side| -> Vec<Image> { render_eye_stages(input, frame, &EyeView::new(rig, side, &big), stages, supersample) };
     let (left, right) = rayon::join(|| one(Side::Left), || one(Side::Right));
     left.into_iter().zip(right).collect()
 }
