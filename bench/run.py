@@ -31,6 +31,14 @@ tool and the children it waited for, not their sum) and a sampler that sums
 VmRSS over the whole process tree every 10 ms (the concurrent peak), plus
 each process's own VmHWM. The targets use the larger of the two.
 
+For (a) the city's pxr floor (bench/city_floor.py: start Python, import
+pxr, open and compose the shot, author the prims and mesh data the city
+layer holds with Sdf in one change block, save) is run alternately with
+`usdstereo city`, --repeat times each, in the same run; the ratio
+city end to end / (its generation + the floor) is printed (per round, and
+its median). The floor does not count the loading of its input
+description (what the layer holds, prepared untimed from the city layer).
+
 For (a) the manifold3d baseline (bench/manifold_detect.py) intersects, for
 all 240 frames and both sides, (i) every model with RF− and (ii) only the
 models whose bounding box overlaps RF−'s; both d_min series are checked
@@ -62,6 +70,7 @@ TARGETS = {
     ("a", "ratio_all"): (100.0, "min", "≥100x manifold3d, every model ∩ RF−"),
     ("a", "ratio_culled"): (20.0, "min", "≥20x manifold3d after bbox culling"),
     ("a", "city_s"): (1.0, "max", "city generation ≤ 1 s"),
+    ("a", "city_floor_ratio"): (1.5, "max", "city ≤ 1.5x generation + pxr floor (same run)"),
     ("b", "annotate_s"): (60.0, "max", "annotate ≤ 60 s"),
     ("b", "rss_mb"): (4096.0, "max", "peak memory ≤ 4 GB"),
     ("b", "city_s"): (60.0, "max", "city generation ≤ 60 s"),
@@ -249,6 +258,36 @@ def city_once(shot, out, density, timings_path):
     return row
 
 
+def city_floor_once(shot, description, out):
+    """bench/city_floor.py authoring the city layer's prims: its wall time
+    less the loading of its input description (the floor)."""
+    r = measured([PY, os.path.join(HERE, "city_floor.py"), shot, description, out])
+    if r["rc"] != 0:
+        raise RuntimeError(f"city_floor.py {shot} exited {r['rc']}:\n{r['stderr']}")
+    row = json.loads(r["stdout"].strip().splitlines()[-1])
+    row.update(wall_s=r["wall_s"], floor_s=r["wall_s"] - row["load_s"], load_avg_1min=r["load_avg_1min"])
+    return row
+
+
+def city_against_floor(shot, city, density, first, repeat, p):
+    """`usdstereo city` (its first run, `first`, and repeat − 1 more) and
+    the city pxr floor alternately: per round city wall / (generation +
+    floor), and the medians."""
+    description = p("city_a.floor.pickle")
+    subprocess.run([PY, os.path.join(HERE, "city_floor.py"), "prepare", city, description], check=True)
+    cities, floors = [first], []
+    for k in range(repeat):
+        print(f"[a] city pxr floor, run {k + 1}/{repeat} ...", file=sys.stderr, flush=True)
+        floors.append(city_floor_once(shot, description, p("city_a.floor.usdc")))
+        if k:
+            print(f"[a] usdstereo city, run {k + 1}/{repeat} ...", file=sys.stderr, flush=True)
+            cities.append(city_once(shot, city, density, p("city_a.timings.json")))
+    ratios = [c["wall_s"] / (c["gen_s"] + f["floor_s"]) for c, f in zip(cities, floors)]
+    return {"ratio": statistics.median(ratios), "ratios": ratios, "city_wall_s": med(cities, "wall_s"), "gen_s": med(cities, "gen_s"),
+            "write_s": med(cities, "write_s"), "floor_s": med(floors, "floor_s"), "floor_runs": floors,
+            "loads": [r["load_avg_1min"] for r in cities + floors]}
+
+
 def unique_triangles(path):
     """Triangles of the distinct meshes of a stage (prototypes counted once),
     and the instanced (placed) total, counted with pxr in a child process."""
@@ -355,6 +394,10 @@ def main():
             row = city_once(shot, city, density, p(f"city_{s}.timings.json") if t_timings["city"] else None)
             res["city"] = row
             log.write(f"city {s}: {json.dumps({k: v for k, v in row.items() if k != 'procs'})}\n")
+            if s == "a":
+                res["city_floor"] = against = city_against_floor(shot, city, density, row, a.repeat, p)
+                res["city_floor_ratio"] = against["ratio"]
+                log.write(f"city a against its pxr floor: {json.dumps(against)}\n")
         scene = p(f"scene_{s}.usda")
         if not os.path.exists(scene):
             make_scenes.write_composed(scene, [f"./city_{s}.usdc", "./shot_camera.usda"], f"usdstereo bench scene {s}")
@@ -533,6 +576,12 @@ def print_table(results):
                   f"bridge peak {fmt(r.get('bridge_peak_mb'), '.0f')} MB vs the floor's {f['peak_mb']:.0f} MB: "
                   f"{fmt(r.get('floor_memory_ratio'), '.2f')}x; tool {fmt(r.get('tool_bytes_per_triangle'), '.1f')} bytes per placed triangle "
                   f"(medians of {len(f['runs'])} alternating runs, load average {f['runs'][0]['load_avg_1min']:.1f})")
+    if "a" in sc and sc["a"].get("city_floor"):
+        c = sc["a"]["city_floor"]
+        print(f"{names['a']}: city end to end {c['city_wall_s']:.2f} s vs generation {c['gen_s']:.2f} s + the pxr floor "
+              f"{c['floor_s']:.2f} s: {c['ratio']:.2f}x (target ≤ 1.5x); per round {' '.join(f'{x:.2f}' for x in c['ratios'])}; "
+              f"city write {fmt(c.get('write_s'), '.2f')} s (medians of {len(c['ratios'])} alternating runs, "
+              f"load average {min(c['loads']):.1f}..{max(c['loads']):.1f})")
     for s in ("a", "b", "c", "d", "e"):
         if s in sc:
             r = sc[s]

@@ -1067,25 +1067,37 @@ def read_scene(out, request):
 # ---------------------------------------------------------------- writing
 
 
+_VALUE_TYPES = {}
+
+
+def _value_type(type_name, what):
+    """Sdf's value type name for `type_name`, its Python class, whether it
+    is an array and whether its scalar is a float (looked up once per run)."""
+    found = _VALUE_TYPES.get(type_name)
+    if found is None:
+        vtn = Sdf.ValueTypeNames.Find(type_name)
+        if not vtn:
+            raise BridgeError("request", f"{what}: unknown value type {type_name}")
+        floating = vtn.scalarType in (Sdf.ValueTypeNames.Float, Sdf.ValueTypeNames.Double, Sdf.ValueTypeNames.Half)
+        found = _VALUE_TYPES[type_name] = (vtn, vtn.type.pythonClass, vtn.isArray, floating)
+    return found
+
+
 def _value(type_name, value, blobs, what):
     """Turns a protocol value into what Sdf expects for `type_name`."""
-    vtn = Sdf.ValueTypeNames.Find(type_name)
-    if not vtn:
-        raise BridgeError("request", f"{what}: unknown value type {type_name}")
+    _, cls, is_array, floating = _value_type(type_name, what)
     if "json" in value:
         v = value["json"]
-        if isinstance(v, str) and v in ("inf", "-inf", "nan") and vtn.scalarType in (Sdf.ValueTypeNames.Float, Sdf.ValueTypeNames.Double, Sdf.ValueTypeNames.Half):
+        if isinstance(v, str) and v in ("inf", "-inf", "nan") and floating:
             v = float(v)
-        cls = vtn.type.pythonClass
-        if vtn.isArray and cls is not None:
+        if is_array and cls is not None:
             return cls(v) if not (v and isinstance(v[0], list)) else cls([tuple(x) for x in v])
         if cls is not None and isinstance(v, list):
             return cls(*v)
         return v
-    a = protocol.array(value, blobs)
-    cls = vtn.type.pythonClass
-    if vtn.isArray:
-        return cls.FromNumpy(np.require(a, requirements="AC"))
+    a = protocol.array(value, blobs)  # a fresh, aligned, C-ordered copy
+    if is_array:
+        return cls.FromNumpy(a)
     if type_name.startswith("matrix4"):
         return Gf.Matrix4d(*[float(x) for x in a.reshape(16)])
     if a.ndim == 0 or a.size == 1:
@@ -1094,13 +1106,16 @@ def _value(type_name, value, blobs, what):
 
 
 def author_layer(layer, desc, blobs):
+    """Authors the layer description `desc` into `layer`, in one Sdf change
+    block. Paths go to Sdf as strings (it parses them once), value types
+    are looked up once per run: the per-attribute work is Sdf's own."""
     md = desc["metadata"]
     layer.comment = md.get("comment") or ""
+    varying, uniform = Sdf.VariabilityVarying, Sdf.VariabilityUniform
     with Sdf.ChangeBlock():
         prims = desc["prims"]
         for p in prims:
-            path = Sdf.Path(p["path"])
-            spec = Sdf.CreatePrimInLayer(layer, path)
+            spec = Sdf.CreatePrimInLayer(layer, p["path"])
             spec.specifier = Sdf.SpecifierDef if p["specifier"] == "def" else Sdf.SpecifierOver
             if p.get("type"):
                 spec.typeName = p["type"]
@@ -1114,9 +1129,7 @@ def author_layer(layer, desc, blobs):
                 spec.variantSelections[vset] = name
             for a in p.get("attributes", []):
                 what = f"{p['path']}.{a['name']}"
-                vtn = Sdf.ValueTypeNames.Find(a["type"])
-                var = Sdf.VariabilityUniform if a.get("uniform") else Sdf.VariabilityVarying
-                attr = Sdf.AttributeSpec(spec, a["name"], vtn, var)
+                attr = Sdf.AttributeSpec(spec, a["name"], _value_type(a["type"], what)[0], uniform if a.get("uniform") else varying)
                 if attr is None:
                     raise BridgeError("write", f"{what}: cannot be created")
                 if a.get("default") is not None:
@@ -1126,12 +1139,13 @@ def author_layer(layer, desc, blobs):
                     for t, v in zip(s["times"], s["values"]):
                         layer.SetTimeSample(attr.path, float(t), _value(a["type"], v, blobs, what))
                 if a.get("connection"):
-                    attr.connectionPathList.explicitItems = [Sdf.Path(a["connection"])]
-                for k, v in sorted((a.get("metadata") or {}).items()):
-                    attr.SetInfo(k, v)
+                    attr.connectionPathList.explicitItems = [a["connection"]]
+                if a.get("metadata"):
+                    for k, v in sorted(a["metadata"].items()):
+                        attr.SetInfo(k, v)
             for r in p.get("relationships", []):
                 rel = Sdf.RelationshipSpec(spec, r["name"], custom=False)
-                rel.targetPathList.explicitItems = [Sdf.Path(t) for t in r["targets"]]
+                rel.targetPathList.explicitItems = r["targets"]
     layer.startTimeCode = md["startTimeCode"]
     layer.endTimeCode = md["endTimeCode"]
     layer.timeCodesPerSecond = md["timeCodesPerSecond"]
