@@ -203,3 +203,18 @@ impl Resolution {
         Resolution { width: self.width * factor, height: self.height * factor, pixel_aspect: self.pixel_aspect }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_means_round_half_up() {
+        // 2x2: (sum + 2) >> 2; 3x3: (sum + 4) / 9.
+        assert_eq!(box_mean([0, 6, 1020], 4), [0, 2, 255]);
+        assert_eq!(box_mean([1, 5, 9], 4), [0, 1, 2]);
+        assert_eq!(box_mean([13, 14, 2295], 9), [1, 2, 255]);
+        let image = Image { width: 2, height: 2, rgb: vec![0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 4] };
+        assert_eq!(image.downsample(2).rgb, vec![2, 2, 2]);
+    }
+}

@@ -188,8 +188,9 @@ struct Target {
     width: u32,
     height: u32,
     inv_depth: Vec<f64>,
-    /// `0x00RRGGBB`, one per 64-bit lane so that the depth test's select
-    /// is the same width as the depth's (the compiler vectorises both).
+    /// `0x00RRGGBB` with [`DRAWN`] set where anything was drawn (0 where
+    /// not), one per 64-bit lane so that the depth test's select is the
+    /// same width as the depth's (the compiler vectorises both).
     color: Vec<u64>,
     /// Column `x`'s pixel centre `x + 0.5`.
     centers: Vec<f64>,
@@ -201,7 +202,14 @@ struct Target {
     /// The screen-space triangles of one [`Target::draw`], in order, with
     /// their colours, reused from draw to draw.
     queue: Vec<([(f64, f64, f64); 3], u32)>,
+    /// Rows per band ([`BAND_BYTES`] of buffers).
+    band_rows: i64,
 }
+
+/// The bit of [`Target`]'s colours that says a pixel was drawn: exactly
+/// where its `1/s` is above 0 (a write needs `1/s` above the stored value,
+/// which starts at 0), so a picture reads the colours alone.
+const DRAWN: u64 = 1 << 32;
 
 /// How many bytes of the depth and colour buffers (16 per pixel) one band
 /// of rows holds: small enough to stay in a core's cache while every
@@ -236,7 +244,7 @@ struct Edge {
 
 impl Target {
     fn empty() -> Target {
-        Target { width: 0, height: 0, inv_depth: vec![], color: vec![], centers: vec![], run: vec![], dirty: None, queue: vec![] }
+        Target { width: 0, height: 0, inv_depth: vec![], color: vec![], centers: vec![], run: vec![], dirty: None, queue: vec![], band_rows: 1 }
     }
 
     /// Nothing drawn, at `width` × `height`.
@@ -251,6 +259,7 @@ impl Target {
             self.centers.extend((0..width).map(|x| x as f64 + 0.5));
         }
         (self.width, self.height, self.dirty) = (width, height, None);
+        self.band_rows = (BAND_BYTES / (16 * width.max(1) as usize)).max(1) as i64;
     }
 
     /// The pixels drawn over since the last call (columns and rows,
@@ -399,7 +408,7 @@ impl Target {
             // the depth's and the colour's bits; a tie keeps what is
             // stored, as the strict test does (never NaN: the area test
             // above rules out non-finite vertices).
-            let color = color as u64;
+            let color = color as u64 | DRAWN;
             for ((depth, rgb), &inv) in inv_depth[range.clone()].iter_mut().zip(&mut colors[range]).zip(run.iter()) {
                 let nearer = ((inv > *depth) as u64).wrapping_neg();
                 *rgb = (color & nearer) | (*rgb & !nearer);
@@ -470,7 +479,7 @@ impl Target {
         // Band by band, every triangle in placement order: each band's
         // buffers stay in the cache while its triangles are drawn, and each
         // pixel sees the same triangles in the same order as without bands.
-        let band = (BAND_BYTES / (16 * self.width.max(1) as usize)).max(1) as i64;
+        let band = self.band_rows;
         let mut top = 0i64;
         while top < self.height as i64 {
             let bottom = (top + band - 1).min(self.height as i64 - 1);
@@ -519,12 +528,12 @@ impl Target {
                 let mut acc = [0u32; 3];
                 for dy in 0..f {
                     let (fy, sky) = (y * f + dy, skies[(y - rows.start) * f + dy]);
-                    for i in fy * w + x * f..fy * w + x * f + f {
-                        let c = self.color[i];
-                        let rgb = if self.inv_depth[i] > 0.0 { [(c >> 16) as u8, (c >> 8) as u8, c as u8] } else { sky };
-                        for k in 0..3 {
-                            acc[k] += rgb[k] as u32;
-                        }
+                    let sky = (sky[0] as u64) << 16 | (sky[1] as u64) << 8 | sky[2] as u64;
+                    for &c in &self.color[fy * w + x * f..fy * w + x * f + f] {
+                        let rgb = if c & DRAWN != 0 { c } else { sky };
+                        acc[0] += (rgb >> 16) as u32 & 0xff;
+                        acc[1] += (rgb >> 8) as u32 & 0xff;
+                        acc[2] += rgb as u32 & 0xff;
                     }
                 }
                 out_row[3 * x..3 * x + 3].copy_from_slice(&super::box_mean(acc, factor * factor));
@@ -666,6 +675,70 @@ mod tests {
             }
             assert!((out.depth[0] - 10.0).abs() < 1e-4);
         }
+    }
+
+    /// Two quads: a red one filling the view at depth 20, a blue one at
+    /// depth 5 covering its middle.
+    fn two_quads() -> (Scene, [[f32; 3]; 2]) {
+        let far = [Vec3::new(-50.0, -50.0, -20.0), Vec3::new(50.0, -50.0, -20.0), Vec3::new(50.0, 50.0, -20.0), Vec3::new(-50.0, 50.0, -20.0)];
+        let mut scene = quad_scene(far);
+        let near = Mesh::from_polygons("/n".into(), Track::Static(far.iter().map(|p| Vec3::new(p.x * 0.01, p.y * 0.01, -5.0)).collect()), &[4], &[0, 1, 2, 3], &[], false).unwrap();
+        scene.meshes.push(near);
+        scene.placements.push(Placement { label: "/n".into(), mesh: 1, local_to_world: Track::Static(DAffine3::IDENTITY), visibility: None });
+        (scene, [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    }
+
+    #[test]
+    fn stage_pictures_are_separate_renders_downsampled() {
+        // 41 x 21 fine pixels: the box filter drops the last column and row.
+        let (scene, colors) = two_quads();
+        let view = EyeView::new(&rig(), Side::Left, &Resolution { width: 41, height: 21, pixel_aspect: 1.0 });
+        let all = RenderInput { scene: &scene, colors: &colors, hidden: &[] };
+        let hidden = [false, true];
+        let far_only = RenderInput { scene: &scene, colors: &colors, hidden: &hidden };
+        let stages = render_eye_stages(&all, 0, &view, &[1, 2], 2);
+        assert_eq!(stages[0], render_eye(&far_only, 0, &view).image.downsample(2));
+        assert_eq!(stages[1], render_eye(&all, 0, &view).image.downsample(2));
+        assert_eq!((stages[0].width, stages[0].height), (20, 10));
+        assert_ne!(stages[0], stages[1]);
+        // The sky shows where nothing is drawn: a view of nothing is the
+        // gradient, SKY_TOP on the first row and SKY_BOTTOM on the last.
+        let nothing = RenderInput { scene: &scene, colors: &colors, hidden: &[true, true] };
+        let sky = render_eye(&nothing, 0, &view).image;
+        assert_eq!((sky.get(7, 0), sky.get(7, 20)), (SKY_TOP, SKY_BOTTOM));
+    }
+
+    #[test]
+    fn bands_draw_what_one_band_draws() {
+        let (scene, colors) = two_quads();
+        let input = RenderInput { scene: &scene, colors: &colors, hidden: &[] };
+        let view = EyeView::new(&rig(), Side::Right, &Resolution { width: 64, height: 31, pixel_aspect: 1.0 });
+        let drawn = |band_rows: i64| {
+            let mut t = Target::empty();
+            t.reset(64, 31);
+            t.band_rows = band_rows;
+            t.draw(&input, 0, &view, 0..2);
+            (t.inv_depth.iter().map(|d| d.to_bits()).collect::<Vec<_>>(), t.color.clone())
+        };
+        let whole = drawn(31);
+        assert!(whole.1.iter().any(|&c| c & DRAWN != 0 && c & 0xff0000 == 0 && c & 0xff != 0) && whole.1.iter().any(|&c| c & 0xff0000 != 0), "both quads show");
+        for rows in [1, 2, 7, 30] {
+            assert!(drawn(rows) == whole, "{rows} rows per band");
+        }
+    }
+
+    #[test]
+    fn a_reused_target_renders_as_a_new_one() {
+        // Same thread: the second render of `a` reuses the target `b` left.
+        let (scene, colors) = two_quads();
+        let input = RenderInput { scene: &scene, colors: &colors, hidden: &[] };
+        let a = EyeView::new(&rig(), Side::Left, &Resolution { width: 40, height: 20, pixel_aspect: 1.0 });
+        let b = EyeView::new(&rig(), Side::Right, &Resolution { width: 90, height: 45, pixel_aspect: 1.0 });
+        let first = render_eye(&input, 0, &a);
+        render_eye(&input, 0, &b);
+        let again = render_eye(&input, 0, &a);
+        assert_eq!(first.image, again.image);
+        assert_eq!(first.depth, again.depth);
     }
 
     #[test]
