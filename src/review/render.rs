@@ -112,9 +112,24 @@ impl EyeView {
 
     /// The rig depth of the point seen at pixel centre `(i, j)` at eye depth `s`.
     pub fn rig_depth_at(&self, i: u32, j: u32, s: f64) -> f64 {
-        let [l, r, b, t] = self.slopes;
-        let xs = l + (i as f64 + 0.5) / self.width as f64 * (r - l);
-        let ys = t - (j as f64 + 0.5) / self.height as f64 * (t - b);
+        self.rig_depth_on_ray(self.column_slope(i), self.row_slope(j), s)
+    }
+
+    /// The slope `x/s` of the rays through column `i`'s pixel centres.
+    fn column_slope(&self, i: u32) -> f64 {
+        let [l, r, _, _] = self.slopes;
+        l + (i as f64 + 0.5) / self.width as f64 * (r - l)
+    }
+
+    /// The slope `y/s` of the rays through row `j`'s pixel centres.
+    fn row_slope(&self, j: u32) -> f64 {
+        let [_, _, b, t] = self.slopes;
+        t - (j as f64 + 0.5) / self.height as f64 * (t - b)
+    }
+
+    /// The rig depth of the point at eye depth `s` on the ray of slopes
+    /// `(xs, ys)`.
+    fn rig_depth_on_ray(&self, xs: f64, ys: f64, s: f64) -> f64 {
         -self.eye_to_rig.transform_point3(DVec3::new(xs * s, ys * s, -s)).z
     }
 }
@@ -175,6 +190,65 @@ fn clip_one(poly: &[DVec3], f: impl Fn(DVec3) -> f64, out: &mut Vec<DVec3>) {
         }
         if (fa >= 0.0) != (fb >= 0.0) {
             out.push(a + (b - a) * (fa / (fa - fb)));
+        }
+    }
+}
+
+/// One covered run of a row: its edges `e_k = a_k·x + by_k + c_k` (`by_k`
+/// = `b_k·y` of the row), the vertices' `1/s`, twice the area and the
+/// colour (with [`DRAWN`]).
+struct RowSpan {
+    /// `[a_k, c_k]`.
+    edges: [[f64; 2]; 3],
+    by: [f64; 3],
+    w: [f64; 3],
+    area: f64,
+    color: u64,
+}
+
+impl RowSpan {
+    /// Draws the run at pixel centres `centers` into `depth` and `colors`
+    /// (the run's pixels), with `run` as scratch. The same `e` and depth
+    /// as the coverage test computes, without the test, in two passes the
+    /// compiler vectorises: the run's `1/s` (the same operations in the
+    /// same order as the test, at the same pixel centres), then the depth
+    /// test. On x86-64 with AVX2 the same code runs 4 lanes wide: IEEE
+    /// operations give the same bits at any width (no fused multiply-add
+    /// is enabled), so the pictures are the same.
+    fn fill(&self, centers: &[f64], run: &mut Vec<f64>, depth: &mut [f64], colors: &mut [u64]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { self.fill_avx2(centers, run, depth, colors) };
+        }
+        self.fill_portable(centers, run, depth, colors)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn fill_avx2(&self, centers: &[f64], run: &mut Vec<f64>, depth: &mut [f64], colors: &mut [u64]) {
+        self.fill_portable(centers, run, depth, colors)
+    }
+
+    #[inline(always)]
+    fn fill_portable(&self, centers: &[f64], run: &mut Vec<f64>, depth: &mut [f64], colors: &mut [u64]) {
+        let RowSpan { edges: [e0, e1, e2], by, w, area, color } = *self;
+        run.clear();
+        run.extend(centers.iter().map(|&px| {
+            let v0 = e0[0] * px + by[0] + e0[1];
+            let v1 = e1[0] * px + by[1] + e1[1];
+            let v2 = e2[0] * px + by[2] + e2[1];
+            (v0 * w[0] + v1 * w[1] + v2 * w[2]) / area
+        }));
+        // Branch-free selects (whether the nearer wins is data, not
+        // control): `inv > depth` as an all-ones 64-bit mask picks both the
+        // depth's and the colour's bits; a tie keeps what is stored, as the
+        // strict test does (never NaN: the triangle's area test rules out
+        // non-finite vertices).
+        for ((depth, rgb), &inv) in depth.iter_mut().zip(colors.iter_mut()).zip(run.iter()) {
+            let nearer = ((inv > *depth) as u64).wrapping_neg();
+            *rgb = (color & nearer) | (*rgb & !nearer);
+            *depth = f64::from_bits((inv.to_bits() & nearer) | (depth.to_bits() & !nearer));
         }
     }
 }
@@ -383,11 +457,8 @@ impl Target {
                 }
                 end -= 1;
             }
-            // Every pixel of the run is covered: the same `e` and depth as
-            // the test computes, without the test, in two passes over the
-            // run that the compiler vectorises: the run's `1/s` into the
-            // scratch row (the same operations in the same order as the
-            // test, at the same pixel centres), then the depth test.
+            // Every pixel of the run is covered: drawn without the test
+            // (`RowSpan::fill`).
             let row = y as usize * width;
             let range = row + start as usize..row + end as usize + 1;
             let Target { inv_depth, color: colors, centers, run, dirty, .. } = self;
@@ -396,24 +467,8 @@ impl Target {
                 None => [x_start, x_end, row_y, row_y],
                 Some([a, b, c, d]) => [a.min(x_start), b.max(x_end), c.min(row_y), d.max(row_y)],
             });
-            run.clear();
-            run.extend(centers[start as usize..end as usize + 1].iter().map(|&px| {
-                let e0 = edges[0].a * px + by[0] + edges[0].c;
-                let e1 = edges[1].a * px + by[1] + edges[1].c;
-                let e2 = edges[2].a * px + by[2] + edges[2].c;
-                (e0 * w[0] + e1 * w[1] + e2 * w[2]) / area
-            }));
-            // Branch-free selects (whether the nearer wins is data, not
-            // control): `inv > depth` as an all-ones 64-bit mask picks both
-            // the depth's and the colour's bits; a tie keeps what is
-            // stored, as the strict test does (never NaN: the area test
-            // above rules out non-finite vertices).
-            let color = color as u64 | DRAWN;
-            for ((depth, rgb), &inv) in inv_depth[range.clone()].iter_mut().zip(&mut colors[range]).zip(run.iter()) {
-                let nearer = ((inv > *depth) as u64).wrapping_neg();
-                *rgb = (color & nearer) | (*rgb & !nearer);
-                *depth = f64::from_bits((inv.to_bits() & nearer) | (depth.to_bits() & !nearer));
-            }
+            let span = RowSpan { edges: edges.map(|e| [e.a, e.c]), by, w, area, color: color as u64 | DRAWN };
+            span.fill(&centers[start as usize..end as usize + 1], run, &mut inv_depth[range.clone()], &mut colors[range]);
         }
     }
 
@@ -545,12 +600,13 @@ impl Target {
     /// sky).
     fn depth(&self, view: &EyeView) -> Vec<f32> {
         let w = self.width as usize;
-        (0..self.inv_depth.len())
-            .map(|i| {
-                let inv = self.inv_depth[i];
-                if inv > 0.0 { view.rig_depth_at((i % w) as u32, (i / w) as u32, 1.0 / inv) as f32 } else { f32::INFINITY }
-            })
-            .collect()
+        let columns: Vec<f64> = (0..self.width).map(|i| view.column_slope(i)).collect();
+        let mut out = Vec::with_capacity(self.inv_depth.len());
+        for (j, row) in self.inv_depth.chunks_exact(w.max(1)).enumerate() {
+            let ys = view.row_slope(j as u32);
+            out.extend(row.iter().zip(&columns).map(|(&inv, &xs)| if inv > 0.0 { view.rig_depth_on_ray(xs, ys, 1.0 / inv) as f32 } else { f32::INFINITY }));
+        }
+        out
     }
 }
 
@@ -725,6 +781,25 @@ mod tests {
         for rows in [1, 2, 7, 30] {
             assert!(drawn(rows) == whole, "{rows} rows per band");
         }
+    }
+
+    #[test]
+    fn a_run_fills_the_same_bits_at_any_vector_width() {
+        // Whatever `fill` dispatches to (AVX2 where the CPU has it) against
+        // the portable loop, on a run with ties and losers.
+        let span = RowSpan { edges: [[0.37, -1.25], [-0.61, 40.5], [0.24, -3.0]], by: [0.125, -7.75, 2.5], w: [0.1, 0.0625, 0.3], area: 37.25, color: 0x123456 | DRAWN };
+        let centers: Vec<f64> = (0..37).map(|x| x as f64 + 0.5).collect();
+        let mut probe = Vec::new();
+        span.fill_portable(&centers, &mut probe, &mut vec![0.0; 37], &mut vec![0; 37]);
+        // Stored depths: some nearer, some farther, one equal.
+        let stored: Vec<f64> = probe.iter().enumerate().map(|(i, &d)| [d * 0.5, d * 2.0, d][i % 3]).collect();
+        let (mut d1, mut c1, mut d2, mut c2) = (stored.clone(), vec![7u64; 37], stored.clone(), vec![7u64; 37]);
+        span.fill(&centers, &mut Vec::new(), &mut d1, &mut c1);
+        span.fill_portable(&centers, &mut Vec::new(), &mut d2, &mut c2);
+        assert_eq!(d1.iter().map(|d| d.to_bits()).collect::<Vec<_>>(), d2.iter().map(|d| d.to_bits()).collect::<Vec<_>>());
+        assert_eq!(c1, c2);
+        // Exactly the pixels whose stored depth was below the run's: i % 3 == 0.
+        assert!(c1.iter().enumerate().all(|(i, &c)| (c == span.color) == (i % 3 == 0 && probe[i] > 0.0)));
     }
 
     #[test]
