@@ -10,13 +10,21 @@
 //! `1/s`, which is affine in screen space, so it is exact per pixel.
 //!
 //! Cost: each row of a triangle is walked only across the pixels it covers
-//! (found with the same exact test, see `Target::triangle`), the flat
-//! colour is converted to sRGB once per triangle, and
+//! (found with the same exact test, see `Target::triangle`), and a covered
+//! run is drawn in two vectorised passes (`RowSpan::fill`: its depths, then
+//! a branch-free depth test; 4 lanes wide with AVX2 where the CPU has it,
+//! the same bits at any width). A draw projects its triangles first and
+//! rasterises them one band of rows at a time (`BAND_BYTES` of buffers,
+//! which stay in the cache), every band in placement order, so each pixel
+//! sees what an unbanded draw gives it. The flat colour is converted to
+//! sRGB once per triangle; each thread reuses its z-buffers
+//! (`with_target`); pictures are box-filtered straight from the buffers;
 //! [`render_pair_stages`] gives the pictures after several prefixes of the
 //! placements from one z-buffer (review's "before" and "after" thumbnails:
-//! the floating windows are the last placements), the same pictures
-//! separate renders give. The eyes render in parallel (rayon), and callers
-//! run frames in parallel.
+//! the floating windows are the last placements), repainting only what the
+//! later placements drew over: the same pictures separate renders give.
+//! The eyes render in parallel (rayon), and callers run frames in
+//! parallel.
 //!
 //! Shading is deliberately simple: each mesh's review colour (displayColor,
 //! else its material's diffuse, else grey) times a headlight term
