@@ -29,6 +29,8 @@ import numpy as np
 
 from pxr import Usd, UsdGeom, UsdSkel, Vt
 
+import workers
+
 
 class SkinnedPrims:
     """The skinning targets under every SkelRoot the traversal meets."""
@@ -100,9 +102,11 @@ class SkinnedFrames:
         self.query, self.xforms = query, xforms
         self.points_attr = UsdGeom.PointBased(prim).GetPointsAttr()
         self.blend = _BlendShapes(prim, skel_query, query) if query.HasBlendShapes() else None
-        # Rest points that do not move are read once (a character's usually).
-        self.rest = None if self.points_attr.ValueMightBeTimeVarying() else self.points_attr.Get(Usd.TimeCode(self.times[0]))
-        self.shape = (len(self.rest), 3) if self.rest is not None else None
+        # Rest points that do not move are read on the first frame only (a
+        # character's usually).
+        self.rest_moves = self.points_attr.ValueMightBeTimeVarying()
+        rest = None if self.rest_moves else self.points_attr.Get(Usd.TimeCode(self.times[0]))
+        self.shape = (len(rest), 3) if rest is not None else None
         # Constant influences in the skeleton's own joint order are read
         # once and handed to UsdSkel.SkinPoints (the function
         # ComputeSkinnedPoints calls), which would otherwise re-read and
@@ -118,24 +122,50 @@ class SkinnedFrames:
         return len(self.times)
 
     def __iter__(self):
+        return (self.frame(i) for i in range(len(self.times)))
+
+    def frame(self, i):
+        """The deformed points on frame index `i`, f32 [n,3] (a view of the
+        Vt array UsdSkel wrote)."""
         query = self.query
-        for i, t in enumerate(self.times):
-            tc = Usd.TimeCode(t)
-            pts = self.points_attr.Get(tc) if self.rest is None else self.rest
-            pts = Vt.Vec3fArray(pts) if pts is not None else Vt.Vec3fArray()
-            if self.blend is not None:
-                self.blend.apply(pts, tc)
-            if query.HasJointInfluences() and self.xforms[i] is not None:
-                if self.influences is not None:
-                    UsdSkel.SkinPoints(self.method, query.GetGeomBindTransform(tc), self.xforms[i], self.influences[0],
-                                       self.influences[1], query.GetNumInfluencesPerComponent(), pts)
-                else:
-                    query.ComputeSkinnedPoints(self.xforms[i], pts, tc)
-            elif query.HasJointInfluences():
-                # No skinning transforms on this frame: UsdSkel leaves the
-                # points in their geomBind pose.
-                pts = Vt.Vec3fArray.FromNumpy(_transform(np.asarray(pts), query.GetGeomBindTransform(tc)))
-            yield np.asarray(pts, dtype=np.float32).reshape(-1, 3)
+        tc = Usd.TimeCode(self.times[i])
+        # A fresh Get is a new array sharing pxr's stored value (copy on
+        # write): skinning it in place copies it in C++ once, where copying
+        # it from Python (Vt.Vec3fArray(pts)) costs about as much as the
+        # skinning itself.
+        pts = self.points_attr.Get(tc if self.rest_moves else Usd.TimeCode(self.times[0]))
+        pts = pts if pts is not None else Vt.Vec3fArray()
+        if self.blend is not None:
+            self.blend.apply(pts, tc)
+        if query.HasJointInfluences() and self.xforms[i] is not None:
+            if self.influences is not None:
+                UsdSkel.SkinPoints(self.method, query.GetGeomBindTransform(tc), self.xforms[i], self.influences[0],
+                                   self.influences[1], query.GetNumInfluencesPerComponent(), pts)
+            else:
+                query.ComputeSkinnedPoints(self.xforms[i], pts, tc)
+        elif query.HasJointInfluences():
+            # No skinning transforms on this frame: UsdSkel leaves the
+            # points in their geomBind pose.
+            pts = Vt.Vec3fArray.FromNumpy(_transform(np.asarray(pts), query.GetGeomBindTransform(tc)))
+        return np.asarray(pts, dtype=np.float32).reshape(-1, 3)
+
+    def blocks(self, start, per_block):
+        """Frames `start ..` as consecutive f32 [c, n, 3] blocks of
+        `per_block` frames (the last may be shorter), in order; needs
+        `shape` (a fixed point count). The blocks are skinned by this
+        process and forked workers in turn (`workers.in_order`), each by
+        pxr's UsdSkel as `frame` does: the binding holds the GIL and runs
+        on one core, so processes are what spread it."""
+        n = self.shape[0]
+        firsts = range(start, len(self.times), per_block)
+
+        def block(j):
+            frames = range(firsts[j], min(firsts[j] + per_block, len(self.times)))
+            out = np.empty((len(frames), n, 3), dtype=np.float32)
+            for k, i in enumerate(frames):
+                out[k] = self.frame(i)
+            return out
+        return workers.in_order(block, len(firsts))
 
 
 class _BlendShapes:

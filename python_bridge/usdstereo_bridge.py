@@ -33,6 +33,7 @@ from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdRender, UsdShade, UsdSkel, V
 
 import drawn  # noqa: E402
 import skinning  # noqa: E402
+import workers  # noqa: E402
 
 GENERATED_KEY = "usdstereo:generated"
 STEREO_ATTRS = {
@@ -44,6 +45,10 @@ STEREO_ATTRS = {
 }
 # Batches of mesh data are flushed at about this size, so memory stays flat.
 BATCH_BYTES = 16 << 20
+# A mesh read on every frame with at least this many points (on the first
+# frame) is read by forked workers in turn (`workers.in_order`): below it,
+# a fork costs more than the frames' decoding.
+PARALLEL_MIN_POINTS = 20_000
 # `_emit_mesh`'s mark for a mesh whose per-frame points follow its batch.
 STREAMED = object()
 _END = object()
@@ -58,7 +63,8 @@ def _joined(arrays):
 
 class MeshPointsChunks:
     """Sends one mesh's per-frame points as `mesh_points` messages of about
-    BATCH_BYTES each (consecutive frames), filled frame by frame."""
+    BATCH_BYTES each (consecutive frames): filled frame by frame (`add`),
+    or given whole blocks of frames (`send`)."""
 
     def __init__(self, out, mesh, n_points):
         self.out, self.mesh = out, mesh
@@ -73,11 +79,20 @@ class MeshPointsChunks:
 
     def flush(self):
         if self.filled:
-            w = protocol.Writer()
-            w.send(self.out, {"type": "mesh_points", "mesh": self.mesh, "first_frame": self.first,
-                              "points": w.blob(self.block[:self.filled], "f32")})
-            self.first += self.filled
+            self._message(self.block[:self.filled])
             self.filled = 0
+
+    def send(self, frames):
+        """Sends `frames` ([c, n, 3], the next c frames) as they are, after
+        what `add` has filled."""
+        self.flush()
+        self._message(frames)
+
+    def _message(self, frames):
+        w = protocol.Writer()
+        w.send(self.out, {"type": "mesh_points", "mesh": self.mesh, "first_frame": self.first,
+                          "points": w.blob(frames, "f32")})
+        self.first += len(frames)
 
     def close(self):
         self.flush()
@@ -365,10 +380,15 @@ def compose(a, b):
 
 
 def both(a, b):
+    """Visible on the frames both visibility Tracks are (one pass of numpy:
+    an FX cache has a placement per frame, each with a Track per frame)."""
     if a.frames is None and b.frames is None:
         return Track(a.static and b.static)
     n = len(a.frames) if a.frames is not None else len(b.frames)
-    return Track(frames=np.array([bool(a.at(i)) and bool(b.at(i)) for i in range(n)]))
+
+    def frames(t):
+        return np.full(n, bool(t.static)) if t.frames is None else np.asarray(t.frames, dtype=bool)
+    return Track(frames=frames(a) & frames(b))
 
 
 def _visible_anywhere(v):
@@ -657,14 +677,20 @@ class SceneReader:
                 topo = topology(0)
                 if topo is None:
                     return []
-                return self.emit_streamed(path, color, left_handed, topo, iter(points))
+                return self.emit_streamed(path, color, left_handed, topo, points)
             skinned = iter(points)
             return self.emit_frames(path, color, left_handed,
                                     (frame(next(skinned), topology(i)) for i in range(len(self.times))))
         frames = self._per_frame(attrs, points)
-        return self.emit_frames(path, color, left_handed,
-                                (frame(points if points is not None else attrs[0].Get(Usd.TimeCode(self.times[i])), topology(i))
-                                 for i in frames))
+
+        def read(k):
+            i = frames[k]
+            return frame(points if points is not None else attrs[0].Get(Usd.TimeCode(self.times[i])), topology(i))
+        if len(frames) > 1 and points is None and len(attrs[0].Get(Usd.TimeCode(self.times[0])) or []) >= PARALLEL_MIN_POINTS:
+            # A big mesh read on every frame (an FX cache): pxr decodes each
+            # frame on one core, so forked workers read frames in turn.
+            return self.emit_frames(path, color, left_handed, workers.in_order(read, len(frames)))
+        return self.emit_frames(path, color, left_handed, (read(k) for k in range(len(frames))))
 
     def add_drawn(self, prim, path, points=None):
         """Curves, points and NURBS, as the closed triangle meshes of
@@ -680,23 +706,24 @@ class SceneReader:
         self.stats["drawn"] = self.stats.get("drawn", 0) + 1
         return self.emit_frames(path, self.display_color(prim), False, (read(i) for i in frames))
 
-    def emit_streamed(self, path, color, left_handed, topo, points):
-        """A mesh of fixed topology whose points come one frame at a time
-        (skinned): static when no frame differs from the first, else sent
-        as one mesh whose per-frame points follow in `mesh_points` chunks,
-        so neither side ever holds more than a chunk beyond the frames."""
-        first = next(points)
+    def emit_streamed(self, path, color, left_handed, topo, frames):
+        """A mesh of fixed topology and point count whose points are
+        skinned frame by frame (a `skinning.SkinnedFrames`): static when no
+        frame differs from the first, else sent as one mesh whose per-frame
+        points follow in `mesh_points` messages, block by block as they are
+        skinned (in parallel, `SkinnedFrames.blocks`), so neither side ever
+        holds more than a few blocks beyond the frames."""
+        first = frames.frame(0)
         if len(first) == 0:
             return []
         first = first.copy()
-        same = 1
-        moved = None
-        for p in points:
-            if p.shape == first.shape and np.array_equal(p, first):
-                same += 1
-                continue
-            moved = p
-            break
+        same, moved = 1, None
+        while same < len(frames):
+            p = frames.frame(same)
+            if not (p.shape == first.shape and np.array_equal(p, first)):
+                moved = p
+                break
+            same += 1
         if moved is None:
             return [(self._emit_mesh(path, color, left_handed, (first,) + topo, None), None, None)]
         if moved.shape != first.shape:
@@ -707,10 +734,8 @@ class SceneReader:
         for _ in range(same):
             chunk.add(first)
         chunk.add(moved)
-        for p in points:
-            if p.shape != first.shape:
-                raise BridgeError("geometry", f"{path}: the skinned point count changes over the frame range")
-            chunk.add(p)
+        for block in frames.blocks(same + 1, len(chunk.block)):
+            chunk.send(block)
         chunk.close()
         return [(mid, None, None)]
 

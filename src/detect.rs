@@ -15,6 +15,10 @@
 //! tests that prove exactly that. Big static meshes get a triangle BVH
 //! ([`crate::bvh`]) queried with the same half-spaces and the placement's
 //! best depth so far, which again only skips triangles that cannot matter.
+//! A moving mesh's tree is refitted once per frame (shared by both sides);
+//! a big mesh drawn on a frame or two (an FX cache's frame) is scanned
+//! in blocks of consecutive triangles ([`scan_in_blocks`]) rather than
+//! indexed.
 
 use glam::{DAffine3, DVec3};
 use rayon::prelude::*;
@@ -165,9 +169,10 @@ pub fn placement_depth_end(
     match (culling, index.bvh(p.mesh), &mesh.points) {
         (Culling::On, Some(bvh), Track::Static(_)) => bvh.query(&planes, depth.g, depth.g0, &mut best, visit),
         (Culling::On, Some(bvh), Track::PerFrame(frames)) => {
-            let boxes = bvh.refit(&frames[frame], &mesh.triangles);
+            let boxes = index.refitted(bvh, p.mesh, frame, &frames[frame], &mesh.triangles);
             bvh.query_refitted(&boxes, &planes, depth.g, depth.g0, &mut best, visit)
         }
+        (Culling::On, None, _) if mesh.triangles.len() >= bvh::MIN_TRIANGLES => scan_in_blocks(mesh.points.at(frame), &mesh.triangles, &planes, &depth, &mut best, visit),
         _ => {
             for t in 0..mesh.triangles.len() as u32 {
                 visit(t, &mut best);
@@ -175,6 +180,39 @@ pub fn placement_depth_end(
         }
     }
     (best < bound).then_some(sign * best)
+}
+
+/// Consecutive triangles [`scan_in_blocks`] bounds by one box.
+const SCAN_BLOCK: usize = 32;
+
+/// Calls `visit` with every triangle of a block of [`SCAN_BLOCK`]
+/// consecutive triangles whose box is not culled by `planes` and may still
+/// beat `*best`: the scan of a mesh without a BVH (a frame of an FX cache,
+/// drawn once), where building a tree costs more than it saves. Meshes are
+/// stored in an order where consecutive triangles are near each other (a
+/// grid, a strip, a simulation's output), so most blocks are culled whole;
+/// in any order the result is the scan's, since a box holds its triangles
+/// (the tests of [`TriangleBvh::query`], on a one-level tree).
+fn scan_in_blocks(points: &[glam::Vec3], triangles: &[[u32; 3]], planes: &[HalfSpace], depth: &LinearDepth, best: &mut f64, mut visit: impl FnMut(u32, &mut f64)) {
+    for (block, tris) in triangles.chunks(SCAN_BLOCK).enumerate() {
+        // In f32 (the points' own precision, so exact), widened once.
+        let (mut lo, mut hi) = (glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY);
+        for t in tris {
+            for &i in t {
+                let p = points[i as usize];
+                lo = lo.min(p);
+                hi = hi.max(p);
+            }
+        }
+        let bounds = Aabb { min: lo.as_dvec3(), max: hi.as_dvec3() };
+        if bounds.culled_by(planes) || bounds.min_of_linear(depth.g, depth.g0) >= *best {
+            continue;
+        }
+        let first = (block * SCAN_BLOCK) as u32;
+        for t in first..first + tris.len() as u32 {
+            visit(t, best);
+        }
+    }
 }
 
 /// What detection keeps for a run to go faster: a triangle BVH for every
@@ -192,7 +230,18 @@ pub struct DetectIndex<'a> {
     /// drawn on a frame or two (one frame of an FX cache) is cheaper to scan
     /// than to index.
     drawn_frames: Vec<usize>,
+    /// The latest refits of moving meshes' trees, by (mesh, frame): both
+    /// sides of a frame (and every call of the rig solve's brackets on it)
+    /// share one refit instead of each doing its own.
+    refits: RefitCache,
 }
+
+/// (mesh, frame) and the refitted node boxes of the mesh's tree on it.
+type RefitCache = std::sync::Mutex<std::collections::VecDeque<((u32, usize), std::sync::Arc<Vec<Aabb>>)>>;
+
+/// Refits kept per worker thread: enough for a thread's frame to find its
+/// moving meshes' refits while it works on both sides.
+const REFITS_PER_THREAD: usize = 4;
 
 /// A mesh drawn on fewer placement-frames than this is scanned, not given a
 /// BVH: building one costs about as much as this many scans.
@@ -212,7 +261,7 @@ impl<'a> DetectIndex<'a> {
         for p in &scene.placements {
             drawn_frames[p.mesh as usize] += p.visibility.as_ref().map_or(scene.frames.len(), |v| v.iter().filter(|&&b| b).count());
         }
-        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds, drawn_frames }
+        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds, drawn_frames, refits: RefitCache::default() }
     }
 
     /// The index for one placement alone (its mesh drawn by it only), for
@@ -221,12 +270,31 @@ impl<'a> DetectIndex<'a> {
         let p = &scene.placements[placement];
         let mut drawn_frames = vec![0usize; scene.meshes.len()];
         drawn_frames[p.mesh as usize] = p.visibility.as_ref().map_or(scene.frames.len(), |v| v.iter().filter(|&&b| b).count());
-        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds: vec![], drawn_frames }
+        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds: vec![], drawn_frames, refits: RefitCache::default() }
     }
 
     /// No acceleration: every triangle of every candidate is clipped.
     pub fn none(scene: &'a Scene) -> DetectIndex<'a> {
         DetectIndex { accelerate: false, ..DetectIndex::new(scene) }
+    }
+
+    /// The node boxes of `bvh` (mesh `mesh`'s tree) refitted to `points`,
+    /// its points on frame `frame`: computed once while recent, shared by
+    /// every query on that frame.
+    fn refitted(&self, bvh: &TriangleBvh, mesh: u32, frame: usize, points: &[glam::Vec3], triangles: &[[u32; 3]]) -> std::sync::Arc<Vec<Aabb>> {
+        let key = (mesh, frame);
+        if let Some((_, boxes)) = self.refits.lock().expect("refit cache").iter().find(|(k, _)| *k == key) {
+            return boxes.clone();
+        }
+        let boxes = std::sync::Arc::new(bvh.refit(points, triangles));
+        let mut cache = self.refits.lock().expect("refit cache");
+        if !cache.iter().any(|(k, _)| *k == key) {
+            cache.push_back((key, boxes.clone()));
+            while cache.len() > REFITS_PER_THREAD * rayon::current_num_threads() {
+                cache.pop_front();
+            }
+        }
+        boxes
     }
 
     fn bvh(&self, mesh: u32) -> Option<&TriangleBvh> {

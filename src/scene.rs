@@ -173,10 +173,18 @@ impl Mesh {
         if sum != indices.len() as i64 {
             return Err(TopologyError::CountMismatch { sum, len: indices.len() });
         }
-        for (at, &index) in indices.iter().enumerate() {
-            if index < 0 || index as usize >= n_points {
-                return Err(TopologyError::IndexOutOfRange { at, index: index as i64, points: n_points });
-            }
+        // The largest index as unsigned (a negative one is huge): one pass
+        // the compiler vectorises; the first bad index is looked for only
+        // when there is one.
+        if !indices.is_empty() && indices.iter().fold(0u32, |m, &i| m.max(i as u32)) as usize >= n_points {
+            let (at, &index) = indices.iter().enumerate().find(|(_, &i)| i < 0 || i as usize >= n_points).expect("an index is out of range");
+            return Err(TopologyError::IndexOutOfRange { at, index: index as i64, points: n_points });
+        }
+        if holes.is_empty() && indices.len() == 3 * counts.len() {
+            // Every face a triangle (counts are >= 3 and sum to 3 per face),
+            // none a hole: an FX cache's frame, a triangulated mesh.
+            let triangles = indices.chunks_exact(3).map(|f| if left_handed { [f[0] as u32, f[2] as u32, f[1] as u32] } else { [f[0] as u32, f[1] as u32, f[2] as u32] }).collect();
+            return Mesh::from_triangles(source, points, triangles);
         }
         let mut is_hole = vec![false; counts.len()];
         for &h in holes {
@@ -408,6 +416,20 @@ mod tests {
         assert_eq!(m.triangles, vec![[0, 1, 2], [0, 2, 3]]);
         let m = Mesh::from_polygons("/m".into(), quad_points(), &[4], &[0, 1, 2, 3], &[], true).unwrap();
         assert_eq!(m.triangles, vec![[0, 2, 1], [0, 3, 2]]);
+    }
+
+    #[test]
+    fn triangle_only_meshes_keep_their_triangles_and_winding() {
+        let m = Mesh::from_polygons("/m".into(), quad_points(), &[3, 3], &[0, 1, 2, 0, 2, 3], &[], false).unwrap();
+        assert_eq!(m.triangles, vec![[0, 1, 2], [0, 2, 3]]);
+        let m = Mesh::from_polygons("/m".into(), quad_points(), &[3, 3], &[0, 1, 2, 0, 2, 3], &[], true).unwrap();
+        assert_eq!(m.triangles, vec![[0, 2, 1], [0, 3, 2]]);
+        let m = Mesh::from_polygons("/m".into(), quad_points(), &[3, 3], &[0, 1, 2, 0, 2, 3], &[0], false).unwrap();
+        assert_eq!(m.triangles, vec![[0, 2, 3]]);
+        let e = Mesh::from_polygons("/m".into(), quad_points(), &[3, 3], &[0, 1, 2, 0, 5, 9], &[], false).unwrap_err();
+        assert_eq!(e, TopologyError::IndexOutOfRange { at: 4, index: 5, points: 5 });
+        let m = Mesh::from_polygons("/m".into(), quad_points(), &[], &[], &[], false).unwrap();
+        assert!(m.triangles.is_empty());
     }
 
     #[test]

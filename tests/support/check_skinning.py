@@ -6,8 +6,10 @@ the same stage: world-space points of every skinned prim on every frame.
     check_skinning.py STAGE
 
 Prints {"prims": [...], "frames": N, "max_error": float, "kinds": {...},
-"moved": float} (moved: the largest distance of a skinned point from its
-bind pose, so a test can tell that something was deformed)."""
+"moved": float, "in_blocks": [...], "skinning_processes": int} (moved: the
+largest distance of a skinned point from its bind pose, so a test can tell
+that something was deformed; in_blocks: the prims read as the bridge
+streams them, in blocks of frames skinned in parallel processes)."""
 import json
 import os
 import sys
@@ -46,14 +48,21 @@ def main():
     roots = [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]
     for r in roots:
         skinned.add_root(r)
-    ours, kinds = {}, {}
+    ours, kinds, in_blocks = {}, {}, []
     for prim in stage.Traverse():
         if not skinned.is_skinned(prim):
             continue
         kind, value = skinned.deform(prim)
         skel = skinned.skeleton_prim(prim)
         if kind == "points":
-            value = [f.copy() for f in value]  # a SkinnedFrames yields one frame at a time
+            if value.shape is not None:
+                # As the bridge streams them: blocks of frames skinned in
+                # turn by this process and forked workers (two frames a
+                # block, so a short shot has several).
+                value = [f.copy() for block in value.blocks(0, 2) for f in block]
+                in_blocks.append(str(prim.GetPath()))
+            else:
+                value = [f.copy() for f in value]  # a SkinnedFrames yields one frame at a time
         per_frame = []
         for i, t in enumerate(times):
             tc = Usd.TimeCode(t)
@@ -76,7 +85,8 @@ def main():
             err = max(err, float(np.abs(baked - frames[i]).max()))
             moved = max(moved, float(np.abs(frames[i] - frames[0]).max()))
     print(json.dumps({"prims": sorted(str(p) for p in ours), "frames": len(times), "max_error": err,
-                      "kinds": kinds, "moved": moved}))
+                      "kinds": kinds, "moved": moved, "in_blocks": in_blocks,
+                      "skinning_processes": skinning.workers.processes()}))
 
 
 if __name__ == "__main__":
