@@ -94,6 +94,9 @@ fn skinned_points_are_those_of_bake_skinning() {
     assert_eq!(v["kinds"]["/World/Char/Root/Body"], "points");
     assert!(v["moved"].as_f64().unwrap() > 0.5, "the animation should deform the character: {v}");
     assert!(v["max_error"].as_f64().unwrap() < 1e-5, "the bridge's skinning differs from UsdSkel.BakeSkinning: {v}");
+    // The body is read as the bridge streams it: blocks of two frames, the
+    // second and third skinned by forked workers on a machine of 2+ cores.
+    assert!(v["in_blocks"].as_array().is_some_and(|a| a.iter().any(|p| p == "/World/Char/Root/Body")), "{v}");
 }
 
 #[test]
