@@ -2,7 +2,7 @@
 """`make bench`, issue 13 item 6: what a skinned character and an FX cache
 add to `usdstereo annotate`.
 
-    .venv/bin/python bench/drawn.py [--frames 480] [--out bench/out]
+    .venv/bin/python bench/drawn.py [--frames 480] [--out bench/out] [--repeat N]
     .venv/bin/python bench/drawn.py --build-only --frames 6 --points 20000 --triangles 100000 --out DIR
 
 (--build-only writes the three shots and stops: the integration test of
@@ -18,9 +18,12 @@ make_drawn_shot.py's rig) over the same static set, measured in one run:
         changes every frame (a rippling sheet re-meshed at another
         resolution each frame)
 
-Each is annotated once with `--timings`; the table gives the wall time and
-the concurrent peak memory (tool + bridge, bench/run.py's tree sampler) and
-what char and fx add to base. The targets: each adds at most 3 s and 1 GB.
+Each is annotated with `--timings` (`--repeat N`: N rounds of the three,
+each shot keeping its fastest); the table gives the wall time, the CPU
+seconds (tool, bridge and the bridge's workers), the concurrent peak memory
+(tool + bridge + workers, bench/run.py's tree sampler), what char and fx
+add to base and the 1-minute load average before the run. The targets:
+each adds at most 3 s and 1 GB.
 """
 import argparse
 import json
@@ -124,6 +127,7 @@ def main():
     ap.add_argument("--points", type=int, default=100_000, help="the character's points")
     ap.add_argument("--triangles", type=int, default=200_000, help="the FX cache's triangles per frame")
     ap.add_argument("--build-only", action="store_true", help="write the shots, annotate nothing")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of the three runs; each shot keeps its fastest")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     frames = [float(f) for f in range(1, a.frames + 1)]
@@ -141,25 +145,34 @@ def main():
     if a.build_only:
         return 0
     rows = {}
-    for name, path in shots.items():
-        timings = os.path.join(a.out, f"drawn_{name}.timings.json")
-        m = measured([BIN, "annotate", path, "-o", os.path.join(a.out, f"drawn_{name}.stereo.usdc"), "--timings", timings, "-q"])
-        if m["rc"] != 0:
-            sys.exit(f"annotate {path} failed: {m['stderr']}")
-        with open(timings) as fh:
-            t = json.load(fh)
-        rows[name] = {"wall_s": m["wall_s"], "peak_mb": max(m["tree_peak_mb"], m["time_maxrss_mb"] or 0), "timings": t,
-                      "load_avg_1min": m["load_avg_1min"]}
-    print(f"{'shot':6s} {'wall s':>8s} {'read s':>8s} {'detect s':>9s} {'peak MB':>9s} {'adds s':>8s} {'adds MB':>8s}  target (+{ADD_S:g} s, +{ADD_MB:g} MB)")
+    # Rounds of base, char, fx one after the other; each shot keeps its
+    # fastest round (on a shared machine the others' load comes and goes).
+    for _ in range(a.repeat):
+        for name, path in shots.items():
+            timings = os.path.join(a.out, f"drawn_{name}.timings.json")
+            m = measured([BIN, "annotate", path, "-o", os.path.join(a.out, f"drawn_{name}.stereo.usdc"), "--timings", timings, "-q"])
+            if m["rc"] != 0:
+                sys.exit(f"annotate {path} failed: {m['stderr']}")
+            with open(timings) as fh:
+                t = json.load(fh)
+            row = {"wall_s": m["wall_s"], "cpu_s": m["cpu_s"], "peak_mb": max(m["tree_peak_mb"], m["time_maxrss_mb"] or 0), "timings": t,
+                   "load_avg_1min": m["load_avg_1min"]}
+            if name not in rows or row["wall_s"] < rows[name]["wall_s"]:
+                rows[name] = row
+    print(f"{'shot':6s} {'wall s':>8s} {'cpu s':>7s} {'read s':>8s} {'detect s':>9s} {'peak MB':>9s} {'adds s':>8s} {'adds cpu':>8s} {'adds MB':>8s} {'load':>5s}"
+          f"  target (+{ADD_S:g} s, +{ADD_MB:g} MB)")
     ok = True
     for name, r in rows.items():
         add_s = r["wall_s"] - rows["base"]["wall_s"]
+        add_cpu = (r["cpu_s"] or 0) - (rows["base"]["cpu_s"] or 0)
         add_mb = r["peak_mb"] - rows["base"]["peak_mb"]
         verdict = "" if name == "base" else ("met" if add_s <= ADD_S and add_mb <= ADD_MB else "NOT MET")
         ok &= verdict != "NOT MET"
-        r.update(add_s=add_s, add_mb=add_mb, verdict=verdict)
-        print(f"{name:6s} {r['wall_s']:8.2f} {r['timings'].get('read_s', float('nan')):8.2f} {r['timings'].get('detect_s', float('nan')):9.3f} "
-              f"{r['peak_mb']:9.0f} {add_s if name != 'base' else 0:8.2f} {add_mb if name != 'base' else 0:8.0f}  {verdict}")
+        r.update(add_s=add_s, add_cpu_s=add_cpu, add_mb=add_mb, verdict=verdict)
+        base = name == "base"
+        print(f"{name:6s} {r['wall_s']:8.2f} {r['cpu_s'] or float('nan'):7.2f} {r['timings'].get('read_s', float('nan')):8.2f} "
+              f"{r['timings'].get('detect_s', float('nan')):9.3f} {r['peak_mb']:9.0f} {0 if base else add_s:8.2f} {0 if base else add_cpu:8.2f} "
+              f"{0 if base else add_mb:8.0f} {r['load_avg_1min']:5.1f}  {verdict}")
     with open(os.path.join(a.out, "drawn_results.json"), "w") as fh:
         json.dump(rows, fh, indent=1)
     return 0 if ok else 1

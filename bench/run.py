@@ -137,7 +137,8 @@ class TreeSampler(threading.Thread):
 
 def measured(argv, log=None):
     """Runs argv under /usr/bin/time -v with the tree sampler. Returns a dict:
-    wall_s, rc, stdout, stderr, time_maxrss_mb, tree_peak_mb, procs."""
+    wall_s, rc, stdout, stderr, time_maxrss_mb, tree_peak_mb, procs, cpu_s (user +
+    system seconds of the whole tree, waited-for children included)."""
     tfile = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"usdstereo_bench_time_{os.getpid()}.txt")
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -148,12 +149,14 @@ def measured(argv, log=None):
     wall = time.perf_counter() - t0
     sampler.stop.set()
     sampler.join()
-    maxrss = None
+    maxrss, cpu = None, None
     try:
         with open(tfile) as fh:
             for line in fh:
                 if "Maximum resident set size" in line:
                     maxrss = int(line.split()[-1]) / 1024.0
+                elif "User time (seconds)" in line or "System time (seconds)" in line:
+                    cpu = (cpu or 0.0) + float(line.split()[-1])
         os.unlink(tfile)
     except FileNotFoundError:
         pass
@@ -161,7 +164,7 @@ def measured(argv, log=None):
         log.write(f"$ {' '.join(argv)}\n{out}{err}\n")
     procs = sorted(((n, h / 1024.0) for n, h in sampler.hwm.values()), key=lambda x: -x[1])
     return {"wall_s": wall, "rc": p.returncode, "load_avg_1min": load, "stdout": out, "stderr": err, "time_maxrss_mb": maxrss,
-            "tree_peak_mb": sampler.peak_sum_kb / 1024.0, "procs": procs}
+            "cpu_s": cpu, "tree_peak_mb": sampler.peak_sum_kb / 1024.0, "procs": procs}
 
 
 # --------------------------------------------------------------------------
