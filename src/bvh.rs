@@ -6,7 +6,8 @@
 //! keeps the tree built on its first frame and refits the boxes to each
 //! frame's points ([`TriangleBvh::refit`]): a looser tree on a frame that
 //! deformed far, never a wrong one, since every refitted box holds its
-//! triangles on that frame. A query visits the nodes whose box is not culled
+//! triangles on that frame (a refit reads each leaf's points once, listed
+//! on the first refit). A query visits the nodes whose box is not culled
 //! by the volume's half-spaces ([`Aabb::culled_by`], conservative) and whose
 //! smallest value of a linear function (the depth) may still beat a bound;
 //! it never skips a triangle that could change the answer.
@@ -34,6 +35,18 @@ pub struct TriangleBvh {
     nodes: Vec<Node>,
     /// Triangle indices, grouped by leaf.
     order: Vec<u32>,
+    /// The points each leaf's triangles use, each once, made on the first
+    /// refit (a static mesh never needs them).
+    leaf_points: std::sync::OnceLock<LeafPoints>,
+}
+
+/// Per node, the range of `points` its triangles use (empty for an inner
+/// node): a refit reads each point of a leaf once, not once per corner
+/// (a point is shared by about six triangles of a closed mesh).
+#[derive(Clone, Debug)]
+struct LeafPoints {
+    ranges: Vec<(u32, u32)>,
+    points: Vec<u32>,
 }
 
 impl TriangleBvh {
@@ -68,7 +81,26 @@ impl TriangleBvh {
             stack.push((left, start, mid));
             stack.push((left + 1, mid, end));
         }
-        TriangleBvh { nodes, order }
+        TriangleBvh { nodes, order, leaf_points: std::sync::OnceLock::new() }
+    }
+
+    fn leaf_points(&self, triangles: &[[u32; 3]]) -> &LeafPoints {
+        self.leaf_points.get_or_init(|| {
+            let mut points = Vec::new();
+            let ranges = self
+                .nodes
+                .iter()
+                .map(|node| {
+                    let start = points.len() as u32;
+                    let mut used: Vec<u32> = self.order[node.first as usize..(node.first + node.count) as usize].iter().flat_map(|&t| triangles[t as usize]).collect();
+                    used.sort_unstable();
+                    used.dedup();
+                    points.extend(used);
+                    (start, points.len() as u32)
+                })
+                .collect();
+            LeafPoints { ranges, points }
+        })
     }
 
     /// Calls `visit` with every triangle index that may meet the volume and
@@ -82,27 +114,26 @@ impl TriangleBvh {
     /// triangles (a moved frame of the mesh it was built on), for
     /// [`TriangleBvh::query_refitted`].
     pub fn refit(&self, points: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Aabb> {
-        let mut boxes = vec![Aabb::EMPTY; self.nodes.len()];
+        let leaves = self.leaf_points(triangles);
+        // In f32 (the points' own precision; min and max are exact), each
+        // leaf's points read once, widened once at the end.
+        let mut boxes = vec![(Vec3::INFINITY, Vec3::NEG_INFINITY); self.nodes.len()];
         // Children always come after their parent, so a reverse sweep sees
         // both children of a node before the node.
         for n in (0..self.nodes.len()).rev() {
             let node = &self.nodes[n];
             boxes[n] = if node.count > 0 {
-                // In f32 (the points' own precision, so exact), widened once.
-                let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
-                for &t in &self.order[node.first as usize..(node.first + node.count) as usize] {
-                    for &i in &triangles[t as usize] {
-                        let p = points[i as usize];
-                        lo = lo.min(p);
-                        hi = hi.max(p);
-                    }
-                }
-                Aabb { min: lo.as_dvec3(), max: hi.as_dvec3() }
+                let (start, end) = leaves.ranges[n];
+                leaves.points[start as usize..end as usize].iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &i| {
+                    let p = points[i as usize];
+                    (lo.min(p), hi.max(p))
+                })
             } else {
-                boxes[node.first as usize].union(&boxes[node.first as usize + 1])
+                let (a, b) = (boxes[node.first as usize], boxes[node.first as usize + 1]);
+                (a.0.min(b.0), a.1.max(b.1))
             };
         }
-        boxes
+        boxes.into_iter().map(|(lo, hi)| Aabb { min: lo.as_dvec3(), max: hi.as_dvec3() }).collect()
     }
 
     /// [`TriangleBvh::query`] with the boxes of [`TriangleBvh::refit`].
@@ -181,5 +212,8 @@ mod tests {
         assert!(found_moved.len() < tris.len() / 2);
         // The refitted root is the moved grid's box.
         assert_eq!(boxes[0], Aabb::from_points(moved.iter().map(|p| p.as_dvec3())));
+        // Refitted to the points it was built on, every node's box is the
+        // one the build gave it (the union of its triangles' boxes).
+        assert_eq!(bvh.refit(&points, &tris), bvh.nodes.iter().map(|n| n.bounds).collect::<Vec<_>>());
     }
 }
