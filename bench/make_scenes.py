@@ -311,6 +311,9 @@ def write_many_prims(path, shot_name, count, cuts, group):
     base, counts, indices = box_mesh(cuts)
     layer = Sdf.Layer.CreateNew(path)
     layer.subLayerPaths.append("./" + shot_name)
+    # A stage's frame range is its root layer's (a sublayer's is not used):
+    # the shot's 240 frames, as write_composed and write_scene_c author them.
+    layer.startTimeCode, layer.endTimeCode, layer.timeCodesPerSecond = F0, F1, FPS
     side = int(math.ceil(math.sqrt(count)))
     pitch = 240.0 / side  # over x in [-120, 120], z in [-300, -60]
     xs = -120.0 + pitch * (np.arange(count) % side + 0.5)
