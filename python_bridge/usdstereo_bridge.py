@@ -16,6 +16,7 @@ import os
 import sys
 import time
 import traceback
+from collections import namedtuple
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
@@ -175,8 +176,9 @@ def _fmt(v):
 def is_generated(prim):
     # The key holds a ':' and GetCustomDataByKey reads ':' as a key path
     # (a nested dictionary), so look the flat key up in the whole dictionary
-    # (only on the prims that have any: most have none).
-    return prim.HasCustomData() and bool(prim.GetCustomData().get(GENERATED_KEY))
+    # (only on the prims that have any: most have none; customData has no
+    # fallback, so HasAuthoredMetadata is HasCustomData, at half the cost).
+    return prim.HasAuthoredMetadata("customData") and bool(prim.GetCustomData().get(GENERATED_KEY))
 
 
 def _has_stereo_attrs(prim):
@@ -224,20 +226,38 @@ def find_rig(stage, path, camera):
             f"{camera}: not a stereo camera (a Camera with stereo:interaxial and stereo:convergenceDistance, "
             "or the parent of a stereoRole left/right camera pair)",
         )
-    api, pairs = [], []
-    it = iter(Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate))
-    for prim in it:
-        if is_generated(prim):
-            it.PruneChildren()
-            continue
-        if prim.IsA(UsdGeom.Camera) and _has_stereo_attrs(prim):
-            api.append(prim)
-        elif not prim.IsA(UsdGeom.Camera) and prim.HasAuthoredMetadata("apiSchemas") and _has_stereo_attrs(prim) \
+    # One light pass: per prim only its type (cached per type name) and, off
+    # cameras, whether apiSchemas is authored. Generated prims (and all below
+    # them) are left out afterwards, for the few prims found.
+    found, role_parents, is_camera = [], set(), {}
+    for prim in Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate):
+        name = prim.GetTypeName()
+        camera = is_camera.get(name)
+        if camera is None:
+            camera = is_camera[name] = prim.IsA(UsdGeom.Camera)
+        if camera:
+            if _has_stereo_attrs(prim):
+                found.append(("api", prim))
+            if _role(prim) in ("left", "right"):
+                parent = prim.GetParent()
+                if parent.GetPath() not in role_parents:
+                    role_parents.add(parent.GetPath())
+                    found.append(("pair", parent))
+        elif prim.HasAuthoredMetadata("apiSchemas") and _has_stereo_attrs(prim) \
                 and "StereoCameraAPI" in prim.GetMetadata("apiSchemas").GetAddedOrExplicitItems():
+            found.append(("misapplied", prim))
+    api, pairs = [], []
+    for what, prim in found:
+        if _under_generated(prim):
+            continue
+        if what == "api":
+            api.append(prim)
+        elif what == "misapplied":
             raise BridgeError("camera", f"{prim.GetPath()}: StereoCameraAPI is on a {prim.GetTypeName() or 'typeless'} prim; it applies to Camera prims only")
-        pair = _pair_under(prim)
-        if pair and not (prim.IsA(UsdGeom.Camera) and _has_stereo_attrs(prim)):
-            pairs.append((prim,) + pair)
+        else:
+            pair = _pair_under(prim)
+            if pair and not (prim.IsA(UsdGeom.Camera) and _has_stereo_attrs(prim)):
+                pairs.append((prim,) + pair)
     candidates = [("api", p) for p in api] + [("pair",) + p for p in pairs]
     if not candidates:
         raise BridgeError(
@@ -249,6 +269,15 @@ def find_rig(stage, path, camera):
         names = ", ".join(str(c[1].GetPath()) for c in candidates)
         raise BridgeError("camera", f"{path}: several stereo cameras ({names}); choose one with --camera")
     return candidates[0]
+
+
+def _under_generated(prim):
+    """Whether prim or an ancestor is the tool's own (is_generated)."""
+    while prim and not prim.IsPseudoRoot():
+        if is_generated(prim):
+            return True
+        prim = prim.GetParent()
+    return False
 
 
 def _pair_under(prim):
@@ -341,6 +370,15 @@ def read_rig(w, stage, path, camera, times):
             "attributes": stereo_attributes(w, parent, times)}, [str(parent.GetPath())]
 
 
+def _parent_path(path):
+    """The parent of an absolute prim path string ("/" for "/" itself)."""
+    return path[:path.rindex("/")] or "/"
+
+
+# What the traversal asks of a prim's type (SceneReader.kind).
+PrimKind = namedtuple("PrimKind", "imageable xformable gprim point_instancer skel_root")
+
+
 class Track:
     """A per-frame value that is usually constant: `static` or `frames`."""
 
@@ -381,8 +419,9 @@ class SceneReader:
     def __init__(self, stage, times, out, exclude):
         self.stage, self.times, self.out = stage, times, out
         self.exclude = set(exclude)
-        self.caches = [UsdGeom.XformCache(Usd.TimeCode(t)) for t in times]
-        self.vis_varies, self.xf_varies = {}, {}
+        self.time_codes = [Usd.TimeCode(t) for t in times]
+        self.caches = [UsdGeom.XformCache(t) for t in self.time_codes]
+        self.kinds = {}
         self.prototypes = {}
         self.mesh_count = 0
         self.batch = None
@@ -394,8 +433,9 @@ class SceneReader:
         # lookup per gprim; a run that draws nothing asks for none (grey).
         self.colors = True
         self.skinning = skinning.SkinnedPrims(times)
-        # The stage's placements in order, and how many are sent; meshes
-        # emitted for a gprim outside any prototype have exactly one.
+        self.skel_roots = False  # skinned prims lie under a SkelRoot met first
+        # The stage's placements not yet sent, in order, and how many were
+        # sent; meshes emitted for a gprim outside any prototype have exactly one.
         self.placed, self.placed_sent = [], 0
         self.placing_once = False
         self._new_batch()
@@ -407,60 +447,89 @@ class SceneReader:
         path = prim.GetPath()
         return any(path.HasPrefix(Sdf.Path(e)) for e in self.exclude)
 
-    # -- variability (prim and ancestors), cached per path
+    # -- the state a prim hands its children (one pre-order pass)
 
-    def _varies(self, cache, prim, test, stop):
-        path = prim.GetPath()
-        if path in cache:
-            return cache[path]
-        if prim.IsPseudoRoot() or prim == stop:
-            cache[path] = False
-            return False
-        v = test(prim) or self._varies(cache, prim.GetParent(), test, stop)
-        cache[path] = v
-        return v
+    def kind(self, prim):
+        """What the traversal needs of a prim's type, cached per type name
+        (IsA depends on the type name and the stage's fallback types only)."""
+        name = prim.GetTypeName()
+        k = self.kinds.get(name)
+        if k is None:
+            k = PrimKind(*(prim.IsA(s) for s in (UsdGeom.Imageable, UsdGeom.Xformable, UsdGeom.Gprim,
+                                                  UsdGeom.PointInstancer, UsdSkel.Root)))
+            self.kinds[name] = k
+        return k
 
-    def _xform_varies(self, prim, root):
-        return self._varies(self.xf_varies, prim,
-                            lambda p: p.IsA(UsdGeom.Xformable) and UsdGeom.Xformable(p).TransformMightBeTimeVarying(),
-                            root)
+    def inherited_state(self, prim, parent, names):
+        """`prim`'s (purpose, visibility Track, transform varies) from its
+        parent's and its own authored opinions (`names`, its authored
+        property names): the nearest authored purpose among Imageable
+        prims (itself first), as UsdGeomImageable.ComputePurpose; visible
+        where it and every Imageable ancestor are not invisible, as
+        ComputeVisibility; its transform varies if its own or an ancestor's
+        may. Opinions not authored are the schema fallbacks, never read."""
+        purpose, vis, varies = parent
+        if "purpose" in names:
+            attr = prim.GetAttribute("purpose")
+            if attr.HasAuthoredValue():
+                purpose = attr.Get()
+        if "visibility" in names and _visible_anywhere(vis):
+            attr = prim.GetAttribute("visibility")
+            if attr.ValueMightBeTimeVarying():
+                vis = both(vis, Track(frames=np.array([attr.Get(t) != UsdGeom.Tokens.invisible for t in self.time_codes])))
+            elif attr.Get(self.time_codes[0]) == UsdGeom.Tokens.invisible:
+                vis = Track(False)
+        if not varies:
+            # Any authored op that may vary (TransformMightBeTimeVarying asks
+            # only those in xformOpOrder: this may say "varies" of an unused
+            # op, which costs per-frame matrices but never a wrong one).
+            varies = any(prim.GetAttribute(n).ValueMightBeTimeVarying() for n in names if n.startswith("xformOp:"))
+        return purpose, vis, varies
 
-    def _vis_varies(self, prim, root):
-        return self._varies(self.vis_varies, prim,
-                            lambda p: p.IsA(UsdGeom.Imageable) and UsdGeom.Imageable(p).GetVisibilityAttr().ValueMightBeTimeVarying(),
-                            root)
+    def state_above(self, root, in_prototype):
+        """The state `root`'s parent hands it: on the stage, the pseudo-root's;
+        in a prototype, visible and not moving from the prototype root down
+        (what is above a point instancer's prototype, such as a hidden
+        container, does not hide it) with the purpose authored above it."""
+        purpose = UsdGeom.Tokens.default_
+        if in_prototype:
+            p = root.GetParent()
+            while p and not p.IsPseudoRoot():
+                if self.kind(p).imageable:
+                    attr = p.GetAttribute("purpose")
+                    if attr.HasAuthoredValue():
+                        purpose = attr.Get()
+                        break
+                p = p.GetParent()
+        return purpose, Track(True), False
+
+    def transform_varies(self, prim, root):
+        """Whether prim's transform relative to `root` (None: world) may vary:
+        its own or an ancestor's below `root` (for prims met outside the
+        pass, such as a skeleton)."""
+        p = prim
+        while p and not p.IsPseudoRoot() and p != root:
+            if self.kind(p).xformable and UsdGeom.Xformable(p).TransformMightBeTimeVarying():
+                return True
+            p = p.GetParent()
+        return False
 
     # -- tracks
 
-    def transform(self, prim, root):
-        """prim's transform relative to `root` (None: world), per frame if it varies."""
+    def transform(self, prim, root, varies=None):
+        """prim's transform relative to `root` (None: world), per frame if it
+        varies (`varies` as the pass found it, else looked up)."""
         def at(i):
             if root is None:
                 m = self.caches[i].GetLocalToWorldTransform(prim)
             else:
                 m, _ = self.caches[i].ComputeRelativeTransform(prim, root)
             return np.asarray(m, dtype=np.float64)
-        if self._xform_varies(prim, root):
+        if varies is None:
+            varies = self.transform_varies(prim, root)
+        if varies:
             return Track(frames=np.array([at(i) for i in range(len(self.times))]))
         return Track(at(0))
-
-    def visibility(self, prim, root):
-        """Visible per frame: on the stage, as ComputeVisibility says; inside
-        a prototype, from the prototype root down only (what is above a point
-        instancer's prototype, such as a hidden container, does not hide it)."""
-        def visible(t):
-            if root is None:
-                return UsdGeom.Imageable(prim).ComputeVisibility(t) != UsdGeom.Tokens.invisible
-            p = prim
-            while True:
-                if p.IsA(UsdGeom.Imageable) and UsdGeom.Imageable(p).GetVisibilityAttr().Get(t) == UsdGeom.Tokens.invisible:
-                    return False
-                if p == root or p.IsPseudoRoot():
-                    return True
-                p = p.GetParent()
-        if self._vis_varies(prim, root):
-            return Track(frames=np.array([visible(Usd.TimeCode(t)) for t in self.times]))
-        return Track(visible(Usd.TimeCode(self.times[0])))
 
     # -- traversal
 
@@ -468,60 +537,63 @@ class SceneReader:
         """Items (mesh id, transform Track relative to root, visibility Track,
         label suffix) of every drawable gprim under `root`, appended to
         `items` (the stage's placements, sent as batches flush) or to a new
-        list."""
+        list. One Usd.PrimRange pass: each prim's purpose, visibility and
+        transform variability come from its parent's (a stack of the
+        ancestors' states) and its own authored opinions."""
         items = [] if items is None else items
         rel_root = root if in_prototype else None
         if in_prototype and root.IsInstance():
             return self.prototype_items(root.GetPrototype())
+        root_path = root.GetPath().pathString
+        stack = [(_parent_path(root_path), self.state_above(root, in_prototype))]
+        hidden = (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy)
         it = iter(Usd.PrimRange(root, Usd.PrimDefaultPredicate))
         for prim in it:
+            path = prim.GetPath().pathString
+            parent = _parent_path(path)
+            while stack[-1][0] != parent:
+                stack.pop()
+            kind = self.kind(prim)
+            names = prim.GetAuthoredPropertyNames() if kind.imageable else ()
+            state = self.inherited_state(prim, stack[-1][1], names) if names else stack[-1][1]
+            stack.append((path, state))
             if self.include_generated:
                 # Review renders: the tool's own geometry (floating windows)
                 # counts, even below the rig prim; nothing else there does.
-                if str(prim.GetPath()) in self.exclude:
+                if path in self.exclude:
                     continue
                 if not is_generated(prim) and self._in_excluded(prim):
                     continue
-            elif is_generated(prim) or str(prim.GetPath()) in self.exclude:
+            elif path in self.exclude or is_generated(prim):
                 it.PruneChildren()
                 continue
-            if not prim.IsA(UsdGeom.Imageable):
+            if not kind.imageable:
                 continue
-            purpose = UsdGeom.Imageable(prim).ComputePurpose()
-            if purpose in (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy):
+            purpose, vis, varies = state
+            if purpose in hidden or not _visible_anywhere(vis):
                 it.PruneChildren()
                 continue
-            vis = self.visibility(prim, rel_root)
-            if not _visible_anywhere(vis):
+            suffix = path[len(root_path):] if in_prototype else path
+            if kind.point_instancer:
                 it.PruneChildren()
-                continue
-            suffix = self._suffix(prim, root, in_prototype)
-            if prim.IsA(UsdGeom.PointInstancer):
-                it.PruneChildren()
-                items.extend(self.instancer_items(prim, rel_root, vis, suffix))
+                items.extend(self.instancer_items(prim, rel_root, vis, suffix, varies))
             elif prim.IsInstance() and prim != root:
-                xf = self.transform(prim, rel_root)
+                xf = self.transform(prim, rel_root, varies)
                 for mesh, rel, v, sub in self.prototype_items(prim.GetPrototype()):
                     items.append((mesh, compose(rel, xf), both(v, vis), suffix + sub))
-            elif prim.IsA(UsdGeom.Gprim):
+            elif kind.gprim:
                 # One gprim may draw several meshes (one per topology over
                 # the range), each on its own frames, or travel with its
                 # skeleton instead of its own transform (UsdSkel).
                 own = None
-                for mesh, xf, frames in self.add_gprim(prim, in_prototype):
+                for mesh, xf, frames in self.add_gprim(prim, in_prototype, path, names):
                     if xf is None:
-                        own = own or self.transform(prim, rel_root)
+                        own = own or self.transform(prim, rel_root, varies)
                     items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
-            elif prim.IsA(UsdSkel.Root) and not in_prototype:
+            elif kind.skel_root and not in_prototype:
                 self.skinning.add_root(prim)
+                self.skel_roots = True
         return items
-
-    @staticmethod
-    def _suffix(prim, root, in_prototype):
-        if not in_prototype:
-            return str(prim.GetPath())
-        rel = prim.GetPath().MakeRelativePath(root.GetPath())
-        return "" if str(rel) == "." else "/" + str(rel)
 
     def prototype_items(self, proto):
         key = str(proto.GetPath())
@@ -530,7 +602,7 @@ class SceneReader:
             self.stats["prototypes"] += 1
         return self.prototypes[key]
 
-    def instancer_items(self, pi_prim, rel_root, vis, label):
+    def instancer_items(self, pi_prim, rel_root, vis, label, varies):
         pi = UsdGeom.PointInstancer(pi_prim)
         targets = pi.GetPrototypesRel().GetForwardedTargets()
         protos = []
@@ -564,7 +636,7 @@ class SceneReader:
         idx0 = per_frame[0][0]
         if varies and any(not np.array_equal(f[0], idx0) for f in per_frame):
             raise BridgeError("geometry", f"{pi_prim.GetPath()}: protoIndices change over the frame range (not supported)")
-        pi_xf = self.transform(pi_prim, rel_root)
+        pi_xf = self.transform(pi_prim, rel_root, varies)
         items = []
         for j in range(len(idx0)):
             if varies:
@@ -583,16 +655,16 @@ class SceneReader:
 
     # -- geometry
 
-    def add_gprim(self, prim, in_prototype=False):
+    def add_gprim(self, prim, in_prototype, path, names):
         """The meshes a gprim draws, as [(mesh id, transform Track or None
-        for the prim's own, frames Track or None for every frame)].
+        for the prim's own, frames Track or None for every frame)]; `names`
+        are its authored property names.
 
         A skinned prim (UsdSkel) is drawn in its skeleton's space: its
         deformed points, or its own geometry moved by its rigid skinning
         transform, then the Skeleton prim's local-to-world."""
-        path = str(prim.GetPath())
         self.placing_once = not in_prototype
-        if not in_prototype and self.skinning.is_skinned(prim):
+        if not in_prototype and self.skel_roots and self.skinning.is_skinned(prim):
             deformed = self.skinning.deform(prim)
             if deformed is not None:
                 skel_to_world = self.transform(self.skinning.skeleton_prim(prim), None)
@@ -600,15 +672,15 @@ class SceneReader:
                 self.stats["skinned"] = self.stats.get("skinned", 0) + 1
                 if kind == "rigid":
                     rigid = Track(value) if value.ndim == 2 else Track(frames=value)
-                    return ((m, compose(rigid, skel_to_world), f) for m, _, f in self.add_geometry(prim, path, None))
-                return ((m, skel_to_world, f) for m, _, f in self.add_geometry(prim, path, value))
-        return self.add_geometry(prim, path, None)
+                    return ((m, compose(rigid, skel_to_world), f) for m, _, f in self.add_geometry(prim, path, None, names))
+                return ((m, skel_to_world, f) for m, _, f in self.add_geometry(prim, path, value, names))
+        return self.add_geometry(prim, path, None, names)
 
-    def add_geometry(self, prim, path, points):
+    def add_geometry(self, prim, path, points, names):
         """`points` replaces the prim's own points (skinned: one [n,3] array
         or a `skinning.SkinnedFrames`)."""
         if prim.IsA(UsdGeom.Mesh):
-            return self.add_mesh(prim, path, points)
+            return self.add_mesh(prim, path, points, names)
         if isinstance(points, skinning.SkinnedFrames):
             points = list(points)  # curves and points are re-meshed per frame anyway
         if drawn.draws_as_triangles(prim):
@@ -632,15 +704,19 @@ class SceneReader:
             return points[i]
         return points
 
-    def add_mesh(self, prim, path, points=None):
-        mesh = UsdGeom.Mesh(prim)
-        attrs = (mesh.GetPointsAttr(), mesh.GetFaceVertexCountsAttr(), mesh.GetFaceVertexIndicesAttr(), mesh.GetHoleIndicesAttr())
-        left_handed = mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded
+    MESH_ATTRIBUTES = ("points", "faceVertexCounts", "faceVertexIndices", "holeIndices")
+
+    def add_mesh(self, prim, path, points, names):
+        # Only the attributes in `names` (authored) are read; the others are
+        # the schema's fallbacks: no points or topology (nothing drawn), no
+        # holes, right-handed.
+        attrs = tuple(prim.GetAttribute(n) if n in names else None for n in self.MESH_ATTRIBUTES)
+        left_handed = "orientation" in names and prim.GetAttribute("orientation").Get() == UsdGeom.Tokens.leftHanded
         color = self.display_color(prim)
 
         def topology(i):
-            t = Usd.TimeCode(self.times[i])
-            counts, indices, holes = (a.Get(t) for a in attrs[1:])
+            t = self.time_codes[i]
+            counts, indices, holes = (a.Get(t) if a else None for a in attrs[1:])
             if counts is None or indices is None or len(counts) == 0:
                 return None
             return (np.asarray(counts, dtype=np.int32), np.asarray(indices, dtype=np.int32),
@@ -651,7 +727,7 @@ class SceneReader:
                 return None
             return (np.asarray(pts, dtype=np.float32).reshape(-1, 3),) + topo
         if isinstance(points, skinning.SkinnedFrames):
-            if points.shape is not None and not any(a.ValueMightBeTimeVarying() for a in attrs[1:]):
+            if points.shape is not None and not any(a and a.ValueMightBeTimeVarying() for a in attrs[1:]):
                 # Skinned points over a fixed topology: the topology is read
                 # once and the points streamed frame by frame.
                 topo = topology(0)
@@ -661,9 +737,14 @@ class SceneReader:
             skinned = iter(points)
             return self.emit_frames(path, color, left_handed,
                                     (frame(next(skinned), topology(i)) for i in range(len(self.times))))
+        if points is None and not any(a and a.ValueMightBeTimeVarying() for a in attrs):
+            # Static (most meshes): read once, straight into the batch.
+            f = frame(attrs[0].Get(self.time_codes[0]) if attrs[0] else None, topology(0))
+            return [] if f is None else [(self._emit_mesh(path, color, left_handed, f, None), None, None)]
         frames = self._per_frame(attrs, points)
         return self.emit_frames(path, color, left_handed,
-                                (frame(points if points is not None else attrs[0].Get(Usd.TimeCode(self.times[i])), topology(i))
+                                (frame(points if points is not None else attrs[0].Get(self.time_codes[i]) if attrs[0] else None,
+                                       topology(i))
                                  for i in frames))
 
     def add_drawn(self, prim, path, points=None):
@@ -902,9 +983,10 @@ class SceneReader:
             self.shapes = []
         # The stage's placements found so far follow the meshes they draw,
         # so the tool can finish with a mesh drawn once as soon as it has it.
-        if len(self.placed) > self.placed_sent:
-            self.send_placements(self.placed[self.placed_sent:])
-            self.placed_sent = len(self.placed)
+        if self.placed:
+            self.send_placements(self.placed)
+            self.placed_sent += len(self.placed)
+            del self.placed[:]  # the same list collect appends to
 
     def send_placements(self, items):
         w = protocol.Writer()
@@ -930,7 +1012,7 @@ class SceneReader:
     def run(self):
         self.collect(self.stage.GetPseudoRoot(), False, self.placed)
         self.flush_batch()
-        if not self.placed:
+        if not self.placed_sent:
             self.send_placements([])
 
 
