@@ -45,6 +45,10 @@ STEREO_ATTRS = {
 }
 # Batches of mesh data are flushed at about this size, so memory stays flat.
 BATCH_BYTES = 16 << 20
+# A `meshes` batch of small meshes is sent at about this size: the tool holds
+# a few replies ahead of its decoding (plus their decoded copies), so the
+# bytes in flight on both sides are a few of these, not of BATCH_BYTES.
+MESH_BATCH_BYTES = 2 << 20
 # `_emit_mesh`'s mark for a mesh whose per-frame points follow its batch.
 STREAMED = object()
 _END = object()
@@ -376,7 +380,7 @@ def _parent_path(path):
 
 
 # What the traversal asks of a prim's type (SceneReader.kind).
-PrimKind = namedtuple("PrimKind", "imageable xformable gprim point_instancer skel_root")
+PrimKind = namedtuple("PrimKind", "imageable xformable gprim mesh point_instancer skel_root")
 
 
 class Track:
@@ -455,7 +459,7 @@ class SceneReader:
         name = prim.GetTypeName()
         k = self.kinds.get(name)
         if k is None:
-            k = PrimKind(*(prim.IsA(s) for s in (UsdGeom.Imageable, UsdGeom.Xformable, UsdGeom.Gprim,
+            k = PrimKind(*(prim.IsA(s) for s in (UsdGeom.Imageable, UsdGeom.Xformable, UsdGeom.Gprim, UsdGeom.Mesh,
                                                   UsdGeom.PointInstancer, UsdSkel.Root)))
             self.kinds[name] = k
         return k
@@ -480,10 +484,10 @@ class SceneReader:
             elif attr.Get(self.time_codes[0]) == UsdGeom.Tokens.invisible:
                 vis = Track(False)
         if not varies:
-            # Any authored op that may vary (TransformMightBeTimeVarying asks
-            # only those in xformOpOrder: this may say "varies" of an unused
-            # op, which costs per-frame matrices but never a wrong one).
-            varies = any(prim.GetAttribute(n).ValueMightBeTimeVarying() for n in names if n.startswith("xformOp:"))
+            # TransformMightBeTimeVarying (the ops in xformOpOrder) only when
+            # an authored op may vary at all: most prims have none.
+            varies = any(prim.GetAttribute(n).ValueMightBeTimeVarying() for n in names if n.startswith("xformOp:")) \
+                and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
         return purpose, vis, varies
 
     def state_above(self, root, in_prototype):
@@ -586,7 +590,7 @@ class SceneReader:
                 # the range), each on its own frames, or travel with its
                 # skeleton instead of its own transform (UsdSkel).
                 own = None
-                for mesh, xf, frames in self.add_gprim(prim, in_prototype, path, names):
+                for mesh, xf, frames in self.add_gprim(prim, in_prototype, path, names, kind.mesh):
                     if xf is None:
                         own = own or self.transform(prim, rel_root, varies)
                     items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
@@ -655,10 +659,10 @@ class SceneReader:
 
     # -- geometry
 
-    def add_gprim(self, prim, in_prototype, path, names):
+    def add_gprim(self, prim, in_prototype, path, names, is_mesh):
         """The meshes a gprim draws, as [(mesh id, transform Track or None
         for the prim's own, frames Track or None for every frame)]; `names`
-        are its authored property names.
+        are its authored property names, `is_mesh` whether it is a Mesh.
 
         A skinned prim (UsdSkel) is drawn in its skeleton's space: its
         deformed points, or its own geometry moved by its rigid skinning
@@ -672,14 +676,14 @@ class SceneReader:
                 self.stats["skinned"] = self.stats.get("skinned", 0) + 1
                 if kind == "rigid":
                     rigid = Track(value) if value.ndim == 2 else Track(frames=value)
-                    return ((m, compose(rigid, skel_to_world), f) for m, _, f in self.add_geometry(prim, path, None, names))
-                return ((m, skel_to_world, f) for m, _, f in self.add_geometry(prim, path, value, names))
-        return self.add_geometry(prim, path, None, names)
+                    return ((m, compose(rigid, skel_to_world), f) for m, _, f in self.add_geometry(prim, path, None, names, is_mesh))
+                return ((m, skel_to_world, f) for m, _, f in self.add_geometry(prim, path, value, names, is_mesh))
+        return self.add_geometry(prim, path, None, names, is_mesh)
 
-    def add_geometry(self, prim, path, points, names):
+    def add_geometry(self, prim, path, points, names, is_mesh):
         """`points` replaces the prim's own points (skinned: one [n,3] array
         or a `skinning.SkinnedFrames`)."""
-        if prim.IsA(UsdGeom.Mesh):
+        if is_mesh:
             return self.add_mesh(prim, path, points, names)
         if isinstance(points, skinning.SkinnedFrames):
             points = list(points)  # curves and points are re-meshed per frame anyway
@@ -886,7 +890,7 @@ class SceneReader:
         self.stats["meshes"] += 1
         mid = self.mesh_count
         self.mesh_count += 1
-        if big or b["bytes"] > BATCH_BYTES:
+        if big or b["bytes"] > MESH_BATCH_BYTES:
             self.flush_batch()
         return mid
 

@@ -36,7 +36,12 @@ fn matches_reference(shot: &str) {
     let stage = sample(shot);
     let reference = reference(&stage, &[]);
     matches_golden(shot, &reference);
-    let a = annotate(&stage, &["--mask-mode", "exact"]);
+    annotate_matches(&stage, shot, &reference);
+}
+
+/// [`matches_reference`] on any stage, against the reference's answer.
+fn annotate_matches(stage: &Path, shot: &str, reference: &Value) {
+    let a = annotate(stage, &["--mask-mode", "exact"]);
     assert_eq!(a.report["camera"], reference["camera"]);
     let (ours, theirs, back) = (a.report["frames"].as_array().unwrap(), reference["frames"].as_array().unwrap(), a.readback["frames"].as_array().unwrap());
     assert_eq!(ours.len(), theirs.len());
@@ -109,6 +114,35 @@ fn toe_in_rig_matches_the_reference() {
 #[test]
 fn instancing_matches_the_reference() {
     matches_reference("instancing.usda");
+}
+
+/// The bridge's one pass hands each prim its ancestors' purpose, visibility
+/// and transform: through typeless prims (whose purpose and visibility
+/// attributes are no opinions), a blocked purpose, guide and proxy above,
+/// visibility animated two levels up, an animated op xformOpOrder does not
+/// use, an animated ancestor. Same masks and prims as the reference (pxr's
+/// ComputePurpose, ComputeVisibility and ComputeLocalToWorldTransform per
+/// prim), and the cases do decide: some copies are drawn, some never.
+#[test]
+fn inherited_purpose_visibility_and_motion_match_the_reference() {
+    let dir = tempdir();
+    let made = py_json("tests/support/make_inherited_shot.py", [dir.path()]);
+    let stage = std::path::PathBuf::from(made["shot"].as_str().unwrap());
+    let reference = reference(&stage, &[]);
+    annotate_matches(&stage, "inherited.usda", &reference);
+    let violating: std::collections::BTreeSet<&str> = reference["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|f| ["left", "right"].map(|side| f[side]["prims"].as_array().unwrap().iter().filter_map(Value::as_str)))
+        .flatten()
+        .collect();
+    for prim in made["drawn"].as_array().unwrap().iter().filter_map(Value::as_str) {
+        assert!(violating.contains(prim), "{prim} should be drawn (and violate) on some frame");
+    }
+    for prim in made["hidden"].as_array().unwrap().iter().filter_map(Value::as_str) {
+        assert!(!violating.contains(prim), "{prim} should never be drawn");
+    }
 }
 
 #[test]

@@ -1,0 +1,98 @@
+#!/usr/bin/env python3
+"""Writes a shot whose drawn prims depend on what ancestors hand down:
+purpose, visibility and transform, through typeless prims, blocked and
+ignored opinions, animated visibility and unused animated ops.
+
+    .venv/bin/python tests/support/make_inherited_shot.py OUT_DIR
+
+The shot sublayers sample_stages/street_offaxis.usda and adds, under
+/World/Pass, copies (internal references) of two prims that violate the
+window there: /World/Props/ParkedVan (static) and /World/Props/Truck (its
+own animated translate). Each copy sits below one case of inheritance; the
+exact reference (tests/support/reference.py, which asks pxr's
+ComputePurpose, ComputeVisibility and ComputeLocalToWorldTransform per
+prim) says which are drawn. Prints {"shot", "drawn", "hidden"}: the copies
+that must be drawn on some frame and those never drawn.
+"""
+import json
+import os
+import sys
+
+from pxr import Sdf, Usd, UsdGeom
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+STREET = os.path.join(HERE, "..", "..", "sample_stages", "street_offaxis.usda")
+VAN, TRUCK = "/World/Props/ParkedVan", "/World/Props/Truck"
+
+
+def copy(stage, path, source):
+    prim = stage.DefinePrim(path, "Mesh")
+    prim.GetReferences().AddInternalReference(source)
+    return path
+
+
+def main():
+    out = sys.argv[1]
+    path = os.path.join(out, "inherited.usda")
+    stage = Usd.Stage.CreateNew(path)
+    layer = stage.GetRootLayer()
+    layer.subLayerPaths.append(os.path.relpath(STREET, out))
+    street = Sdf.Layer.FindOrOpen(STREET)
+    layer.startTimeCode, layer.endTimeCode = street.startTimeCode, street.endTimeCode
+    layer.timeCodesPerSecond = street.timeCodesPerSecond
+    stage.SetMetadata("upAxis", street.pseudoRoot.GetInfo("upAxis"))
+    stage.SetMetadata("metersPerUnit", street.pseudoRoot.GetInfo("metersPerUnit"))
+    first = street.startTimeCode
+    drawn, hidden = [], []
+
+    UsdGeom.Scope.Define(stage, "/World/Pass")
+    # A typeless prim is not Imageable: its purpose and visibility
+    # attributes are not opinions (pxr ignores them; so must the pass).
+    t = stage.DefinePrim("/World/Pass/TypelessPurpose")
+    t.CreateAttribute("purpose", Sdf.ValueTypeNames.Token).Set("guide")
+    drawn.append(copy(stage, "/World/Pass/TypelessPurpose/Van", VAN))
+    t = stage.DefinePrim("/World/Pass/TypelessInvisible")
+    t.CreateAttribute("visibility", Sdf.ValueTypeNames.Token).Set("invisible")
+    drawn.append(copy(stage, "/World/Pass/TypelessInvisible/Van", VAN))
+    # A blocked purpose is no opinion: the fallback, nothing inherited.
+    x = UsdGeom.Xform.Define(stage, "/World/Pass/BlockedGuide")
+    x.CreatePurposeAttr("guide")
+    x.GetPurposeAttr().Block()
+    drawn.append(copy(stage, "/World/Pass/BlockedGuide/Van", VAN))
+    # Guide and proxy reach down through a typeless prim.
+    UsdGeom.Xform.Define(stage, "/World/Pass/GuideAbove").CreatePurposeAttr("guide")
+    stage.DefinePrim("/World/Pass/GuideAbove/Typeless")
+    hidden.append(copy(stage, "/World/Pass/GuideAbove/Typeless/Van", VAN))
+    UsdGeom.Scope.Define(stage, "/World/Pass/ProxyAbove").CreatePurposeAttr("proxy")
+    hidden.append(copy(stage, "/World/Pass/ProxyAbove/Van", VAN))
+    # Invisible on an Imageable grandparent, through a typeless prim.
+    UsdGeom.Xform.Define(stage, "/World/Pass/Hidden").CreateVisibilityAttr("invisible")
+    stage.DefinePrim("/World/Pass/Hidden/Typeless")
+    hidden.append(copy(stage, "/World/Pass/Hidden/Typeless/Truck", TRUCK))
+    # Visibility animated two levels up: the truck blinks off mid-shot.
+    blink = UsdGeom.Xform.Define(stage, "/World/Pass/Blink").CreateVisibilityAttr()
+    for k, v in ((0, "inherited"), (20, "invisible"), (30, "inherited")):
+        blink.Set(v, first + k)
+    stage.DefinePrim("/World/Pass/Blink/Typeless")
+    drawn.append(copy(stage, "/World/Pass/Blink/Typeless/Truck", TRUCK))
+    # An animated op that xformOpOrder does not use moves nothing.
+    x = UsdGeom.Xform.Define(stage, "/World/Pass/UnusedOp")
+    x.AddTranslateOp().Set((-40.0, 0.0, 0.0))
+    spin = x.GetPrim().CreateAttribute("xformOp:rotateY", Sdf.ValueTypeNames.Double)
+    spin.Set(0.0, first)
+    spin.Set(90.0, first + 40)
+    drawn.append(copy(stage, "/World/Pass/UnusedOp/Van", VAN))
+    # An animated ancestor moves a static mesh through a typeless prim.
+    x = UsdGeom.Xform.Define(stage, "/World/Pass/Slide")
+    op = x.AddTranslateOp()
+    op.Set((0.0, 0.0, 0.0), first)
+    op.Set((60.0, 0.0, -300.0), first + 47)
+    stage.DefinePrim("/World/Pass/Slide/Typeless")
+    drawn.append(copy(stage, "/World/Pass/Slide/Typeless/Van", VAN))
+    layer.Save()
+    print(json.dumps({"shot": path, "drawn": drawn, "hidden": hidden}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
