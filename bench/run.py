@@ -18,9 +18,10 @@ Scenes (bench/make_scenes.py writes them; the cities are written by
 For d and e the pxr floor (bench/pxr_floor.py: open, compose, read every
 mesh's points and topology once into numpy, write a one-prim layer) is run
 alternately with annotate, --repeat times each, in the same run; the
-ratios annotate / floor (wall time, medians) and bridge peak / floor peak
-(memory, largest of each) are printed, and the tool's own peak per placed
-triangle.
+ratios annotate / floor (wall time, medians; and CPU time, user + system
+of the whole process tree, which a loaded machine disturbs less) and bridge
+peak / floor peak (memory, largest of each) are printed, and the tool's own
+peak per placed triangle.
 
 For each, `usdstereo annotate` is run --repeat times (median reported): the
 end-to-end wall time, its split (read: bridge start and scene read;
@@ -137,7 +138,9 @@ class TreeSampler(threading.Thread):
 
 def measured(argv, log=None):
     """Runs argv under /usr/bin/time -v with the tree sampler. Returns a dict:
-    wall_s, rc, stdout, stderr, time_maxrss_mb, tree_peak_mb, procs."""
+    wall_s, cpu_s (user + system, the whole tree: steadier than wall time
+    on a loaded machine), rc, stdout, stderr, time_maxrss_mb, tree_peak_mb,
+    procs."""
     tfile = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"usdstereo_bench_time_{os.getpid()}.txt")
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -148,19 +151,21 @@ def measured(argv, log=None):
     wall = time.perf_counter() - t0
     sampler.stop.set()
     sampler.join()
-    maxrss = None
+    maxrss, cpu = None, 0.0
     try:
         with open(tfile) as fh:
             for line in fh:
                 if "Maximum resident set size" in line:
                     maxrss = int(line.split()[-1]) / 1024.0
+                elif "User time (seconds)" in line or "System time (seconds)" in line:
+                    cpu += float(line.split()[-1])
         os.unlink(tfile)
     except FileNotFoundError:
         pass
     if log is not None:
         log.write(f"$ {' '.join(argv)}\n{out}{err}\n")
     procs = sorted(((n, h / 1024.0) for n, h in sampler.hwm.values()), key=lambda x: -x[1])
-    return {"wall_s": wall, "rc": p.returncode, "load_avg_1min": load, "stdout": out, "stderr": err, "time_maxrss_mb": maxrss,
+    return {"wall_s": wall, "cpu_s": cpu, "rc": p.returncode, "load_avg_1min": load, "stdout": out, "stderr": err, "time_maxrss_mb": maxrss,
             "tree_peak_mb": sampler.peak_sum_kb / 1024.0, "procs": procs}
 
 
@@ -188,7 +193,7 @@ def annotate_once(scene_path, out_layer, timings_path, report=None):
     r = measured(argv)
     if r["rc"] != 0:
         raise RuntimeError(f"{' '.join(argv)} exited {r['rc']}:\n{r['stderr']}")
-    row = {"wall_s": r["wall_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"],
+    row = {"wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"],
            "load_avg_1min": r["load_avg_1min"]}
     m = VERBOSE_RE.search(r["stderr"])
     if m:
@@ -217,7 +222,7 @@ def floor_once(scene_path, out_layer):
     if r["rc"] != 0:
         raise RuntimeError(f"pxr_floor.py {scene_path} exited {r['rc']}:\n{r['stderr']}")
     row = json.loads(r["stdout"].strip().splitlines()[-1])
-    row.update(wall_s=r["wall_s"], peak_mb=max(r["time_maxrss_mb"] or 0, r["tree_peak_mb"]), load_avg_1min=r["load_avg_1min"])
+    row.update(wall_s=r["wall_s"], cpu_s=r["cpu_s"], peak_mb=max(r["time_maxrss_mb"] or 0, r["tree_peak_mb"]), load_avg_1min=r["load_avg_1min"])
     return row
 
 
@@ -230,7 +235,7 @@ def city_once(shot, out, density, timings_path):
     r = measured(argv)
     if r["rc"] != 0:
         raise RuntimeError(f"{' '.join(argv)} exited {r['rc']}:\n{r['stderr']}")
-    row = {"wall_s": r["wall_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"],
+    row = {"wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"],
            "load_avg_1min": r["load_avg_1min"]}
     m = CITY_RE.search(r["stderr"])
     if m:
@@ -389,7 +394,7 @@ def main():
         check = annotate_once(path, p(f"{s}.stereo.usdc"), None, report=p(f"{s}.report.json"))
         res["annotate_runs"] = runs
         res["answer_summary"] = check["summary"]
-        for key in ("wall_s", "read_s", "detect_s", "write_s", "total_s", "bridge_read_s"):
+        for key in ("wall_s", "cpu_s", "read_s", "detect_s", "write_s", "total_s", "bridge_read_s"):
             res[key] = med(runs, key)
         res["time_maxrss_mb"] = max(r["time_maxrss_mb"] or 0 for r in runs)
         res["tree_peak_mb"] = max(r["tree_peak_mb"] for r in runs)
@@ -400,8 +405,9 @@ def main():
             res[key] = runs[0].get(key)
         log.write(f"annotate {s}: {json.dumps(runs)}\n")
         if floors:
-            res["floor"] = {"wall_s": med(floors, "wall_s"), "peak_mb": max(f["peak_mb"] for f in floors), "runs": floors}
+            res["floor"] = {"wall_s": med(floors, "wall_s"), "cpu_s": med(floors, "cpu_s"), "peak_mb": max(f["peak_mb"] for f in floors), "runs": floors}
             res["floor_ratio"] = res["wall_s"] / res["floor"]["wall_s"]
+            res["floor_cpu_ratio"] = res["cpu_s"] / res["floor"]["cpu_s"] if res["floor"]["cpu_s"] else None
             bridge = max((r.get("timings_json") or {}).get("bridge_peak_rss_mb") or 0 for r in runs)
             res["bridge_peak_mb"] = bridge or None
             res["floor_memory_ratio"] = bridge / res["floor"]["peak_mb"] if bridge else None
@@ -529,7 +535,8 @@ def print_table(results):
     for s in MANY_PRIM_SCENES:
         if s in sc and sc[s].get("floor"):
             r, f = sc[s], sc[s]["floor"]
-            print(f"{names[s]}: annotate {r['wall_s']:.2f} s vs the pxr floor {f['wall_s']:.2f} s: {r['floor_ratio']:.2f}x; "
+            print(f"{names[s]}: annotate {r['wall_s']:.2f} s vs the pxr floor {f['wall_s']:.2f} s: {r['floor_ratio']:.2f}x "
+                  f"(CPU {fmt(r.get('cpu_s'), '.2f')} vs {fmt(f.get('cpu_s'), '.2f')} s: {fmt(r.get('floor_cpu_ratio'), '.2f')}x); "
                   f"bridge peak {fmt(r.get('bridge_peak_mb'), '.0f')} MB vs the floor's {f['peak_mb']:.0f} MB: "
                   f"{fmt(r.get('floor_memory_ratio'), '.2f')}x; tool {fmt(r.get('tool_bytes_per_triangle'), '.1f')} bytes per placed triangle "
                   f"(medians of {len(f['runs'])} alternating runs, load average {f['runs'][0]['load_avg_1min']:.1f})")

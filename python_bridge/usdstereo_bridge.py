@@ -233,13 +233,13 @@ def find_rig(stage, path, camera):
     # One light pass: per prim only its type (cached per type name) and, off
     # cameras, whether apiSchemas is authored. Generated prims (and all below
     # them) are left out afterwards, for the few prims found.
-    found, role_parents, is_camera = [], set(), {}
+    found, role_parents, camera_types = [], set(), {}
     for prim in Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate):
         name = prim.GetTypeName()
-        camera = is_camera.get(name)
-        if camera is None:
-            camera = is_camera[name] = prim.IsA(UsdGeom.Camera)
-        if camera:
+        is_camera = camera_types.get(name)
+        if is_camera is None:
+            is_camera = camera_types[name] = prim.IsA(UsdGeom.Camera)
+        if is_camera:
             if _has_stereo_attrs(prim):
                 found.append(("api", prim))
             if _role(prim) in ("left", "right"):

@@ -184,7 +184,10 @@ impl Mesh {
                 is_hole[h as usize] = true;
             }
         }
-        let mut triangles = Vec::with_capacity(indices.len());
+        // Exactly the triangles kept: a mesh of many small meshes is mostly
+        // these arrays, and `indices.len()` would reserve twice a quad mesh's.
+        let kept: usize = counts.iter().zip(&is_hole).filter(|(_, &hole)| !hole).map(|(&c, _)| c as usize - 2).sum();
+        let mut triangles = Vec::with_capacity(kept);
         let mut start = 0usize;
         for (face, &count) in counts.iter().enumerate() {
             let c = count as usize;
@@ -408,6 +411,14 @@ mod tests {
         assert_eq!(m.triangles, vec![[0, 1, 2], [0, 2, 3]]);
         let m = Mesh::from_polygons("/m".into(), quad_points(), &[4], &[0, 1, 2, 3], &[], true).unwrap();
         assert_eq!(m.triangles, vec![[0, 2, 1], [0, 3, 2]]);
+    }
+
+    #[test]
+    fn triangles_take_exactly_their_room() {
+        // A quad (2 triangles) and a pentagon (3), the quad a hole: 3 kept.
+        let m = Mesh::from_polygons("/m".into(), quad_points(), &[4, 5], &[0, 1, 2, 3, 0, 1, 2, 3, 4], &[0], false).unwrap();
+        assert_eq!(m.triangles, vec![[0, 1, 2], [0, 2, 3], [0, 3, 4]]);
+        assert_eq!(m.triangles.capacity(), 3);
     }
 
     #[test]
