@@ -3,7 +3,7 @@
 tool on them, runs the manifold3d-alone baseline, checks the answers agree,
 and prints one table (also bench/out/results.json).
 
-    .venv/bin/python bench/run.py [--repeat 3] [--only a,b,c] [--skip-manifold] [--out bench/out]
+    .venv/bin/python bench/run.py [--repeat 3] [--only a,b,c] [--skip-manifold] [--skip-answer] [--out bench/out]
 
 Scenes (bench/make_scenes.py writes them; the cities are written by
 `usdstereo city` itself, timed here):
@@ -331,6 +331,8 @@ def main():
     ap.add_argument("--repeat", type=int, default=3, help="annotate runs per scene (median reported)")
     ap.add_argument("--only", default="a,b,c,d,e")
     ap.add_argument("--skip-manifold", action="store_true")
+    ap.add_argument("--skip-answer", action="store_true",
+                    help="d and e: no extra untimed run for the answer (--report); halves a run on a loaded machine")
     ap.add_argument("--reuse-cities", action="store_true", help="do not regenerate (and time) existing city layers")
     a = ap.parse_args()
     if not os.path.exists(BIN):
@@ -391,9 +393,10 @@ def main():
             print(f"[{s}] usdstereo annotate, run {k + 1}/{a.repeat} ...", file=sys.stderr, flush=True)
             runs.append(annotate_once(path, p(f"{s}.stereo.usdc"), p(f"{s}.timings.json") if t_timings["annotate"] else None))
         # one more run for the answer (its --report is not timed)
-        check = annotate_once(path, p(f"{s}.stereo.usdc"), None, report=p(f"{s}.report.json"))
+        if not (a.skip_answer and s in MANY_PRIM_SCENES):
+            check = annotate_once(path, p(f"{s}.stereo.usdc"), None, report=p(f"{s}.report.json"))
+            res["answer_summary"] = check["summary"]
         res["annotate_runs"] = runs
-        res["answer_summary"] = check["summary"]
         for key in ("wall_s", "cpu_s", "read_s", "detect_s", "write_s", "total_s", "bridge_read_s"):
             res[key] = med(runs, key)
         res["time_maxrss_mb"] = max(r["time_maxrss_mb"] or 0 for r in runs)

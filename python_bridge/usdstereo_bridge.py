@@ -49,6 +49,11 @@ BATCH_BYTES = 16 << 20
 # a few replies ahead of its decoding (plus their decoded copies), so the
 # bytes in flight on both sides are a few of these, not of BATCH_BYTES.
 MESH_BATCH_BYTES = 2 << 20
+# The XformCaches are emptied after this many transforms: they keep every
+# prim they were asked about (about 0.4 kB each, 100 MB on 250,000 prims),
+# while the pass needs only the current prim's ancestors, cached again on
+# the next ask.
+XFORM_CACHE_PRIMS = 8192
 # `_emit_mesh`'s mark for a mesh whose per-frame points follow its batch.
 STREAMED = object()
 _END = object()
@@ -425,6 +430,7 @@ class SceneReader:
         self.exclude = set(exclude)
         self.time_codes = [Usd.TimeCode(t) for t in times]
         self.caches = [UsdGeom.XformCache(t) for t in self.time_codes]
+        self.transforms = 0
         self.kinds = {}
         self.prototypes = {}
         self.mesh_count = 0
@@ -531,6 +537,10 @@ class SceneReader:
             return np.asarray(m, dtype=np.float64)
         if varies is None:
             varies = self.transform_varies(prim, root)
+        self.transforms += 1
+        if self.transforms % XFORM_CACHE_PRIMS == 0:
+            for cache in self.caches:
+                cache.Clear()
         if varies:
             return Track(frames=np.array([at(i) for i in range(len(self.times))]))
         return Track(at(0))
