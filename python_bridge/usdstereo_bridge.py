@@ -570,6 +570,8 @@ class SceneReader:
             kind = self.kind(prim)
             names = prim.GetAuthoredPropertyNames() if kind.imageable else ()
             state = self.inherited_state(prim, stack[-1][1], names) if names else stack[-1][1]
+            if in_prototype and path == root_path and state[2]:
+                state = state[:2] + (False,)  # transforms are relative to the root: its own ops do not count
             stack.append((path, state))
             if self.include_generated:
                 # Review renders: the tool's own geometry (floating windows)
