@@ -13,16 +13,22 @@
 //!    `--converge-on`'s depth, or as authored).
 //! 3. **Re-measure.** A new `t` and `C` move the eye frusta (off-axis
 //!    offsets and eye positions depend on both), so the bracket of the
-//!    solved rig is measured again. Over budget, the solve is repeated on the
-//!    union of that bracket and the one it used (the interaxial shrinks).
-//!    Within budget but below [`ENVELOPE_SHARE`] of what the solved rig's
-//!    own bracket allows (a wider rig saw nearer geometry than the solved
-//!    one does), it is repeated on the solved rig's own bracket, the
-//!    solution kept as a fallback. It stops when the solved rig's own
-//!    bracket is within budget on every frame, close to its own envelope
-//!    (and, with `--converge-on`, the prim's depth has settled to
-//!    [`FIXED_POINT_TOLERANCE`]); after [`MAX_ITERATIONS`] the best solution
-//!    that held the budget is returned.
+//!    solved rig is measured again, and what a frame allows is not a
+//!    function of one bracket: a wider rig can see a box at a frame edge
+//!    that a narrower one does not. So each frame keeps a search
+//!    (`FrameSearch`): the largest interaxial measured within budget, with
+//!    the bracket its own rig saw, and the smallest measured over it. The
+//!    next pass solves each frame on that bracket, capped at the geometric
+//!    middle of the two (bisection, to [`BISECTION_TOLERANCE`]); a frame
+//!    with no interaxial known to hold is solved on the union of every
+//!    bracket measured on it, which only shrinks its interaxial. It stops
+//!    when the solved rig's own bracket is within budget on every frame and
+//!    the interaxial is within [`ENVELOPE_SHARE`] of the rate-limited
+//!    envelope of what each frame can reach (its own bracket's maximum,
+//!    below the smallest interaxial found over budget there), and, with
+//!    `--converge-on`, the prim's depth has settled to
+//!    [`FIXED_POINT_TOLERANCE`]. After [`MAX_ITERATIONS`] the best solution
+//!    that held the budget on every frame is returned.
 //!
 //! The solved rig is rebuilt with [`crate::rig::build_rigs`] from the shot's
 //! own rig input with the solved values written in, rounded to the `float`
@@ -55,8 +61,13 @@ use bracket::{BracketMode, BracketMeter};
 use budget::{BudgetSpec, DEFAULT_NEGATIVE_FRACTION};
 use envelope::{Bracket, FrameBudget};
 
-/// Passes of solve and re-measure before the solve gives up.
-pub const MAX_ITERATIONS: usize = 12;
+/// Passes of solve and re-measure before the solve stops (with the best
+/// solution that held the budget on every frame).
+pub const MAX_ITERATIONS: usize = 16;
+/// A frame's search for its largest interaxial stops when the smallest
+/// interaxial measured over budget is within this fraction above the
+/// largest measured within it.
+pub const BISECTION_TOLERANCE: f64 = 0.02;
 /// A `--converge-on` depth has settled when it moves less than this
 /// fraction between passes.
 pub const FIXED_POINT_TOLERANCE: f64 = 1e-6;
@@ -67,9 +78,13 @@ pub const BUDGET_MARGIN: f64 = 1e-6;
 /// reason.
 pub const RATE_MARGIN: f64 = 1e-4;
 /// A solution that holds the budget is taken when its interaxial is at
-/// least this share of the envelope its own bracket allows on every frame;
-/// below, it is solved again on that bracket.
+/// least this share, on every frame, of the rate-limited envelope of what
+/// each frame can reach; below, the search goes on.
 pub const ENVELOPE_SHARE: f64 = 0.95;
+/// The solved `1/C` is kept this fraction of itself inside each frame's
+/// band: four times the relative rounding of a `float` (2^-24), which is
+/// what the layer stores the convergence as.
+pub const FLOAT_ROUNDING: f64 = 4.0 / 16_777_216.0;
 /// `--ease-rate`'s default: 2 % per frame.
 pub const DEFAULT_EASE_RATE: f64 = 0.02;
 
@@ -280,82 +295,195 @@ pub fn solve(scene: &Scene, rigs: &[StereoRig], screen: &ScreenOverrides, colors
     let index = DetectIndex::new(scene);
     let meter = BracketMeter { scene, counted: scene.placements.len(), index: &index, colors, mode: options.bracket, width: options.render_width, height: options.render_height };
     let before = meter.measure(rigs);
-    let mut bracket = before.clone();
+    let mut search: Vec<FrameSearch> = before.iter().map(|&b| FrameSearch::new(b)).collect();
     let mut current: Vec<StereoRig> = rigs.to_vec();
-    let mut last_depths: Option<Vec<f64>> = None;
-    // The best solution that held the budget on its own bracket so far.
-    let mut fallback: Option<Solution> = None;
+    // The best solution that held the budget on every frame so far.
+    let mut best: Option<Solution> = None;
+    let mut last_over = 0;
     for pass in 1..=MAX_ITERATIONS {
         // The convergence each frame must have, if one is imposed.
-        let fixed_u: Option<Vec<f64>> = match &options.convergence {
-            _ if parallel => Some(vec![0.0; rigs.len()]),
-            ConvergenceTarget::Keep => Some(rigs.iter().map(|r| 1.0 / r.convergence).collect()),
-            ConvergenceTarget::Prim { path, at } => {
-                let depths = prim_depths(scene, &index, &prim_placements, &current, *at, path)?;
-                let u = depths.iter().map(|d| 1.0 / d).collect();
-                last_depths = Some(depths);
-                Some(u)
-            }
-            ConvergenceTarget::Touch => None,
-        };
-        let (t_max, t, u) = solve_values(rigs, &bracket, &aims, fixed_u.as_deref(), options, max_interaxial)?;
+        let (fixed_u, depths) = imposed_convergence(scene, &index, &prim_placements, &current, rigs, parallel, &options.convergence)?;
+        let bracket: Vec<Option<Bracket>> = search.iter().map(FrameSearch::bracket).collect();
+        let caps: Vec<f64> = search.iter().map(|s| s.cap(max_interaxial)).collect();
+        let (t_max, t, u) = solve_values(rigs, &bracket, &aims, fixed_u.as_deref(), options, &caps)?;
         let envelope = if options.keep_interaxial { t.clone() } else { envelope::rate_limited_envelope(&t_max, options.ease_rate * (1.0 - RATE_MARGIN)) };
         let input = solved_input(&scene.rig, rigs, &t, &u)?;
         let solved = rig::build_rigs(&input, &scene.frames, screen)?;
         let measured = meter.measure(&solved);
-        let over = (0..solved.len()).find(|&i| !within_budget(&solved[i], measured[i], &budgets[i]));
-        let settled = match (&options.convergence, &last_depths) {
-            (ConvergenceTarget::Prim { path, at }, Some(used)) => {
+        let within: Vec<bool> = (0..solved.len()).map(|i| within_budget(&solved[i], measured[i], &budgets[i])).collect();
+        for i in 0..solved.len() {
+            // Over budget on a bracket that grew only a little (the ends
+            // moved with the eyes), or that something entered.
+            let merged = widened(bracket[i], measured[i]);
+            let crept = !within[i] && merged != bracket[i] && frame_t_max(fixed_u.as_deref(), i, merged, &aims[i]) >= ENVELOPE_SHARE * t[i];
+            search[i].record(t[i], measured[i], within[i], crept);
+        }
+        let settled = match (&options.convergence, &depths) {
+            (ConvergenceTarget::Prim { at, path }, Some(used)) => {
                 let now = prim_depths(scene, &index, &prim_placements, &solved, *at, path)?;
                 now.iter().zip(used).all(|(a, b)| (a - b).abs() <= FIXED_POINT_TOLERANCE * b.abs())
             }
             _ => true,
         };
-        // A solve on a bracket wider than the solved rig's own (the authored
-        // rig's, or one remembered from a wider pass) can hold the budget far
-        // below what the rig's own bracket allows: then it is solved again
-        // on that bracket, keeping this solution as the fallback.
-        let conservative = over.is_none() && !options.keep_interaxial && {
-            let (own_max, _, _) = solve_values(rigs, &measured, &aims, fixed_u.as_deref(), options, max_interaxial)?;
-            let own = envelope::rate_limited_envelope(&own_max, options.ease_rate * (1.0 - RATE_MARGIN));
-            (0..t.len()).any(|i| t[i] < ENVELOPE_SHARE * own[i])
-        };
-        if over.is_none() && settled {
-            let frames = solved_frames(rigs, &solved, &budgets, (&before, &measured), &t_max, &envelope);
-            let solution = Solution { frames, input, rigs: solved.clone(), max_interaxial, iterations: pass };
-            if !conservative || pass == MAX_ITERATIONS {
-                return Ok(solution);
-            }
-            let total = |s: &Solution| s.rigs.iter().map(|r| r.interaxial).sum::<f64>();
-            if fallback.as_ref().is_none_or(|f| total(&solution) > total(f)) {
-                fallback = Some(solution);
-            }
-            bracket = measured;
-            current = solved;
+        current = solved;
+        if let Some(i) = within.iter().position(|w| !w) {
+            last_over = i;
             continue;
         }
-        if pass == MAX_ITERATIONS {
-            return fallback.ok_or(SolveError::NotSettled { frame: rigs[over.unwrap_or(0)].time });
+        let frames = solved_frames(rigs, &current, &budgets, (&before, &measured), &t_max, &envelope);
+        let solution = Solution { frames, input, rigs: current.clone(), max_interaxial, iterations: pass };
+        // Close enough to what the frames allow: every frame within
+        // ENVELOPE_SHARE of the rate-limited envelope of what each frame
+        // can reach (its own bracket's maximum, below the smallest
+        // interaxial that was over budget there).
+        let close = options.keep_interaxial || {
+            let reach: Vec<f64> = (0..t.len()).map(|i| frame_t_max(fixed_u.as_deref(), i, measured[i], &aims[i]).min(search[i].reachable(max_interaxial))).collect();
+            let reach = envelope::rate_limited_envelope(&reach, options.ease_rate * (1.0 - RATE_MARGIN));
+            (0..t.len()).all(|i| t[i] >= ENVELOPE_SHARE * reach[i])
+        };
+        if close && settled {
+            return Ok(solution);
         }
-        for (b, m) in bracket.iter_mut().zip(measured) {
-            *b = Bracket::union(*b, m);
+        let total = |s: &Solution| s.rigs.iter().map(|r| r.interaxial).sum::<f64>();
+        if settled && best.as_ref().is_none_or(|b| total(&solution) > total(b)) {
+            best = Some(solution);
         }
-        current = solved;
     }
-    unreachable!("the loop returns on its last pass")
+    best.ok_or(SolveError::NotSettled { frame: rigs[last_over].time })
+}
+
+/// What the solve has learnt of one frame's interaxial over its passes.
+///
+/// A wider rig can see geometry a narrower one does not (a box at a frame
+/// edge), so the largest interaxial a frame allows is not a function of
+/// one bracket: it is found by bisection between the largest interaxial
+/// measured within budget (with the bracket its own rig saw) and the
+/// smallest measured over it.
+#[derive(Clone, Copy, Debug)]
+struct FrameSearch {
+    /// The largest interaxial whose rig held the budget, and its bracket.
+    feasible: Option<(f64, Option<Bracket>)>,
+    /// The smallest interaxial whose rig was over budget (∞: none yet).
+    infeasible: f64,
+    /// Every bracket measured (with the authored rig's), solved on while no
+    /// interaxial is known to hold: its maximum holds the budget for every
+    /// rig measured so far.
+    wide: Option<Bracket>,
+}
+
+impl FrameSearch {
+    fn new(authored: Option<Bracket>) -> FrameSearch {
+        FrameSearch { feasible: None, infeasible: f64::INFINITY, wide: authored }
+    }
+
+    /// The bracket to solve this frame on.
+    fn bracket(&self) -> Option<Bracket> {
+        self.feasible.map_or(self.wide, |(_, b)| b)
+    }
+
+    /// The interaxial this frame may be given on the next pass: the
+    /// geometric middle of the known-good and known-bad ones, until they
+    /// are within [`BISECTION_TOLERANCE`].
+    fn cap(&self, max_interaxial: f64) -> f64 {
+        match self.feasible {
+            Some((good, _)) if self.infeasible.is_finite() => {
+                if self.infeasible <= good * (1.0 + BISECTION_TOLERANCE) {
+                    good
+                } else {
+                    (good * self.infeasible).sqrt()
+                }
+            }
+            // Nothing held yet: below what did not.
+            None if self.infeasible.is_finite() => self.infeasible * (1.0 - BISECTION_TOLERANCE),
+            _ => max_interaxial,
+        }
+        .min(max_interaxial)
+    }
+
+    /// The most this frame is known to allow, at best: below the smallest
+    /// interaxial that was over budget.
+    fn reachable(&self, max_interaxial: f64) -> f64 {
+        match self.feasible {
+            Some((good, _)) if self.infeasible <= good * (1.0 + BISECTION_TOLERANCE) => good,
+            _ => self.infeasible,
+        }
+        .min(max_interaxial)
+    }
+
+    /// Learns from the rig of interaxial `t` on this frame, whose own
+    /// bracket was `measured`. Over budget on a bracket that `crept` (it
+    /// grew, and what the widened one allows is at least
+    /// [`ENVELOPE_SHARE`] of `t`), the frame is solved on the widened
+    /// bracket; otherwise (something came into view, or the solve's own
+    /// values missed on the bracket it used) `t` bounds the bisection.
+    fn record(&mut self, t: f64, measured: Option<Bracket>, within: bool, crept: bool) {
+        if within {
+            if self.feasible.is_none_or(|(good, _)| t >= good) {
+                self.feasible = Some((t, measured));
+            }
+            return;
+        }
+        self.wide = widened(self.wide, measured);
+        if crept {
+            if let Some((_, bracket)) = &mut self.feasible {
+                *bracket = widened(*bracket, measured);
+            }
+            return;
+        }
+        self.infeasible = self.infeasible.min(t);
+        // Over budget below an interaxial that held it (the convergence
+        // moved): what was learnt there no longer holds.
+        if self.feasible.is_some_and(|(good, _)| good >= t) {
+            self.feasible = None;
+        }
+    }
+}
+
+/// Frame `i`'s largest interaxial on `bracket`: at its imposed convergence,
+/// or with the convergence free.
+fn frame_t_max(fixed_u: Option<&[f64]>, i: usize, bracket: Option<Bracket>, aim: &FrameBudget) -> f64 {
+    match fixed_u {
+        Some(u) => envelope::t_max_at(u[i], bracket, aim),
+        None => envelope::t_max_free(bracket, aim),
+    }
+}
+
+/// The smallest bracket whose budget holds both: nothing in view (`None`)
+/// bounds only the parallax at infinity, so with geometry on the other side
+/// it widens the far end to infinity.
+fn widened(a: Option<Bracket>, b: Option<Bracket>) -> Option<Bracket> {
+    match (a, b) {
+        (Some(x), None) | (None, Some(x)) => Some(Bracket { near: x.near, far: f64::INFINITY }),
+        (a, b) => Bracket::union(a, b),
+    }
+}
+
+/// The convergence (`u = 1/C`) every frame must have, if one is imposed,
+/// and with `--converge-on` the prim's depths under `current`.
+#[allow(clippy::type_complexity)]
+fn imposed_convergence(scene: &Scene, index: &DetectIndex<'_>, prim_placements: &[usize], current: &[StereoRig], rigs: &[StereoRig], parallel: bool, target: &ConvergenceTarget) -> Result<(Option<Vec<f64>>, Option<Vec<f64>>), SolveError> {
+    Ok(match target {
+        _ if parallel => (Some(vec![0.0; rigs.len()]), None),
+        ConvergenceTarget::Keep => (Some(rigs.iter().map(|r| 1.0 / r.convergence).collect()), None),
+        ConvergenceTarget::Prim { path, at } => {
+            let depths = prim_depths(scene, index, prim_placements, current, *at, path)?;
+            // The convergence the layer will hold (a float), so the
+            // interaxial is solved for the value a reader sees.
+            (Some(depths.iter().map(|&d| 1.0 / as_float(d)).collect()), Some(depths))
+        }
+        ConvergenceTarget::Touch => (None, None),
+    })
 }
 
 /// Per frame: the maximum interaxial, the solved interaxial and `u = 1/C`.
 type Values = (Vec<f64>, Vec<f64>, Vec<f64>);
 
-fn solve_values(rigs: &[StereoRig], bracket: &[Option<Bracket>], aims: &[FrameBudget], fixed_u: Option<&[f64]>, options: &SolveOptions, cap: f64) -> Result<Values, SolveError> {
+fn solve_values(rigs: &[StereoRig], bracket: &[Option<Bracket>], aims: &[FrameBudget], fixed_u: Option<&[f64]>, options: &SolveOptions, caps: &[f64]) -> Result<Values, SolveError> {
     let n = rigs.len();
     let t_max: Vec<f64> = (0..n)
-        .map(|i| match fixed_u {
-            Some(u) => envelope::t_max_at(u[i], bracket[i], &aims[i]),
-            None => envelope::t_max_free(bracket[i], &aims[i]),
-        })
-        .map(|t| t.min(cap))
+        .map(|i| frame_t_max(fixed_u, i, bracket[i], &aims[i]))
+        .zip(caps)
+        .map(|(t, cap)| t.min(*cap))
         .collect();
     let t: Vec<f64> = if options.keep_interaxial {
         for i in 0..n {
@@ -374,7 +502,17 @@ fn solve_values(rigs: &[StereoRig], bracket: &[Option<Bracket>], aims: &[FrameBu
             let bands: Vec<(f64, f64)> = (0..n)
                 .map(|i| {
                     let (lo, hi) = envelope::convergence_band(t[i], bracket[i], &aims[i], 1.0 / rigs[i].far);
-                    (lo.min(hi), hi)
+                    let (lo, hi) = (lo.min(hi), hi);
+                    // Inside by the rounding of C to the layer's float:
+                    // where the ends are close to the screen, 1/C − 1/z is
+                    // a small difference and the rounding of C is large in
+                    // it, beyond BUDGET_MARGIN.
+                    let d = FLOAT_ROUNDING * lo.abs().max(hi.abs());
+                    if hi - lo > 2.0 * d {
+                        (lo + d, hi - d)
+                    } else {
+                        (0.5 * (lo + hi), 0.5 * (lo + hi))
+                    }
                 })
                 .collect();
             let (lo, hi): (Vec<f64>, Vec<f64>) = bands.into_iter().unzip();
@@ -546,6 +684,42 @@ mod tests {
         assert!((f.convergence_after - 30.0 / 7.0).abs() < 1e-5, "{f:?}");
         let (near, far) = f.parallax_at(f.bracket_after, f.interaxial_after, f.convergence_after).unwrap();
         assert!((far - 0.1).abs() < 1e-6 && (near + 0.2).abs() < 1e-6, "{near} {far}");
+    }
+
+    #[test]
+    fn a_frame_search_bisects_between_what_held_and_what_did_not() {
+        let b = |near, far| Some(Bracket { near, far });
+        let mut f = FrameSearch::new(b(2.0, 10.0));
+        assert_eq!((f.bracket(), f.cap(1.0), f.reachable(1.0)), (b(2.0, 10.0), 1.0, 1.0));
+        // Over at 0.8 (a box at 1.5 came into view): solved on both, below
+        // 0.8 by the tolerance.
+        f.record(0.8, b(1.5, 10.0), false, false);
+        assert_eq!((f.bracket(), f.cap(1.0), f.reachable(1.0)), (b(1.5, 10.0), 0.8 * 0.98, 0.8));
+        // Within at 0.2 without the box: solved on that, capped at
+        // sqrt(0.2 · 0.8) = 0.4.
+        f.record(0.2, b(2.0, 10.0), true, false);
+        assert_eq!(f.bracket(), b(2.0, 10.0));
+        assert!((f.cap(1.0) - 0.4).abs() < 1e-15);
+        f.record(0.4, b(2.0, 10.0), true, false);
+        // Over at 0.45 by a near end that crept to 1.99: solved on the
+        // widened bracket, the bisection untouched.
+        f.record(0.45, b(1.99, 10.0), false, true);
+        assert_eq!((f.bracket(), f.infeasible), (b(1.99, 10.0), 0.8));
+        f.record(0.405, b(1.5, 10.0), false, false);
+        // Within 2 %: the search of this frame is over at 0.4.
+        assert_eq!((f.cap(1.0), f.reachable(1.0)), (0.4, 0.4));
+        // Over below what held (the convergence moved): forgotten.
+        f.record(0.3, b(1.5, 10.0), false, false);
+        assert_eq!((f.feasible, f.infeasible, f.bracket()), (None, 0.3, b(1.5, 10.0)));
+    }
+
+    #[test]
+    fn nothing_in_view_widens_the_far_end_to_infinity() {
+        let b = Some(Bracket { near: 2.0, far: 10.0 });
+        assert_eq!(widened(b, None), Some(Bracket { near: 2.0, far: f64::INFINITY }));
+        assert_eq!(widened(None, b), Some(Bracket { near: 2.0, far: f64::INFINITY }));
+        assert_eq!(widened(None, None), None);
+        assert_eq!(widened(b, Some(Bracket { near: 3.0, far: 20.0 })), Some(Bracket { near: 2.0, far: 20.0 }));
     }
 
     #[test]

@@ -333,12 +333,52 @@ fn rig_shot(boxes: &[(DVec3, f64)], frames: usize, enter: usize, dolly: f64, t: 
     s
 }
 
+/// The step of [`reachable_interaxial`]'s scan of the interaxial.
+const SCAN: f64 = 1.05;
+/// Convergences tried per interaxial: `u = 1/C` from the far clipping plane
+/// to the near one, geometrically.
+const CONVERGENCES: usize = 24;
+
+/// Per frame, the largest interaxial `t` of a scan upward by [`SCAN`] from
+/// a hundredth of the cap before the first one for which no convergence of
+/// a grid of [`CONVERGENCES`] gives a rig whose own bracket is within
+/// budget: what the frame can reach, found without the solver.
+fn reachable_interaxial(s: &Scene, meter: &usdstereo::solve::bracket::BracketMeter<'_>, solution: &usdstereo::solve::Solution, budgets: &[usdstereo::solve::envelope::FrameBudget]) -> Vec<f64> {
+    use usdstereo::solve::{solved_input, within_budget};
+    let n = solution.rigs.len();
+    let authored = usdstereo::rig::build_rigs(&s.rig, &s.frames, &Default::default()).unwrap();
+    let (u_far, u_near) = (1.0 / authored[0].far, 1.0 / authored[0].near);
+    let grid: Vec<f64> = (0..CONVERGENCES).map(|j| u_far * (u_near / u_far).powf(j as f64 / (CONVERGENCES - 1) as f64)).collect();
+    let mut reach = vec![f64::NAN; n];
+    let mut t = solution.max_interaxial / 100.0;
+    let mut last = 0.0;
+    while reach.iter().any(|r| r.is_nan()) && t <= solution.max_interaxial * SCAN {
+        let mut holds = vec![false; n];
+        for &u in &grid {
+            let input = solved_input(&s.rig, &authored, &vec![t; n], &vec![u; n]).unwrap();
+            let rigs = usdstereo::rig::build_rigs(&input, &s.frames, &Default::default()).unwrap();
+            let brackets = meter.measure(&rigs);
+            for i in 0..n {
+                holds[i] |= within_budget(&rigs[i], brackets[i], &budgets[i]);
+            }
+        }
+        for i in 0..n {
+            if reach[i].is_nan() && !holds[i] {
+                reach[i] = last;
+            }
+        }
+        last = t;
+        t *= SCAN;
+    }
+    reach.iter().map(|r| if r.is_nan() { f64::INFINITY } else { *r }).collect()
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
 
     /// For random shots and rigs, the solved rig's own bracket is within
-    /// budget on every frame and the interaxial changes by at most the ease
-    /// rate.
+    /// budget on every frame, the interaxial changes by at most the ease
+    /// rate, and it is at least 90 % of what the frames can reach.
     #[test]
     fn the_solved_rig_holds_the_budget_and_the_ease(
         boxes in prop::collection::vec(((-3.0..3.0f64, -2.0..2.0f64, -60.0..-2.0f64), 0.2..2.0f64), 1..5),
@@ -361,13 +401,7 @@ proptest! {
             render_width: 1920,
             render_height: 1280,
         };
-        // A shot whose solve does not settle within MAX_ITERATIONS is
-        // refused with one line (SolveError::NotSettled), writing nothing:
-        // the property is about the shots it solves.
-        let solution = match solve::solve(&s, &rigs, &Default::default(), &[], &options) {
-            Err(solve::SolveError::NotSettled { .. }) => return Err(TestCaseError::reject("the solve did not settle")),
-            other => other.unwrap(),
-        };
+        let solution = solve::solve(&s, &rigs, &Default::default(), &[], &options).unwrap();
         let index = DetectIndex::none(&s);
         let meter = BracketMeter { scene: &s, counted: s.placements.len(), index: &index, colors: &[], mode: BracketMode::Exact, width: 64, height: 48 };
         let brackets = meter.measure(&solution.rigs);
@@ -379,9 +413,16 @@ proptest! {
         for w in ts.windows(2) {
             prop_assert!((w[1] - w[0]).abs() <= rate * w[0].min(w[1]) * (1.0 + 1e-6), "{} -> {}", w[0], w[1]);
         }
-        // How close to the envelope of its own brackets the solve comes is
-        // checked end to end on the sample shots (tests/integration/rig.rs):
-        // on random shots, a box at a frame edge that only a wider rig sees
-        // can stop the solve below it (README, "usdstereo rig", limits).
+        // As much depth as the frames allow: per frame, the largest
+        // interaxial (in steps of SCAN) below which some convergence holds
+        // the budget with the rig's own bracket; the solve is within 90 %
+        // of the rate-limited envelope of those, less one step.
+        let reach = reachable_interaxial(&s, &meter, &solution, &budgets);
+        let cap = solution.max_interaxial;
+        let reach: Vec<f64> = reach.iter().map(|r| r.min(cap)).collect();
+        let env = solve::envelope::rate_limited_envelope(&reach, rate);
+        for (i, t) in ts.iter().enumerate() {
+            prop_assert!(*t >= 0.9 * env[i] / SCAN, "frame {i}: t {t} below 90 % of the reachable envelope {} (reach {:?}, solved {:?})", env[i], reach, ts);
+        }
     }
 }
