@@ -330,7 +330,10 @@ mod tests {
 
     #[test]
     fn text_on_the_output_is_garbage_with_its_first_line() {
-        let mut s = sh("echo 'Warning: something printed'; echo 'the cause' >&2; exec sleep 30", Duration::from_secs(20));
+        // The cause is printed before the garbage: the child is killed as
+        // soon as the garbage is read, so anything it prints later may
+        // never be printed at all.
+        let mut s = sh("echo 'the cause' >&2; echo 'Warning: something printed'; exec sleep 30", Duration::from_secs(20));
         let t0 = Instant::now();
         assert_eq!(s.receive(), Err(Failure::Garbage { text: "Warning: something printed".into() }));
         assert!(t0.elapsed() < Duration::from_secs(5));
