@@ -19,9 +19,11 @@
 //!    (`FrameSearch`): the largest interaxial measured within budget, with
 //!    the bracket its own rig saw, and the smallest measured over it. The
 //!    next pass solves each frame on that bracket, capped at the geometric
-//!    middle of the two (bisection, to [`BISECTION_TOLERANCE`]); a frame
-//!    with no interaxial known to hold is solved on the union of every
-//!    bracket measured on it, which only shrinks its interaxial. It stops
+//!    middle of the two (bisection, to [`BISECTION_TOLERANCE`]); a bracket
+//!    that only crept (its ends moved a little with the eyes) is widened
+//!    instead, and a frame with no interaxial known to hold is solved on
+//!    the union of every bracket measured on it, below the smallest
+//!    interaxial that failed. It stops
 //!    when the solved rig's own bracket is within budget on every frame and
 //!    the interaxial is within [`ENVELOPE_SHARE`] of the rate-limited
 //!    envelope of what each frame can reach (its own bracket's maximum,
@@ -168,7 +170,8 @@ pub struct SolvedFrame {
     pub convergence_before: f64,
     pub convergence_after: f64,
     /// The largest interaxial the budget and the cap allow on this frame
-    /// (convergence free, on the solve's bracket).
+    /// (convergence free, on the solve's bracket, below the search's cap
+    /// where a wider rig was found over budget).
     pub t_max: f64,
     /// The rate-limited envelope of `t_max` on this frame.
     pub envelope: f64,
