@@ -773,16 +773,21 @@ class SceneReader:
             skinned = iter(points)
             return self.emit_frames(path, color, left_handed,
                                     (frame(next(skinned), topology(i)) for i in range(len(self.times))))
-        if points is None and not any(a and a.ValueMightBeTimeVarying() for a in attrs):
-            # Static (most meshes): read once, straight into the batch.
-            f = frame(attrs[0].Get(self.time_codes[0]) if attrs[0] else None, topology(0))
-            return [] if f is None else [(self._emit_mesh(path, color, left_handed, f, None), None, None)]
         frames = self._per_frame(attrs, points)
+        # The first frame's points, read once: they also say whether the
+        # mesh is big enough for the workers.
+        first = attrs[0].Get(self.time_codes[frames[0]]) if points is None and attrs[0] else None
+        if points is None and len(frames) == 1:
+            # Static (most meshes): read once, straight into the batch.
+            f = frame(first, topology(0))
+            return [] if f is None else [(self._emit_mesh(path, color, left_handed, f, None), None, None)]
 
         def read(k):
             i = frames[k]
-            return frame(points if points is not None else attrs[0].Get(self.time_codes[i]) if attrs[0] else None, topology(i))
-        if len(frames) > 1 and points is None and attrs[0] and len(attrs[0].Get(self.time_codes[0]) or []) >= PARALLEL_MIN_POINTS:
+            if points is not None:
+                return frame(points, topology(i))
+            return frame(first if k == 0 else attrs[0].Get(self.time_codes[i]) if attrs[0] else None, topology(i))
+        if len(frames) > 1 and len(first or []) >= PARALLEL_MIN_POINTS:
             # A big mesh read on every frame (an FX cache): pxr decodes each
             # frame on one core, so forked workers read frames in turn.
             return self.emit_frames(path, color, left_handed, workers.in_order(read, len(frames)))
