@@ -62,6 +62,8 @@ XFORM_CACHE_PRIMS = 8192
 # `_emit_mesh`'s mark for a mesh whose per-frame points follow its batch.
 STREAMED = object()
 _END = object()
+# A mesh's arrays, in the order of its data tuple (points, counts, indices, holes).
+MESH_BLOCKS = ("points", "counts", "indices", "holes")
 
 
 def _joined(arrays):
@@ -401,6 +403,92 @@ def _parent_path(path):
 
 # What the traversal asks of a prim's type (SceneReader.kind).
 PrimKind = namedtuple("PrimKind", "imageable xformable gprim mesh point_instancer skel_root")
+# A plain gprim in SceneReader.plan_stage's chunks: its opinions are read
+# by the chunk's reader, from its parent's state.
+Unit = namedtuple("Unit", "prim kind parent_state under_skel_root")
+# What SceneReader._filter says the pass does with a prim.
+VISIT, PASS, PRUNE = "visit", "pass", "prune"
+HIDDEN_PURPOSES = (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy)
+# Plain gprims per chunk of SceneReader.read_stage: enough that a chunk's
+# pickle and replay cost little beside its reading, few enough that the
+# processes share a stage of a few thousand meshes (a stage of fewer than
+# two chunks is read by this process alone).
+SHARD_UNITS = 256
+
+
+class Captured:
+    """What `SceneReader.read_units` read in a chunk, in arrays (a chunk
+    crosses a pipe: a few large arrays pickle at memory speed, thousands of
+    small ones at a few µs each). `records`, in order: a batch of meshes
+    (`SceneReader._new_batch`'s, its blocks joined) or a shape (its dict);
+    their ids count from 0 in that order. `placements`: a `Placements`
+    (tuples while the chunk is read). `stats`: the counters it added."""
+
+    __slots__ = ("records", "placements", "stats")
+
+    def __init__(self):
+        self.records, self.placements, self.stats = [], [], {}
+
+    def take_batch(self, reader):
+        """Moves the reader's pending meshes into `records`."""
+        batch = reader.batch
+        if batch["paths"]:
+            for name in MESH_BLOCKS:
+                batch[name] = _joined(batch[name])
+            self.records.append(batch)
+            reader._new_batch()
+
+    def finish(self, reader):
+        self.take_batch(reader)
+        self.placements = Placements.of(self.placements)
+
+
+class Placements:
+    """Placements in arrays, as a `placements` message carries them: the
+    mesh ids [n], the first frame's transforms [n,16], the animated ones
+    [(index, [F,16])], the visibility where not always visible
+    [(index, [F] bool)] and the labels."""
+
+    __slots__ = ("mesh", "static", "animated", "visibility", "labels")
+
+    def __init__(self, mesh, static, animated, visibility, labels):
+        self.mesh, self.static, self.animated, self.visibility, self.labels = mesh, static, animated, visibility, labels
+
+    @staticmethod
+    def of(items):
+        """From (mesh id, transform Track, visibility Track, label) items."""
+        n = len(items)
+        mesh = np.zeros(n, dtype=np.int64)
+        static = np.zeros((n, 16))
+        animated, visibility, labels = [], [], []
+        for j, (m, xf, vis, label) in enumerate(items):
+            mesh[j] = m
+            labels.append(label)
+            if xf.animated():
+                animated.append((j, xf.frames.reshape(-1, 16)))
+                static[j] = xf.frames[0].reshape(16)
+            else:
+                static[j] = xf.static.reshape(16)
+            if vis.frames is not None and not np.all(vis.frames):
+                visibility.append((j, np.asarray(vis.frames, dtype=bool)))
+        return Placements(mesh, static, animated, visibility, labels)
+
+    @staticmethod
+    def joined(blocks):
+        if len(blocks) == 1:
+            return blocks[0]
+        out = Placements(np.concatenate([b.mesh for b in blocks]), np.concatenate([b.static for b in blocks]), [], [], [])
+        offset = 0
+        for b in blocks:
+            out.animated.extend((offset + j, a) for j, a in b.animated)
+            out.visibility.extend((offset + j, v) for j, v in b.visibility)
+            out.labels.extend(b.labels)
+            offset += len(b.labels)
+        return out
+
+    def rebased(self, base):
+        """The same placements of meshes whose ids start at `base`."""
+        return Placements(self.mesh + base, self.static, self.animated, self.visibility, self.labels)
 
 
 class Track:
@@ -468,6 +556,7 @@ class SceneReader:
         # sent; meshes emitted for a gprim outside any prototype have exactly one.
         self.placed, self.placed_sent = [], 0
         self.placing_once = False
+        self.capture = None  # a Captured while read_units reads a chunk
         self._new_batch()
 
     def display_color(self, prim):
@@ -567,20 +656,43 @@ class SceneReader:
 
     # -- traversal
 
+    def _filter(self, prim, path, kind, parent, names, root_path):
+        """`prim`'s state from its parent's and its own authored opinions
+        (`names`), and what the pass does with it: VISIT (it may draw),
+        PASS (it does not draw; its children may) or PRUNE (neither it nor
+        its children). `root_path` is the prototype's root, None on the
+        stage."""
+        state = self.inherited_state(prim, parent, names) if names else parent
+        if path == root_path and state[2]:
+            state = state[:2] + (False,)  # transforms are relative to the root: its own ops do not count
+        if self.include_generated:
+            # Review renders: the tool's own geometry (floating windows)
+            # counts, even below the rig prim; nothing else there does.
+            if path in self.exclude or (not is_generated(prim) and self._in_excluded(prim)):
+                return state, PASS
+        elif path in self.exclude or is_generated(prim):
+            return state, PRUNE
+        if not kind.imageable:
+            return state, PASS
+        purpose, vis, _ = state
+        if purpose in HIDDEN_PURPOSES or not _visible_anywhere(vis):
+            return state, PRUNE
+        return state, VISIT
+
     def collect(self, root, in_prototype, items=None):
         """Items (mesh id, transform Track relative to root, visibility Track,
         label suffix) of every drawable gprim under `root`, appended to
-        `items` (the stage's placements, sent as batches flush) or to a new
-        list. One Usd.PrimRange pass: each prim's purpose, visibility and
-        transform variability come from its parent's (a stack of the
-        ancestors' states) and its own authored opinions."""
+        `items` or to a new list. One Usd.PrimRange pass: each prim's
+        purpose, visibility and transform variability come from its
+        parent's (a stack of the ancestors' states) and its own authored
+        opinions. The stage itself is read by `read_stage`, which finds
+        the same items."""
         items = [] if items is None else items
-        rel_root = root if in_prototype else None
         if in_prototype and root.IsInstance():
             return self.prototype_items(root.GetPrototype())
         root_path = root.GetPath().pathString
+        in_root = root_path if in_prototype else None
         stack = [(_parent_path(root_path), self.state_above(root, in_prototype))]
-        hidden = (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy)
         it = iter(Usd.PrimRange(root, Usd.PrimDefaultPredicate))
         for prim in it:
             path = prim.GetPath().pathString
@@ -589,47 +701,163 @@ class SceneReader:
                 stack.pop()
             kind = self.kind(prim)
             names = prim.GetAuthoredPropertyNames() if kind.imageable else ()
-            state = self.inherited_state(prim, stack[-1][1], names) if names else stack[-1][1]
-            if in_prototype and path == root_path and state[2]:
-                state = state[:2] + (False,)  # transforms are relative to the root: its own ops do not count
+            state, verdict = self._filter(prim, path, kind, stack[-1][1], names, in_root)
             stack.append((path, state))
-            if self.include_generated:
-                # Review renders: the tool's own geometry (floating windows)
-                # counts, even below the rig prim; nothing else there does.
-                if path in self.exclude:
-                    continue
-                if not is_generated(prim) and self._in_excluded(prim):
-                    continue
-            elif path in self.exclude or is_generated(prim):
+            if verdict is PRUNE or (verdict is VISIT and self.visit(
+                    prim, path, kind, state, names, root if in_prototype else None, items)):
                 it.PruneChildren()
-                continue
-            if not kind.imageable:
-                continue
-            purpose, vis, varies = state
-            if purpose in hidden or not _visible_anywhere(vis):
-                it.PruneChildren()
-                continue
-            suffix = path[len(root_path):] if in_prototype else path
-            if kind.point_instancer:
-                it.PruneChildren()
-                items.extend(self.instancer_items(prim, rel_root, vis, suffix, varies))
-            elif prim.IsInstance() and prim != root:
-                xf = self.transform(prim, rel_root, varies)
-                for mesh, rel, v, sub in self.prototype_items(prim.GetPrototype()):
-                    items.append((mesh, compose(rel, xf), both(v, vis), suffix + sub))
-            elif kind.gprim:
-                # One gprim may draw several meshes (one per topology over
-                # the range), each on its own frames, or travel with its
-                # skeleton instead of its own transform (UsdSkel).
-                own = None
-                for mesh, xf, frames in self.add_gprim(prim, in_prototype, path, names, kind.mesh):
-                    if xf is None:
-                        own = own or self.transform(prim, rel_root, varies)
-                    items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
-            elif kind.skel_root and not in_prototype:
-                self.skinning.add_root(prim)
-                self.skel_roots = True
         return items
+
+    def visit(self, prim, path, kind, state, names, root, items):
+        """Appends the items a prim the pass visits draws (itself, its
+        instance's prototype, its point instancer's instances) to `items`;
+        `root` is the prototype's root prim, None on the stage. True when
+        its children are not to be visited (they were drawn through it)."""
+        _, vis, varies = state
+        suffix = path if root is None else path[len(root.GetPath().pathString):]
+        if kind.point_instancer:
+            items.extend(self.instancer_items(prim, root, vis, suffix, varies))
+            return True
+        if prim.IsInstance() and prim != root:
+            xf = self.transform(prim, root, varies)
+            for mesh, rel, v, sub in self.prototype_items(prim.GetPrototype()):
+                items.append((mesh, compose(rel, xf), both(v, vis), suffix + sub))
+            return True
+        if kind.gprim:
+            # One gprim may draw several meshes (one per topology over
+            # the range), each on its own frames, or travel with its
+            # skeleton instead of its own transform (UsdSkel).
+            own = None
+            for mesh, xf, frames in self.add_gprim(prim, root is not None, path, names, kind.mesh):
+                if xf is None:
+                    own = own or self.transform(prim, root, varies)
+                items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
+        elif kind.skel_root and root is None:
+            self.skinning.add_root(prim)
+            self.skel_roots = True
+        return False
+
+    def read_stage(self):
+        """The stage's items, appended to `self.placed` (sent as batches
+        flush): those `collect` finds, in its order.
+
+        A gprim's own opinions, geometry and transform cost about 100 µs
+        of pxr per mesh, on one core (pxr holds the GIL), so the pass is
+        split to run on every core. `plan_stage` walks the stage once and
+        lists its jobs: a run of up to SHARD_UNITS plain gprims (no
+        instance, none under a SkelRoot) is a chunk; anything else that
+        draws (an instance, a point instancer, a skinned character) is a job
+        of its own. Chunks are read by this process and forked workers in
+        turn (`workers.in_order`), each into a `Captured` record of the
+        meshes and placements it found, which this process replays; it does
+        the other jobs itself, in the walk's order. So the meshes, their
+        ids and the bytes sent are those of one process reading the stage
+        alone, whatever the number of cores."""
+        if self.include_generated:
+            self.collect(self.stage.GetPseudoRoot(), False, self.placed)
+            return
+        jobs = self.plan_stage()
+        chunks = [j for j in jobs if isinstance(j, list)]
+        captured = workers.in_order(lambda k: self.read_units(chunks[k]), len(chunks), share_here=False)
+        try:
+            for job in jobs:
+                if isinstance(job, list):
+                    self.replay(next(captured))
+                else:
+                    prim, path, kind, state, names = job
+                    self.visit(prim, path, kind, state, names, None, self.placed)
+        finally:
+            captured.close()
+
+    def plan_stage(self):
+        """One Usd.PrimRange pass (pre- and post-visits) over the stage: the
+        jobs of `read_stage`. A chunk is a list of units (prim, kind, its
+        parent's state); a job of its own is (prim, path, kind, state,
+        authored names), its filters passed. A plain gprim's own opinions
+        and path are left to the chunk's reader; should a child of one be
+        met (a gprim under a gprim), the gprim's state is found then."""
+        jobs, chunk = [], []
+        root = self.stage.GetPseudoRoot()
+        # Per open prim, ancestors first: (state, under a SkelRoot, pruned),
+        # or the unit tuple of a plain gprim whose state is not read yet.
+        stack = [(self.state_above(root, False), False, False)]
+        it = iter(Usd.PrimRange.PreAndPostVisit(root, Usd.PrimDefaultPredicate))
+        for prim in it:
+            if it.IsPostVisit():
+                stack.pop()
+                continue
+            top = stack[-1]
+            if isinstance(top, Unit):
+                # A child of a plain gprim: its state is the gprim's.
+                u_prim, u_kind, u_parent, under_skel = top
+                u_path = u_prim.GetPath().pathString
+                names = u_prim.GetAuthoredPropertyNames()
+                state, verdict = self._filter(u_prim, u_path, u_kind, u_parent, names, None)
+                top = stack[-1] = (state, under_skel, verdict is PRUNE)
+            parent_state, under_skel, pruned = top
+            if pruned:
+                stack.append(top)
+                it.PruneChildren()
+                continue
+            kind = self.kind(prim)
+            if kind.gprim and not under_skel and not prim.IsInstance():
+                unit = Unit(prim, kind, parent_state, under_skel)
+                chunk.append(unit)
+                stack.append(unit)
+                if len(chunk) == SHARD_UNITS:
+                    jobs.append(chunk)
+                    chunk = []
+                continue
+            path = prim.GetPath().pathString
+            names = prim.GetAuthoredPropertyNames() if kind.imageable else ()
+            state, verdict = self._filter(prim, path, kind, parent_state, names, None)
+            stack.append((state, under_skel or kind.skel_root, verdict is PRUNE))
+            if verdict is PRUNE:
+                it.PruneChildren()
+            elif verdict is VISIT and (kind.gprim or kind.point_instancer or kind.skel_root or prim.IsInstance()):
+                if chunk:
+                    jobs.append(chunk)
+                    chunk = []
+                jobs.append((prim, path, kind, state, names))
+                if kind.point_instancer or prim.IsInstance():
+                    it.PruneChildren()
+        if chunk:
+            jobs.append(chunk)
+        return jobs
+
+    def read_units(self, units):
+        """Reads a chunk of plain gprims (`plan_stage`) into a `Captured`:
+        the meshes and shapes they draw, with ids counted from 0, and their
+        placements."""
+        saved = self.mesh_count, self.stats, self.batch
+        captured = self.capture = Captured()
+        self.mesh_count, self.stats = 0, captured.stats
+        self._new_batch()
+        try:
+            for prim, kind, parent, _ in units:
+                path = prim.GetPath().pathString
+                names = prim.GetAuthoredPropertyNames()
+                state, verdict = self._filter(prim, path, kind, parent, names, None)
+                if verdict is VISIT:
+                    self.visit(prim, path, kind, state, names, None, captured.placements)
+            captured.finish(self)
+            return captured
+        finally:
+            self.capture = None
+            self.mesh_count, self.stats, self.batch = saved
+
+    def replay(self, captured):
+        """Sends what `read_units` captured as if it were read here: each
+        mesh and shape takes the next id, and its placements that id."""
+        base = self.mesh_count
+        for record in captured.records:
+            if "paths" in record:
+                self.add_batch(record)
+            else:
+                self._emit_shape(record)
+        self.placed.append(captured.placements.rebased(base))
+        for k, n in captured.stats.items():
+            self.stats[k] = self.stats.get(k, 0) + n
 
     def prototype_items(self, proto):
         key = str(proto.GetPath())
@@ -910,28 +1138,31 @@ class SceneReader:
         size = pts.nbytes + 4 * (len(counts) + len(indices))
         # A big mesh (a frame of an FX cache) travels in a batch of its own:
         # its arrays are sent as they are, not copied into a joined one.
-        big = size >= BATCH_BYTES // 8
-        if self.shapes or (big and self.batch["paths"]):
+        # (While a chunk is captured, its meshes stay in its batch.)
+        capturing = self.capture is not None
+        big = size >= BATCH_BYTES // 8 and not capturing
+        if not capturing and (self.shapes or (big and self.batch["paths"])):
             self.flush_batch()
         b = self.batch
         b["paths"].append(path)
         b["colors"].append(color)
         b["left_handed"].append(left_handed)
         b["placed_once"].append(self.placing_once)
-        b["points"].append(pts)
-        b["counts"].append(counts)
-        b["indices"].append(indices)
-        b["holes"].append(holes)
+        for name, a in zip(MESH_BLOCKS, data):
+            b[name].append(a)
+            b["n_" + name].append(len(a))
         b["bytes"] += size
         if animated is STREAMED:
+            assert not capturing, "a streamed mesh is read by the bridge itself"
+
             b["streamed"].append(len(b["paths"]) - 1)
         elif animated is not None:
             b["animated"].append((len(b["paths"]) - 1, animated))
             b["bytes"] += animated.nbytes
-        self.stats["meshes"] += 1
+        self.stats["meshes"] = self.stats.get("meshes", 0) + 1
         mid = self.mesh_count
         self.mesh_count += 1
-        if big or b["bytes"] > MESH_BATCH_BYTES:
+        if (big or b["bytes"] > MESH_BATCH_BYTES) and not capturing:
             self.flush_batch()
         return mid
 
@@ -954,11 +1185,7 @@ class SceneReader:
             shape = dict(key)
             shape["path"] = path
             shape["display_color"] = color
-            self.flush_batch()
-            self.shapes.append(shape)
-            self.stats["shapes"] += 1
-            mid = self.mesh_count
-            self.mesh_count += 1
+            mid = self._emit_shape(shape)
             if len(groups) == 1:
                 out.append((mid, None, None))
             else:
@@ -966,6 +1193,18 @@ class SceneReader:
                 mask[on] = True
                 out.append((mid, None, Track(frames=mask)))
         return out
+
+    def _emit_shape(self, shape):
+        """Adds one shape after the pending meshes and returns its id."""
+        if self.capture is not None:
+            self.capture.take_batch(self)
+            self.capture.records.append(shape)
+        else:
+            self.flush_batch()
+            self.shapes.append(shape)
+            self.stats["shapes"] += 1  # a captured one is counted when replayed
+        self.mesh_count += 1
+        return self.mesh_count - 1
 
     def shape_params(self, prim, t):
         def get(name):
@@ -996,8 +1235,33 @@ class SceneReader:
         return None
 
     def _new_batch(self):
-        self.batch = {"paths": [], "left_handed": [], "placed_once": [], "points": [], "counts": [], "indices": [],
-                      "holes": [], "animated": [], "streamed": [], "colors": [], "bytes": 0}
+        """The pending meshes: per mesh, its path, colour, handedness, whether
+        it is placed once and its arrays' lengths (`n_points`, ...); its
+        arrays in blocks (`points`, ...: one per mesh, or one per chunk a
+        worker read, `Captured.take_batch`), joined when sent."""
+        self.batch = {"paths": [], "left_handed": [], "placed_once": [], "animated": [], "streamed": [],
+                      "colors": [], "bytes": 0}
+        for name in MESH_BLOCKS:
+            self.batch[name], self.batch["n_" + name] = [], []
+
+    def add_batch(self, batch):
+        """Appends a captured chunk's meshes (`Captured.take_batch`) to the
+        pending ones, as `_emit_mesh` would one by one; returns the first id."""
+        if self.shapes:
+            self.flush_batch()
+        b = self.batch
+        offset = len(b["paths"])
+        for name in ("paths", "left_handed", "placed_once", "colors") + tuple("n_" + n for n in MESH_BLOCKS):
+            b[name].extend(batch[name])
+        for name in MESH_BLOCKS:
+            b[name].append(batch[name])
+        b["animated"].extend((offset + i, a) for i, a in batch["animated"])
+        b["bytes"] += batch["bytes"]
+        first = self.mesh_count
+        self.mesh_count += len(batch["paths"])
+        if b["bytes"] > MESH_BATCH_BYTES:
+            self.flush_batch()
+        return first
 
     def flush_batch(self):
         """Sends pending meshes (and shapes), keeping mesh ids in order."""
@@ -1008,13 +1272,13 @@ class SceneReader:
                 "type": "meshes",
                 "paths": b["paths"],
                 "left_handed": b["left_handed"],
-                "point_counts": w.blob([len(p) for p in b["points"]], "u32"),
+                "point_counts": w.blob(b["n_points"], "u32"),
                 "points": w.blob(_joined(b["points"]), "f32"),
-                "face_counts_len": w.blob([len(c) for c in b["counts"]], "u32"),
+                "face_counts_len": w.blob(b["n_counts"], "u32"),
                 "face_counts": w.blob(_joined(b["counts"]), "i32"),
-                "indices_len": w.blob([len(c) for c in b["indices"]], "u32"),
+                "indices_len": w.blob(b["n_indices"], "u32"),
                 "indices": w.blob(_joined(b["indices"]), "i32"),
-                "holes_len": w.blob([len(c) for c in b["holes"]], "u32"),
+                "holes_len": w.blob(b["n_holes"], "u32"),
                 "holes": w.blob(_joined(b["holes"]), "i32"),
                 "animated": [{"mesh": i, "points": w.blob(a, "f32")} for i, a in b["animated"]],
                 "streamed": b["streamed"],
@@ -1029,33 +1293,36 @@ class SceneReader:
         # The stage's placements found so far follow the meshes they draw,
         # so the tool can finish with a mesh drawn once as soon as it has it.
         if self.placed:
-            self.send_placements(self.placed)
-            self.placed_sent += len(self.placed)
+            self.placed_sent += self.send_placements(self.placed)
             del self.placed[:]  # the same list collect appends to
 
     def send_placements(self, items):
-        w = protocol.Writer()
-        n = len(items)
-        mesh = np.zeros(n, dtype=np.uint32)
-        static = np.zeros((n, 16))
-        animated, visibility, labels = [], [], []
-        for j, (m, xf, vis, label) in enumerate(items):
-            mesh[j] = m
-            labels.append(label)
-            if xf.animated():
-                animated.append({"placement": j, "to_world": w.blob(xf.frames.reshape(-1, 16), "f64")})
-                static[j] = xf.frames[0].reshape(16)
+        """Sends placements: (mesh id, transform Track, visibility Track,
+        label) items and `Placements` blocks, in order, as one message;
+        returns how many."""
+        blocks, loose = [], []
+        for item in items:
+            if isinstance(item, Placements):
+                if loose:
+                    blocks.append(Placements.of(loose))
+                    loose = []
+                blocks.append(item)
             else:
-                static[j] = xf.static.reshape(16)
-            if vis.frames is not None and not np.all(vis.frames):
-                visibility.append({"placement": j, "visible": w.blob(vis.frames.astype(np.uint8), "u8")})
-        w.send(self.out, {"type": "placements", "labels": labels, "mesh": w.blob(mesh, "u32"),
-                          "static_to_world": w.blob(static, "f64"), "animated": animated,
-                          "visibility": visibility})
-        self.stats["placements"] += n
+                loose.append(item)
+        if loose or not blocks:
+            blocks.append(Placements.of(loose))
+        p = Placements.joined(blocks)
+        w = protocol.Writer()
+        w.send(self.out, {"type": "placements", "labels": p.labels, "mesh": w.blob(p.mesh, "u32"),
+                          "static_to_world": w.blob(p.static, "f64"),
+                          "animated": [{"placement": j, "to_world": w.blob(a, "f64")} for j, a in p.animated],
+                          "visibility": [{"placement": j, "visible": w.blob(v.astype(np.uint8), "u8")}
+                                         for j, v in p.visibility]})
+        self.stats["placements"] += len(p.labels)
+        return len(p.labels)
 
     def run(self):
-        self.collect(self.stage.GetPseudoRoot(), False, self.placed)
+        self.read_stage()
         self.flush_batch()
         if not self.placed_sent:
             self.send_placements([])
@@ -1472,6 +1739,8 @@ def main():
                 raise BridgeError("request", f"unknown request {kind!r}")
         except BridgeError as e:
             protocol.send(out, {"type": "error", "kind": e.kind, "message": e.message})
+        except workers.SettingError as e:
+            protocol.send(out, {"type": "error", "kind": "request", "message": str(e)})
         except Tf.ErrorException as e:
             protocol.send(out, {"type": "error", "kind": "stage", "message": _first_line(e)})
         except Exception as e:  # a bug here must still be one line for the user

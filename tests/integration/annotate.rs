@@ -120,9 +120,10 @@ fn instancing_matches_the_reference() {
 /// and transform: through typeless prims (whose purpose and visibility
 /// attributes are no opinions), a blocked purpose, guide and proxy above,
 /// visibility animated two levels up, an animated op xformOpOrder does not
-/// use, an animated ancestor. Same masks and prims as the reference (pxr's
-/// ComputePurpose, ComputeVisibility and ComputeLocalToWorldTransform per
-/// prim), and the cases do decide: some copies are drawn, some never.
+/// use, an animated ancestor, a gprim under a gprim. Same masks and prims
+/// as the reference (pxr's ComputePurpose, ComputeVisibility and
+/// ComputeLocalToWorldTransform per prim), and the cases do decide: some
+/// copies are drawn, some never.
 #[test]
 fn inherited_purpose_visibility_and_motion_match_the_reference() {
     let dir = tempdir();
@@ -143,6 +144,49 @@ fn inherited_purpose_visibility_and_motion_match_the_reference() {
     for prim in made["hidden"].as_array().unwrap().iter().filter_map(Value::as_str) {
         assert!(!violating.contains(prim), "{prim} should never be drawn");
     }
+}
+
+/// A stage of many gprims is read in chunks by several bridge processes in
+/// turn (`SceneReader.read_stage`). With the inherited cases spread over
+/// chunks between 1,300 plain gprims (a gprim under a gprim among them), the layer
+/// is byte for byte the one a single process writes, and its masks and
+/// violating prims are those of the same cases without the crowd (which
+/// never violates; `inherited_purpose_visibility_and_motion_match_the_reference`
+/// checks those against the reference).
+#[test]
+fn many_gprims_read_by_several_processes_give_one_process_answer() {
+    let dir = tempdir();
+    let plain = py_json("tests/support/make_inherited_shot.py", [dir.path().join("plain").to_str().unwrap()]);
+    let crowded = py_json("tests/support/make_inherited_shot.py", [dir.path().join("crowd").to_str().unwrap(), "--crowd", "1300"]);
+    let run = |stage: &str, processes: &str, name: &str| {
+        let layer = dir.path().join(format!("{name}.stereo.usda"));
+        let report = dir.path().join(format!("{name}.json"));
+        let out = std::process::Command::new(bin())
+            .args(["annotate", stage, "-o", layer.to_str().unwrap(), "--report", report.to_str().unwrap(), "-q"])
+            .env_clear()
+            .env("PATH", "/usr/bin:/bin")
+            .env("HOME", std::env::temp_dir())
+            .env("USDSTEREO_BRIDGE_PROCESSES", processes)
+            .output()
+            .expect("run usdstereo");
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        (std::fs::read(&layer).unwrap(), read_json(&report))
+    };
+    let (plain, crowded) = (plain["shot"].as_str().unwrap(), crowded["shot"].as_str().unwrap());
+    let (_, alone) = run(plain, "1", "plain");
+    let (one, one_report) = run(crowded, "1", "one");
+    let (three, three_report) = run(crowded, "3", "three");
+    assert!(one == three, "three bridge processes wrote another layer than one");
+    assert_eq!(one_report["frames"], three_report["frames"]);
+    assert_eq!(one_report["frames"], alone["frames"], "the crowd changed the masks or the violating prims");
+    // A bad setting is one clear line, not a traceback.
+    let bad = std::process::Command::new(bin())
+        .args(["annotate", crowded, "-o", dir.path().join("bad.usda").to_str().unwrap(), "-q"])
+        .env("USDSTEREO_BRIDGE_PROCESSES", "many")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && stderr.contains("USDSTEREO_BRIDGE_PROCESSES") && stderr.lines().count() == 1, "{stderr}");
 }
 
 #[test]

@@ -3,7 +3,7 @@
 purpose, visibility and transform, through typeless prims, blocked and
 ignored opinions, animated visibility and unused animated ops.
 
-    .venv/bin/python tests/support/make_inherited_shot.py OUT_DIR
+    .venv/bin/python tests/support/make_inherited_shot.py OUT_DIR [--crowd N]
 
 The shot sublayers sample_stages/street_offaxis.usda and adds, under
 /World/Pass, copies (internal references) of two prims that violate the
@@ -13,6 +13,11 @@ exact reference (tests/support/reference.py, which asks pxr's
 ComputePurpose, ComputeVisibility and ComputeLocalToWorldTransform per
 prim) says which are drawn. Prints {"shot", "drawn", "hidden"}: the copies
 that must be drawn on some frame and those never drawn.
+
+--crowd N adds N small static meshes far behind the street, half before
+the cases and half after: a stage of that many gprims is read by several
+processes in turn (the bridge's SceneReader.read_stage), with the cases in
+different chunks.
 """
 import json
 import os
@@ -31,8 +36,20 @@ def copy(stage, path, source):
     return path
 
 
+def crowd(stage, root, n):
+    """n one-triangle meshes 5 km behind the street (never violating)."""
+    UsdGeom.Scope.Define(stage, root)
+    for k in range(n):
+        m = UsdGeom.Mesh.Define(stage, f"{root}/M{k:05d}")
+        x, y = (k % 50) * 4.0, (k // 50) * 4.0
+        m.CreatePointsAttr([(x, y, -5000.0), (x + 1, y, -5000.0), (x, y + 1, -5000.0)])
+        m.CreateFaceVertexCountsAttr([3])
+        m.CreateFaceVertexIndicesAttr([0, 1, 2])
+
+
 def main():
     out = sys.argv[1]
+    n_crowd = int(sys.argv[sys.argv.index("--crowd") + 1]) if "--crowd" in sys.argv else 0
     path = os.path.join(out, "inherited.usda")
     stage = Usd.Stage.CreateNew(path)
     layer = stage.GetRootLayer()
@@ -45,6 +62,8 @@ def main():
     first = street.startTimeCode
     drawn, hidden = [], []
 
+    if n_crowd:
+        crowd(stage, "/World/CrowdBefore", n_crowd // 2)
     UsdGeom.Scope.Define(stage, "/World/Pass")
     # A typeless prim is not Imageable: its purpose and visibility
     # attributes are not opinions (pxr ignores them; so must the pass).
@@ -89,6 +108,10 @@ def main():
     op.Set((60.0, 0.0, -300.0), first + 47)
     stage.DefinePrim("/World/Pass/Slide/Typeless")
     drawn.append(copy(stage, "/World/Pass/Slide/Typeless/Van", VAN))
+    # A gprim under a gprim: its parent's transform, then its own.
+    drawn.append(copy(stage, "/World/Pass/Slide/Typeless/Van/Van", VAN))
+    if n_crowd:
+        crowd(stage, "/World/CrowdAfter", n_crowd - n_crowd // 2)
     layer.Save()
     print(json.dumps({"shot": path, "drawn": drawn, "hidden": hidden}))
     return 0
