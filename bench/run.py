@@ -20,8 +20,10 @@ mesh's points and topology once into numpy, write a one-prim layer) is run
 alternately with annotate, --repeat times each, in the same run; the
 ratios annotate / floor (wall time, medians; and CPU time, user + system
 of the whole process tree, which a loaded machine disturbs less) and bridge
-peak / floor peak (memory, largest of each) are printed, and the tool's own
-peak per placed triangle.
+peak / floor peak (memory, largest of each: the bridge and its forked
+workers together against the floor, pages a worker shares with the bridge
+counted once, TreeSampler; the bridge's largest single resident set
+beside it) are printed, and the tool's own peak per placed triangle.
 
 For each, `usdstereo annotate` is run --repeat times (median reported): the
 end-to-end wall time, its split (read: bridge start and scene read;
@@ -79,10 +81,10 @@ TARGETS = {
     ("c", "rss_mb"): (2048.0, "max", "peak memory ≤ 2 GB"),
     ("c", "not_expanded"): (1.0, "min", "instances never expanded"),
     ("d", "floor_ratio"): (1.5, "max", "annotate ≤ 1.5x the pxr floor (same run)"),
-    ("d", "floor_memory_ratio"): (1.3, "max", "bridge peak ≤ 1.3x the pxr floor's"),
+    ("d", "floor_memory_ratio"): (1.3, "max", "bridge (+ workers) peak ≤ 1.3x the pxr floor's"),
     ("d", "tool_bytes_per_triangle"): (35.0, "max", "tool ≤ 35 bytes per placed triangle"),
     ("e", "floor_ratio"): (1.5, "max", "annotate ≤ 1.5x the pxr floor (same run)"),
-    ("e", "floor_memory_ratio"): (1.3, "max", "bridge peak ≤ 1.3x the pxr floor's"),
+    ("e", "floor_memory_ratio"): (1.3, "max", "bridge (+ workers) peak ≤ 1.3x the pxr floor's"),
     ("e", "tool_bytes_per_triangle"): (35.0, "max", "tool ≤ 35 bytes per placed triangle"),
 }
 MANY_PRIM_SCENES = ("d", "e")
@@ -118,30 +120,54 @@ def _status_kb(pid, keys=("VmRSS", "VmHWM")):
     return vals
 
 
+def _private_kb(pid):
+    """The pages only this process maps (a forked worker shares most of
+    its parent's: those are the parent's)."""
+    kb = 0
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as fh:
+            for line in fh:
+                if line.startswith(("Private_Clean:", "Private_Dirty:")):
+                    kb += int(line.split()[1])
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        pass
+    return kb
+
+
 class TreeSampler(threading.Thread):
-    """Samples the process tree below `root` (excluded: /usr/bin/time)."""
+    """Samples the process tree below `root` (excluded: /usr/bin/time):
+    the sum of the resident sets, each process's high-water mark, and the
+    Python processes' footprint: the resident set of each Python process
+    that is not a Python process's child (the bridge, or the pxr floor)
+    plus the private pages of those that are (the bridge's forked workers),
+    so that a page a worker shares with the bridge counts once."""
 
     def __init__(self, root, period=0.01):
         super().__init__(daemon=True)
         self.root, self.period = root, period
         self.peak_sum_kb = 0
+        self.peak_python_kb = 0
         self.hwm = {}          # pid -> (name, max VmHWM kB)
         self.stop = threading.Event()
 
     def run(self):
         while not self.stop.is_set():
-            todo, total = _children(self.root), 0
+            todo, total, python = [(c, False) for c in _children(self.root)], 0, 0
             while todo:
-                pid = todo.pop()
-                todo += _children(pid)
+                pid, under_python = todo.pop()
                 st = _status_kb(pid)
                 if not st or "VmRSS" not in st:
                     continue
+                is_python = st.get("Name", "").startswith("python")
+                todo += [(c, is_python) for c in _children(pid)]
                 total += st["VmRSS"]
                 # the latest name: a child of /usr/bin/time is still "time" until it execs
                 h = self.hwm.get(pid, ("?", 0))[1]
                 self.hwm[pid] = (st.get("Name", "?"), max(h, st.get("VmHWM", 0)))
+                if is_python:
+                    python += _private_kb(pid) if under_python else st["VmRSS"]
             self.peak_sum_kb = max(self.peak_sum_kb, total)
+            self.peak_python_kb = max(self.peak_python_kb, python)
             self.stop.wait(self.period)
 
 
@@ -175,7 +201,8 @@ def measured(argv, log=None):
         log.write(f"$ {' '.join(argv)}\n{out}{err}\n")
     procs = sorted(((n, h / 1024.0) for n, h in sampler.hwm.values()), key=lambda x: -x[1])
     return {"wall_s": wall, "cpu_s": cpu, "rc": p.returncode, "load_avg_1min": load, "stdout": out, "stderr": err, "time_maxrss_mb": maxrss,
-            "tree_peak_mb": sampler.peak_sum_kb / 1024.0, "procs": procs}
+            "tree_peak_mb": sampler.peak_sum_kb / 1024.0, "python_peak_mb": sampler.peak_python_kb / 1024.0,
+            "procs": procs}
 
 
 # --------------------------------------------------------------------------
@@ -203,7 +230,7 @@ def annotate_once(scene_path, out_layer, timings_path, report=None):
     if r["rc"] != 0:
         raise RuntimeError(f"{' '.join(argv)} exited {r['rc']}:\n{r['stderr']}")
     row = {"wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "time_maxrss_mb": r["time_maxrss_mb"], "tree_peak_mb": r["tree_peak_mb"], "procs": r["procs"],
-           "load_avg_1min": r["load_avg_1min"]}
+           "bridge_footprint_mb": r["python_peak_mb"], "load_avg_1min": r["load_avg_1min"]}
     m = VERBOSE_RE.search(r["stderr"])
     if m:
         row.update(read_s=float(m.group(1)), detect_s=float(m.group(2)), write_s=float(m.group(3)), total_s=float(m.group(4)))
@@ -231,7 +258,8 @@ def floor_once(scene_path, out_layer):
     if r["rc"] != 0:
         raise RuntimeError(f"pxr_floor.py {scene_path} exited {r['rc']}:\n{r['stderr']}")
     row = json.loads(r["stdout"].strip().splitlines()[-1])
-    row.update(wall_s=r["wall_s"], cpu_s=r["cpu_s"], peak_mb=max(r["time_maxrss_mb"] or 0, r["tree_peak_mb"]), load_avg_1min=r["load_avg_1min"])
+    row.update(wall_s=r["wall_s"], cpu_s=r["cpu_s"], peak_mb=max(r["time_maxrss_mb"] or 0, r["tree_peak_mb"]),
+               footprint_mb=r["python_peak_mb"], load_avg_1min=r["load_avg_1min"])
     return row
 
 
@@ -451,12 +479,19 @@ def main():
             res[key] = runs[0].get(key)
         log.write(f"annotate {s}: {json.dumps(runs)}\n")
         if floors:
-            res["floor"] = {"wall_s": med(floors, "wall_s"), "cpu_s": med(floors, "cpu_s"), "peak_mb": max(f["peak_mb"] for f in floors), "runs": floors}
+            res["floor"] = {"wall_s": med(floors, "wall_s"), "cpu_s": med(floors, "cpu_s"), "peak_mb": max(f["peak_mb"] for f in floors),
+                            "footprint_mb": max(f["footprint_mb"] for f in floors), "runs": floors}
             res["floor_ratio"] = res["wall_s"] / res["floor"]["wall_s"]
             res["floor_cpu_ratio"] = res["cpu_s"] / res["floor"]["cpu_s"] if res["floor"]["cpu_s"] else None
+            # The bridge and its forked workers against the floor's one
+            # process (TreeSampler's footprint: a page a worker shares with
+            # the bridge counts once); the largest single process's
+            # resident peak against the floor's is kept beside it.
             bridge = max((r.get("timings_json") or {}).get("bridge_peak_rss_mb") or 0 for r in runs)
             res["bridge_peak_mb"] = bridge or None
-            res["floor_memory_ratio"] = bridge / res["floor"]["peak_mb"] if bridge else None
+            res["bridge_rss_ratio"] = bridge / res["floor"]["peak_mb"] if bridge else None
+            res["bridge_footprint_mb"] = max(r["bridge_footprint_mb"] for r in runs)
+            res["floor_memory_ratio"] = res["bridge_footprint_mb"] / res["floor"]["footprint_mb"] if res["floor"]["footprint_mb"] else None
             tool = max((r.get("timings_json") or {}).get("tool_peak_rss_mb") or 0 for r in runs)
             res["tool_bytes_per_triangle"] = tool * 2 ** 20 / res["placed_triangles"] if tool and res.get("placed_triangles") else None
     if "c" in results["scenes"]:
@@ -583,8 +618,9 @@ def print_table(results):
             r, f = sc[s], sc[s]["floor"]
             print(f"{names[s]}: annotate {r['wall_s']:.2f} s vs the pxr floor {f['wall_s']:.2f} s: {r['floor_ratio']:.2f}x "
                   f"(CPU {fmt(r.get('cpu_s'), '.2f')} vs {fmt(f.get('cpu_s'), '.2f')} s: {fmt(r.get('floor_cpu_ratio'), '.2f')}x); "
-                  f"bridge peak {fmt(r.get('bridge_peak_mb'), '.0f')} MB vs the floor's {f['peak_mb']:.0f} MB: "
-                  f"{fmt(r.get('floor_memory_ratio'), '.2f')}x; tool {fmt(r.get('tool_bytes_per_triangle'), '.1f')} bytes per placed triangle "
+                  f"bridge peak (with its workers) {fmt(r.get('bridge_footprint_mb'), '.0f')} MB vs the floor's {fmt(f.get('footprint_mb'), '.0f')} MB: "
+                  f"{fmt(r.get('floor_memory_ratio'), '.2f')}x (largest resident set {fmt(r.get('bridge_peak_mb'), '.0f')} MB vs "
+                  f"{f['peak_mb']:.0f} MB: {fmt(r.get('bridge_rss_ratio'), '.2f')}x); tool {fmt(r.get('tool_bytes_per_triangle'), '.1f')} bytes per placed triangle "
                   f"(medians of {len(f['runs'])} alternating runs, load average {f['runs'][0]['load_avg_1min']:.1f})")
     if "a" in sc and sc["a"].get("city_floor"):
         c = sc["a"]["city_floor"]

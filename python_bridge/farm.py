@@ -30,6 +30,8 @@ import sys
 import time
 import uuid
 
+import workers  # beside this file: the bridge's process count
+
 
 def answer(obj):
     sys.__stdout__.write(json.dumps(obj) + "\n")
@@ -165,7 +167,10 @@ def run(request):
                                    dashboard_address=None, silence_logs=logging.CRITICAL)
             client = Client(cluster, set_as_default=False)
             if n > 1:
-                env_extra["RAYON_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // n))
+                share = str(max(1, (os.cpu_count() or 1) // n))
+                env_extra["RAYON_NUM_THREADS"] = share
+                # The chunk's bridge reads with as many processes (workers.py).
+                env_extra[workers.PROCESSES_VARIABLE] = share
         with client:
             wait_for = int(request.get("wait_workers") or 0)
             if wait_for > 0:

@@ -64,6 +64,8 @@ STREAMED = object()
 _END = object()
 # A mesh's arrays, in the order of its data tuple (points, counts, indices, holes).
 MESH_BLOCKS = ("points", "counts", "indices", "holes")
+NO_HOLES = np.zeros(0, dtype=np.int32)
+NO_HOLES.flags.writeable = False
 
 
 def _joined(arrays):
@@ -724,18 +726,23 @@ class SceneReader:
                 items.append((mesh, compose(rel, xf), both(v, vis), suffix + sub))
             return True
         if kind.gprim:
-            # One gprim may draw several meshes (one per topology over
-            # the range), each on its own frames, or travel with its
-            # skeleton instead of its own transform (UsdSkel).
-            own = None
-            for mesh, xf, frames in self.add_gprim(prim, root is not None, path, names, kind.mesh):
-                if xf is None:
-                    own = own or self.transform(prim, root, varies)
-                items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
+            self.visit_gprim(prim, path, kind, state, names, root, suffix, items)
         elif kind.skel_root and root is None:
             self.skinning.add_root(prim)
             self.skel_roots = True
         return False
+
+    def visit_gprim(self, prim, path, kind, state, names, root, suffix, items):
+        """`visit` for a gprim (what a chunk's unit is)."""
+        _, vis, varies = state
+        # One gprim may draw several meshes (one per topology over the
+        # range), each on its own frames, or travel with its skeleton
+        # instead of its own transform (UsdSkel).
+        own = None
+        for mesh, xf, frames in self.add_gprim(prim, root is not None, path, names, kind.mesh):
+            if xf is None:
+                own = own or self.transform(prim, root, varies)
+            items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
 
     def read_stage(self):
         """The stage's items, appended to `self.placed` (sent as batches
@@ -758,7 +765,7 @@ class SceneReader:
             return
         jobs = self.plan_stage()
         chunks = [j for j in jobs if isinstance(j, list)]
-        captured = workers.in_order(lambda k: self.read_units(chunks[k]), len(chunks), share_here=False)
+        captured = workers.in_order(lambda k: self.read_units(chunks[k]), len(chunks))
         try:
             for job in jobs:
                 if isinstance(job, list):
@@ -839,7 +846,7 @@ class SceneReader:
                 names = prim.GetAuthoredPropertyNames()
                 state, verdict = self._filter(prim, path, kind, parent, names, None)
                 if verdict is VISIT:
-                    self.visit(prim, path, kind, state, names, None, captured.placements)
+                    self.visit_gprim(prim, path, kind, state, names, None, path, captured.placements)
             captured.finish(self)
             return captured
         finally:
@@ -974,17 +981,19 @@ class SceneReader:
         # Only the attributes in `names` (authored) are read; the others are
         # the schema's fallbacks: no points or topology (nothing drawn), no
         # holes, right-handed.
-        attrs = tuple(prim.GetAttribute(n) if n in names else None for n in self.MESH_ATTRIBUTES)
+        attrs = [prim.GetAttribute(n) if n in names else None for n in self.MESH_ATTRIBUTES]
         left_handed = "orientation" in names and prim.GetAttribute("orientation").Get() == UsdGeom.Tokens.leftHanded
         color = self.display_color(prim)
 
         def topology(i):
             t = self.time_codes[i]
-            counts, indices, holes = (a.Get(t) if a else None for a in attrs[1:])
+            counts = attrs[1].Get(t) if attrs[1] else None
+            indices = attrs[2].Get(t) if attrs[2] else None
             if counts is None or indices is None or len(counts) == 0:
                 return None
+            holes = attrs[3].Get(t) if attrs[3] else None
             return (np.asarray(counts, dtype=np.int32), np.asarray(indices, dtype=np.int32),
-                    np.asarray(holes if holes is not None else [], dtype=np.int32))
+                    NO_HOLES if holes is None else np.asarray(holes, dtype=np.int32))
 
         def frame(pts, topo):
             if pts is None or topo is None or len(pts) == 0:

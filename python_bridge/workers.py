@@ -18,6 +18,7 @@ Determinism: every item is computed by the same code on the same stage,
 whichever process computes it, so the result does not depend on how many
 processes there are.
 """
+import gc
 import os
 import pickle
 
@@ -56,22 +57,25 @@ class WorkerFailed(Exception):
     """A worker died or failed before sending all its items."""
 
 
-def in_order(compute, count, share_here=True):
+def in_order(compute, count):
     """Yields `compute(i)` for i in 0 .. count-1, in order; item i is
     computed by process `i % P` of P (`processes()`, fewer when there are
-    fewer items), this one doing items 0, P, 2P, ... or, when not
-    `share_here` and there are several, none (P workers compute them all:
-    for work whose results cost this process something to handle). Items
-    must pickle. An exception in a worker is reported here as
-    `WorkerFailed` (the worker's traceback goes to stderr)."""
+    fewer items), this one doing items 0, P, 2P, ... Items must pickle. An
+    exception in a worker is reported here as `WorkerFailed` (the worker's
+    traceback goes to stderr)."""
     p = min(processes(), count)
-    here = 1 if share_here or p == 1 else 0
     workers = []
-    for k in range(here, p):
+    # The collector would write to every object the workers inherit (and
+    # so copy each page of them into each worker): what exists now is left
+    # out of its passes, here and in the workers (once, for nested calls).
+    froze = p > 1 and gc.get_freeze_count() == 0
+    if froze:
+        gc.freeze()
+    for k in range(1, p):
         workers.append(_Worker(compute, range(k, count, p), [w.pipe for w in workers]))
     try:
         for i in range(count):
-            yield compute(i) if here and i % p == 0 else workers[i % p - here].next()
+            yield compute(i) if i % p == 0 else workers[i % p - 1].next()
     finally:
         # Every pipe first, then the waits: a worker blocked on a full pipe
         # ends (broken pipe) once its reader is gone.
@@ -79,6 +83,8 @@ def in_order(compute, count, share_here=True):
             w.pipe.close()
         for w in workers:
             w.wait()
+        if froze:
+            gc.unfreeze()
 
 
 class _Worker:
