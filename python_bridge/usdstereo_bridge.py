@@ -64,6 +64,8 @@ STREAMED = object()
 _END = object()
 # A mesh's arrays, in the order of its data tuple (points, counts, indices, holes).
 MESH_BLOCKS = ("points", "counts", "indices", "holes")
+# Each with the batch's list of its per-mesh lengths (SceneReader._new_batch).
+MESH_BLOCK_FIELDS = tuple((name, "n_" + name) for name in MESH_BLOCKS)
 NO_HOLES = np.zeros(0, dtype=np.int32)
 NO_HOLES.flags.writeable = False
 
@@ -640,18 +642,22 @@ class SceneReader:
     def transform(self, prim, root, varies=None):
         """prim's transform relative to `root` (None: world), per frame if it
         varies (`varies` as the pass found it, else looked up)."""
-        def at(i):
-            if root is None:
-                m = self.caches[i].GetLocalToWorldTransform(prim)
-            else:
-                m, _ = self.caches[i].ComputeRelativeTransform(prim, root)
-            return np.asarray(m, dtype=np.float64)
         if varies is None:
             varies = self.transform_varies(prim, root)
         self.transforms += 1
         if self.transforms % XFORM_CACHE_PRIMS == 0:
             for cache in self.caches:
                 cache.Clear()
+        if root is None and not varies:
+            # Most prims: one lookup (pxr's Matrix4d is row-major, as is numpy).
+            return Track(np.asarray(self.caches[0].GetLocalToWorldTransform(prim), dtype=np.float64))
+
+        def at(i):
+            if root is None:
+                m = self.caches[i].GetLocalToWorldTransform(prim)
+            else:
+                m, _ = self.caches[i].ComputeRelativeTransform(prim, root)
+            return np.asarray(m, dtype=np.float64)
         if varies:
             return Track(frames=np.array([at(i) for i in range(len(self.times))]))
         return Track(at(0))
@@ -1157,9 +1163,9 @@ class SceneReader:
         b["colors"].append(color)
         b["left_handed"].append(left_handed)
         b["placed_once"].append(self.placing_once)
-        for name, a in zip(MESH_BLOCKS, data):
+        for (name, length), a in zip(MESH_BLOCK_FIELDS, data):
             b[name].append(a)
-            b["n_" + name].append(len(a))
+            b[length].append(len(a))
         b["bytes"] += size
         if animated is STREAMED:
             assert not capturing, "a streamed mesh is read by the bridge itself"
@@ -1250,8 +1256,8 @@ class SceneReader:
         worker read, `Captured.take_batch`), joined when sent."""
         self.batch = {"paths": [], "left_handed": [], "placed_once": [], "animated": [], "streamed": [],
                       "colors": [], "bytes": 0}
-        for name in MESH_BLOCKS:
-            self.batch[name], self.batch["n_" + name] = [], []
+        for name, length in MESH_BLOCK_FIELDS:
+            self.batch[name], self.batch[length] = [], []
 
     def add_batch(self, batch):
         """Appends a captured chunk's meshes (`Captured.take_batch`) to the
@@ -1260,7 +1266,7 @@ class SceneReader:
             self.flush_batch()
         b = self.batch
         offset = len(b["paths"])
-        for name in ("paths", "left_handed", "placed_once", "colors") + tuple("n_" + n for n in MESH_BLOCKS):
+        for name in ("paths", "left_handed", "placed_once", "colors") + tuple(length for _, length in MESH_BLOCK_FIELDS):
             b[name].extend(batch[name])
         for name in MESH_BLOCKS:
             b[name].append(batch[name])

@@ -88,12 +88,13 @@ impl ConvexVolume {
     /// The boundary faces of `self ∩ bounds` (outward-wound). The box's own
     /// planes only contribute where they cut the volume.
     pub fn faces_within(&self, bounds: &Aabb) -> Vec<Vec<DVec3>> {
-        self.faces_with_planes(bounds).into_iter().map(|(_, f)| f).collect()
+        self.faces_with_planes(bounds, usize::MAX).into_iter().map(|(_, f)| f).collect()
     }
 
     /// Like [`faces_within`](Self::faces_within), with the index (into
-    /// `self.planes`, then the 6 box planes) of the plane each face lies on.
-    fn faces_with_planes(&self, bounds: &Aabb) -> Vec<(usize, Vec<DVec3>)> {
+    /// `self.planes`, then the 6 box planes) of the plane each face lies on;
+    /// the first `limit` faces only (in plane order).
+    fn faces_with_planes(&self, bounds: &Aabb, limit: usize) -> Vec<(usize, Vec<DVec3>)> {
         // Duplicate half-spaces (a volume's own plane again as a bound) would
         // give every face twice: keep the first of each.
         let size = bounds.half_extent().length();
@@ -111,7 +112,6 @@ impl ConvexVolume {
                 original.push(k);
             }
         }
-        let n_own = self.planes.len();
         let min_area = FACE_AREA_FRACTION * size * size;
         let mut faces = Vec::new();
         let mut clipper = Clipper::default();
@@ -124,8 +124,10 @@ impl ConvexVolume {
             let face = dedup_polygon(clipper.clip(&square, &others), 1e-9 * size.max(1e-300));
             if face.len() >= 3 && polygon_area(&face) > min_area {
                 faces.push((original[i], face));
+                if faces.len() == limit {
+                    break;
+                }
             }
-            let _ = n_own;
         }
         faces
     }
@@ -133,9 +135,24 @@ impl ConvexVolume {
     /// True when the volume has no interior within `bounds` (it may still
     /// touch them along a face, edge or point).
     pub fn is_empty_within(&self, bounds: &Aabb) -> bool {
+        // A plane with the whole box on its outer side (or on it) leaves
+        // nothing: the usual answer, at 8 dot products a plane.
+        let (lo, hi) = (bounds.min, bounds.max);
+        if self.planes.iter().any(|h| {
+            // The box's corner deepest inside the half-space.
+            let deepest = DVec3::new(
+                if h.normal.x > 0.0 { lo.x } else { hi.x },
+                if h.normal.y > 0.0 { lo.y } else { hi.y },
+                if h.normal.z > 0.0 { lo.z } else { hi.z },
+            );
+            h.signed_distance(deepest) >= 0.0
+        }) {
+            return true;
+        }
         // A volume with interior has at least 4 faces; a flat or degenerate
-        // one has at most the two sides of one polygon.
-        self.faces_within(bounds).len() < 4
+        // one has at most the two sides of one polygon. So the search stops
+        // at the fourth face (the keep-out asks this of every candidate lot).
+        self.faces_with_planes(bounds, 4).len() < 4
     }
 
     /// The same volume without half-spaces that bound nothing (none of its
@@ -143,7 +160,7 @@ impl ConvexVolume {
     pub fn simplified(&self, bounds: &Aabb) -> ConvexVolume {
         let n = self.planes.len();
         let mut used = vec![false; n];
-        for (i, _) in self.faces_with_planes(bounds) {
+        for (i, _) in self.faces_with_planes(bounds, usize::MAX) {
             if i < n {
                 used[i] = true;
             }
@@ -250,6 +267,19 @@ mod tests {
         let c = ConvexVolume::from_aabb(&cube(0.5, 1.5));
         assert!(a.intersection(&b).is_empty_within(&bounds), "face contact has no interior");
         assert!(!a.intersection(&c).is_empty_within(&bounds));
+        // The bounds decide too: the unit cube seen only within [2, 3]³ (a
+        // plane x <= 1 has the whole box outside), within [1, 2]³ (touching
+        // at a corner) and within [0.5, 2]³ (overlapping).
+        assert!(a.is_empty_within(&cube(2.0, 3.0)));
+        assert!(a.is_empty_within(&cube(1.0, 2.0)));
+        assert!(!a.is_empty_within(&cube(0.5, 2.0)));
+        // A tilted plane x + y <= 1 against the box [0.4, 1]³: every corner
+        // but the two at (0.4, 0.4) is outside, so the face search must still
+        // run, and finds the piece near that edge; against [1, 1.5]² × [0, 1]
+        // every corner is outside.
+        let tilted = ConvexVolume::new(vec![HalfSpace { normal: DVec3::new(1.0, 1.0, 0.0), offset: 1.0 }]);
+        assert!(!tilted.is_empty_within(&cube(0.4, 1.0)));
+        assert!(tilted.is_empty_within(&Aabb { min: DVec3::new(1.0, 1.0, 0.0), max: DVec3::new(1.5, 1.5, 1.0) }));
     }
 
     #[test]
