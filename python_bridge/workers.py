@@ -6,22 +6,38 @@ pxr's Python bindings hold the GIL and the work they do per frame (UsdSkel's
 SkinPoints, a crate file's decompression) runs on one core
 (docs/PLATFORM.md), so threads do not pay: processes do. A worker is a
 fork of the bridge taken when the work starts, so it has the composed stage
-and every query already made; it computes its share of the items and
-pickles each, in order, into a pipe that this process reads. It never
-writes to the protocol stream and ends with `os._exit` (nothing of the
-bridge's runs in it after its work). The pipe's capacity keeps a worker at
-most about one item ahead, so memory stays a few items per worker.
+and every query already made; it computes its share of the items, in order,
+and hands each to this process. It never writes to the protocol stream and
+ends with `os._exit` (nothing of the bridge's runs in it after its work).
+
+How an item travels: its numpy arrays are copied into one of the worker's
+two shared memory slots (`SLOT_BYTES` each, mapped before the fork) and only
+a small description (the item with each array replaced by its place in the
+slot) is pickled through a pipe; this process copies the arrays out and
+frees the slot. Pickling the arrays themselves through the pipe cost about
+10 ms per 4 MB item (a 64 KB pipe, both processes scheduled in turn on
+every page), more than decoding the frame. Arrays that do not fit a slot
+travel pickled. A worker holds at most two items (its two slots), so memory
+stays a few items per worker.
 
 Determinism: every item is computed by the same code on the same stage,
-whichever process computes it, so the result does not depend on how many
-processes there are.
+whichever process computes it, and arrays arrive byte for byte, so the
+result does not depend on how many processes there are.
 """
+import mmap
 import os
 import pickle
+
+import numpy as np
 
 # Processes at most (this one and its workers): the pipe to the tool is one
 # stream, so more than a few do not pay.
 MAX_PROCESSES = 4
+# Bytes of one shared slot: a block of a character's frames (the bridge's
+# 16 MiB messages) or an FX cache's frame fits.
+SLOT_BYTES = 24 << 20
+# Each array's offset in a slot is a multiple of this.
+_ALIGN = 64
 
 
 def processes():
@@ -37,13 +53,14 @@ class WorkerFailed(Exception):
 def in_order(compute, count):
     """Yields `compute(i)` for i in 0 .. count-1, in order; item i is
     computed by process `i % P` of P (`processes()`, fewer when there are
-    fewer items), this one doing items 0, P, 2P, ... Items must pickle. An
-    exception in a worker is reported here as `WorkerFailed` (the worker's
-    traceback goes to stderr)."""
+    fewer items), this one doing items 0, P, 2P, ... Items must pickle; the
+    numpy arrays in them (as they are, or inside tuples and lists) arrive as
+    arrays of this process. An exception in a worker is reported here as
+    `WorkerFailed` (the worker's traceback goes to stderr)."""
     p = min(processes(), count)
     workers = []
     for k in range(1, p):
-        workers.append(_Worker(compute, range(k, count, p), [w.pipe for w in workers]))
+        workers.append(_Worker(compute, range(k, count, p), [w.pipe for w in workers] + [w.freed for w in workers]))
     try:
         for i in range(count):
             yield compute(i) if i % p == 0 else workers[i % p - 1].next()
@@ -51,26 +68,77 @@ def in_order(compute, count):
         # Every pipe first, then the waits: a worker blocked on a full pipe
         # ends (broken pipe) once its reader is gone.
         for w in workers:
-            w.pipe.close()
+            w.close()
         for w in workers:
             w.wait()
 
 
+class _InSlot:
+    """An array's place in a slot (what is pickled instead of it)."""
+
+    def __init__(self, offset, dtype, shape):
+        self.offset, self.dtype, self.shape = offset, dtype, shape
+
+
+def _pack(value, slot):
+    """`value` with its arrays copied into `slot` from its start (those that
+    fit) and replaced by `_InSlot`s."""
+    used = 0
+
+    def walk(v):
+        nonlocal used
+        if isinstance(v, np.ndarray) and used + v.nbytes <= len(slot):
+            a = np.ascontiguousarray(v)
+            np.frombuffer(slot, dtype=a.dtype, count=a.size, offset=used).reshape(a.shape)[...] = a
+            placed = _InSlot(used, a.dtype.str, a.shape)
+            used += -(-a.nbytes // _ALIGN) * _ALIGN
+            return placed
+        if isinstance(v, tuple):
+            return tuple(walk(x) for x in v)
+        if isinstance(v, list):
+            return [walk(x) for x in v]
+        return v
+    return walk(value)
+
+
+def _unpack(value, slot):
+    """The inverse of `_pack`: every `_InSlot` copied out of `slot`."""
+    if isinstance(value, _InSlot):
+        dtype = np.dtype(value.dtype)
+        count = int(np.prod(value.shape, dtype=np.int64))
+        return np.frombuffer(slot, dtype=dtype, count=count, offset=value.offset).reshape(value.shape).copy()
+    if isinstance(value, tuple):
+        return tuple(_unpack(x, slot) for x in value)
+    if isinstance(value, list):
+        return [_unpack(x, slot) for x in value]
+    return value
+
+
 class _Worker:
     def __init__(self, compute, items, earlier_pipes):
+        # Two slots: the worker fills one while this process empties the
+        # other. A token on `freed` gives a slot back, in turn.
+        self.slots = [mmap.mmap(-1, SLOT_BYTES), mmap.mmap(-1, SLOT_BYTES)]
         read_end, write_end = os.pipe()
+        freed_read, freed_write = os.pipe()
+        os.write(freed_write, b"\x01" * len(self.slots))
         self.pid = os.fork()
         if self.pid == 0:
             os.close(read_end)
-            # The earlier workers' pipes are the bridge's to read, not this
+            os.close(freed_write)
+            # The earlier workers' pipes are the bridge's to use, not this
             # one's: held open here, they would not break when it stops.
             for pipe in earlier_pipes:
                 pipe.close()
             code = 0
             try:
                 with os.fdopen(write_end, "wb", buffering=1 << 16) as out:
-                    for i in items:
-                        pickle.dump(compute(i), out, protocol=pickle.HIGHEST_PROTOCOL)
+                    for n, i in enumerate(items):
+                        if not os.read(freed_read, 1):
+                            raise BrokenPipeError
+                        slot = self.slots[n % len(self.slots)]
+                        pickle.dump(_pack(compute(i), slot), out, protocol=pickle.HIGHEST_PROTOCOL)
+                        out.flush()
             except BrokenPipeError:
                 code = 1  # the bridge stopped reading (it failed or ended early)
             except BaseException:  # noqa: B036 - a worker never returns into the bridge
@@ -79,16 +147,36 @@ class _Worker:
                 code = 1
             os._exit(code)
         os.close(write_end)
+        os.close(freed_read)
         self.pipe = os.fdopen(read_end, "rb", buffering=1 << 16)
+        self.freed = os.fdopen(freed_write, "wb", buffering=0)
+        self.received = 0
 
     def next(self):
         try:
-            return pickle.load(self.pipe)
+            packed = pickle.load(self.pipe)
         except EOFError:
             raise WorkerFailed("a per-frame worker of the bridge stopped short (see the lines above)") from None
+        slot = self.slots[self.received % len(self.slots)]
+        self.received += 1
+        item = _unpack(packed, slot)
+        try:
+            self.freed.write(b"\x01")
+        except BrokenPipeError:
+            pass  # the worker has sent its last item and ended
+        return item
+
+    def close(self):
+        self.pipe.close()
+        try:
+            self.freed.close()
+        except BrokenPipeError:
+            pass
 
     def wait(self):
         try:
             os.waitpid(self.pid, 0)
         except ChildProcessError:
             pass
+        for slot in self.slots:
+            slot.close()

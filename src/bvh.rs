@@ -30,6 +30,30 @@ struct Node {
     count: u32,
 }
 
+/// A node's box refitted to a frame's points, in the points' own `f32`
+/// (exact: min and max of f32 values), half the bytes of an [`Aabb`]; a
+/// query widens the boxes it reads.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RefitBox {
+    min: Vec3,
+    max: Vec3,
+}
+
+impl RefitBox {
+    const EMPTY: RefitBox = RefitBox { min: Vec3::INFINITY, max: Vec3::NEG_INFINITY };
+
+    /// The box of `points` (empty when there are none).
+    pub fn around(points: impl Iterator<Item = Vec3>) -> RefitBox {
+        points.fold(RefitBox::EMPTY, |b, p| RefitBox { min: b.min.min(p), max: b.max.max(p) })
+    }
+
+    /// The box in f64.
+    #[inline]
+    pub fn widened(&self) -> Aabb {
+        Aabb { min: self.min.as_dvec3(), max: self.max.as_dvec3() }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct TriangleBvh {
     nodes: Vec<Node>,
@@ -107,41 +131,38 @@ impl TriangleBvh {
     /// whose depth `g·p + g0` may be below `*bound` (which `visit` lowers as
     /// it finds answers).
     pub fn query(&self, planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, visit: impl FnMut(u32, &mut f64)) {
-        self.query_boxes(|n| &self.nodes[n].bounds, planes, g, g0, bound, visit)
+        self.query_boxes(|n| self.nodes[n].bounds, planes, g, g0, bound, visit)
     }
 
     /// The node boxes of this tree for other positions of the same
     /// triangles (a moved frame of the mesh it was built on), for
     /// [`TriangleBvh::query_refitted`].
-    pub fn refit(&self, points: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Aabb> {
+    pub fn refit(&self, points: &[Vec3], triangles: &[[u32; 3]]) -> Vec<RefitBox> {
         let leaves = self.leaf_points(triangles);
         // In f32 (the points' own precision; min and max are exact), each
-        // leaf's points read once, widened once at the end.
-        let mut boxes = vec![(Vec3::INFINITY, Vec3::NEG_INFINITY); self.nodes.len()];
+        // leaf's points read once; a query widens the boxes it reads.
+        let mut boxes = vec![RefitBox::EMPTY; self.nodes.len()];
         // Children always come after their parent, so a reverse sweep sees
         // both children of a node before the node.
         for n in (0..self.nodes.len()).rev() {
             let node = &self.nodes[n];
             boxes[n] = if node.count > 0 {
                 let (start, end) = leaves.ranges[n];
-                leaves.points[start as usize..end as usize].iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &i| {
-                    let p = points[i as usize];
-                    (lo.min(p), hi.max(p))
-                })
+                RefitBox::around(leaves.points[start as usize..end as usize].iter().map(|&i| points[i as usize]))
             } else {
                 let (a, b) = (boxes[node.first as usize], boxes[node.first as usize + 1]);
-                (a.0.min(b.0), a.1.max(b.1))
+                RefitBox { min: a.min.min(b.min), max: a.max.max(b.max) }
             };
         }
-        boxes.into_iter().map(|(lo, hi)| Aabb { min: lo.as_dvec3(), max: hi.as_dvec3() }).collect()
+        boxes
     }
 
     /// [`TriangleBvh::query`] with the boxes of [`TriangleBvh::refit`].
-    pub fn query_refitted(&self, boxes: &[Aabb], planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, visit: impl FnMut(u32, &mut f64)) {
-        self.query_boxes(|n| &boxes[n], planes, g, g0, bound, visit)
+    pub fn query_refitted(&self, boxes: &[RefitBox], planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, visit: impl FnMut(u32, &mut f64)) {
+        self.query_boxes(|n| boxes[n].widened(), planes, g, g0, bound, visit)
     }
 
-    fn query_boxes<'b>(&self, node_box: impl Fn(usize) -> &'b Aabb, planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, mut visit: impl FnMut(u32, &mut f64)) {
+    fn query_boxes(&self, node_box: impl Fn(usize) -> Aabb, planes: &[HalfSpace], g: DVec3, g0: f64, bound: &mut f64, mut visit: impl FnMut(u32, &mut f64)) {
         let mut stack = vec![0u32];
         while let Some(n) = stack.pop() {
             let node = &self.nodes[n as usize];
@@ -211,9 +232,9 @@ mod tests {
         assert!(scan_moved.iter().all(|t| found_moved.binary_search(t).is_ok()), "the refitted query skipped a candidate");
         assert!(found_moved.len() < tris.len() / 2);
         // The refitted root is the moved grid's box.
-        assert_eq!(boxes[0], Aabb::from_points(moved.iter().map(|p| p.as_dvec3())));
+        assert_eq!(boxes[0].widened(), Aabb::from_points(moved.iter().map(|p| p.as_dvec3())));
         // Refitted to the points it was built on, every node's box is the
         // one the build gave it (the union of its triangles' boxes).
-        assert_eq!(bvh.refit(&points, &tris), bvh.nodes.iter().map(|n| n.bounds).collect::<Vec<_>>());
+        assert_eq!(bvh.refit(&points, &tris).iter().map(RefitBox::widened).collect::<Vec<_>>(), bvh.nodes.iter().map(|n| n.bounds).collect::<Vec<_>>());
     }
 }

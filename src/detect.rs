@@ -26,7 +26,7 @@ use rayon::prelude::*;
 use crate::clip::{Aabb, Clipper, HalfSpace, Tolerances};
 use crate::frustum::{ConvexVolume, Side};
 use crate::rig::StereoRig;
-use crate::bvh::{self, TriangleBvh};
+use crate::bvh::{self, RefitBox, TriangleBvh};
 use crate::scene::{Scene, Track};
 
 /// Whether bounding-volume culling is used (it never changes the answer).
@@ -169,10 +169,13 @@ pub fn placement_depth_end(
     match (culling, index.bvh(p.mesh), &mesh.points) {
         (Culling::On, Some(bvh), Track::Static(_)) => bvh.query(&planes, depth.g, depth.g0, &mut best, visit),
         (Culling::On, Some(bvh), Track::PerFrame(frames)) => {
-            let boxes = index.refitted(bvh, p.mesh, frame, &frames[frame], &mesh.triangles);
+            let boxes = index.boxes_on(p.mesh, frame, || bvh.refit(&frames[frame], &mesh.triangles));
             bvh.query_refitted(&boxes, &planes, depth.g, depth.g0, &mut best, visit)
         }
-        (Culling::On, None, _) if mesh.triangles.len() >= bvh::MIN_TRIANGLES => scan_in_blocks(mesh.points.at(frame), &mesh.triangles, &planes, &depth, &mut best, visit),
+        (Culling::On, None, _) if mesh.triangles.len() >= bvh::MIN_TRIANGLES => {
+            let blocks = index.boxes_on(p.mesh, frame, || block_boxes(mesh.points.at(frame), &mesh.triangles));
+            scan_in_blocks(&blocks, mesh.triangles.len(), &planes, &depth, &mut best, visit)
+        }
         _ => {
             for t in 0..mesh.triangles.len() as u32 {
                 visit(t, &mut best);
@@ -185,32 +188,31 @@ pub fn placement_depth_end(
 /// Consecutive triangles [`scan_in_blocks`] bounds by one box.
 const SCAN_BLOCK: usize = 32;
 
+/// The boxes of consecutive blocks of [`SCAN_BLOCK`] triangles on `points`
+/// (in f32, the points' own precision, so exact), for [`scan_in_blocks`].
+fn block_boxes(points: &[glam::Vec3], triangles: &[[u32; 3]]) -> Vec<RefitBox> {
+    triangles.chunks(SCAN_BLOCK).map(|tris| RefitBox::around(tris.iter().flatten().map(|&i| points[i as usize]))).collect()
+}
+
 /// Calls `visit` with every triangle of a block of [`SCAN_BLOCK`]
-/// consecutive triangles whose box is not culled by `planes` and may still
-/// beat `*best`: the scan of a mesh without a BVH (a frame of an FX cache,
-/// drawn once), where building a tree costs more than it saves. Meshes are
-/// stored in an order where consecutive triangles are near each other (a
-/// grid, a strip, a simulation's output), so most blocks are culled whole;
-/// in any order the result is the scan's, since a box holds its triangles
-/// (the tests of [`TriangleBvh::query`], on a one-level tree).
-fn scan_in_blocks(points: &[glam::Vec3], triangles: &[[u32; 3]], planes: &[HalfSpace], depth: &LinearDepth, best: &mut f64, mut visit: impl FnMut(u32, &mut f64)) {
-    for (block, tris) in triangles.chunks(SCAN_BLOCK).enumerate() {
-        // In f32 (the points' own precision, so exact), widened once.
-        let (mut lo, mut hi) = (glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY);
-        for t in tris {
-            for &i in t {
-                let p = points[i as usize];
-                lo = lo.min(p);
-                hi = hi.max(p);
-            }
-        }
-        let bounds = Aabb { min: lo.as_dvec3(), max: hi.as_dvec3() };
+/// consecutive triangles whose box (`blocks`, [`block_boxes`]) is not
+/// culled by `planes` and may still beat `*best`: the scan of a mesh
+/// without a BVH (a frame of an FX cache, drawn once), where building a
+/// tree costs more than it saves. Meshes are stored in an order where
+/// consecutive triangles are near each other (a grid, a strip, a
+/// simulation's output), so most blocks are culled whole; in any order the
+/// result is the scan's, since a box holds its triangles (the tests of
+/// [`TriangleBvh::query`], on a one-level tree). Both sides of a frame share
+/// the boxes.
+fn scan_in_blocks(blocks: &[RefitBox], triangles: usize, planes: &[HalfSpace], depth: &LinearDepth, best: &mut f64, mut visit: impl FnMut(u32, &mut f64)) {
+    for (block, b) in blocks.iter().enumerate() {
+        let bounds = b.widened();
         if bounds.culled_by(planes) || bounds.min_of_linear(depth.g, depth.g0) >= *best {
             continue;
         }
-        let first = (block * SCAN_BLOCK) as u32;
-        for t in first..first + tris.len() as u32 {
-            visit(t, best);
+        let first = block * SCAN_BLOCK;
+        for t in first..(first + SCAN_BLOCK).min(triangles) {
+            visit(t as u32, best);
         }
     }
 }
@@ -230,14 +232,15 @@ pub struct DetectIndex<'a> {
     /// drawn on a frame or two (one frame of an FX cache) is cheaper to scan
     /// than to index.
     drawn_frames: Vec<usize>,
-    /// The latest refits of moving meshes' trees, by (mesh, frame): both
-    /// sides of a frame (and every call of the rig solve's brackets on it)
-    /// share one refit instead of each doing its own.
+    /// The latest refits of moving meshes' trees and block boxes of scanned
+    /// meshes, by (mesh, frame): both sides of a frame (and every call of
+    /// the rig solve's brackets on it) share one instead of each making its
+    /// own.
     refits: RefitCache,
 }
 
 /// (mesh, frame) and the refitted node boxes of the mesh's tree on it.
-type RefitCache = std::sync::Mutex<std::collections::VecDeque<((u32, usize), std::sync::Arc<Vec<Aabb>>)>>;
+type RefitCache = std::sync::Mutex<std::collections::VecDeque<((u32, usize), std::sync::Arc<Vec<RefitBox>>)>>;
 
 /// Refits kept per worker thread: enough for a thread's frame to find its
 /// moving meshes' refits while it works on both sides.
@@ -278,15 +281,17 @@ impl<'a> DetectIndex<'a> {
         DetectIndex { accelerate: false, ..DetectIndex::new(scene) }
     }
 
-    /// The node boxes of `bvh` (mesh `mesh`'s tree) refitted to `points`,
-    /// its points on frame `frame`: computed once while recent, shared by
-    /// every query on that frame.
-    fn refitted(&self, bvh: &TriangleBvh, mesh: u32, frame: usize, points: &[glam::Vec3], triangles: &[[u32; 3]]) -> std::sync::Arc<Vec<Aabb>> {
+    /// Boxes of mesh `mesh` on frame `frame` (its tree refitted to the
+    /// frame's points, or the boxes of its blocks of triangles for a scan),
+    /// made by `make` once while recent and shared by every query on that
+    /// frame (both sides, the rig solve's brackets). A mesh has one kind of
+    /// boxes in one index (it has a tree or it does not).
+    fn boxes_on(&self, mesh: u32, frame: usize, make: impl FnOnce() -> Vec<RefitBox>) -> std::sync::Arc<Vec<RefitBox>> {
         let key = (mesh, frame);
         if let Some((_, boxes)) = self.refits.lock().expect("refit cache").iter().find(|(k, _)| *k == key) {
             return boxes.clone();
         }
-        let boxes = std::sync::Arc::new(bvh.refit(points, triangles));
+        let boxes = std::sync::Arc::new(make());
         let mut cache = self.refits.lock().expect("refit cache");
         if !cache.iter().any(|(k, _)| *k == key) {
             cache.push_back((key, boxes.clone()));

@@ -398,7 +398,7 @@ impl Bridge {
                 "mesh_points" => {
                     let mesh = m.get("mesh").as_u64().map(|i| i as usize).filter(|i| pending.contains_key(i)).ok_or_else(|| perr("mesh_points for a mesh that expects none"))?;
                     let frames = pending.get_mut(&mesh).expect("checked above");
-                    let (v, shape) = m.f32s(m.get("points"))?;
+                    let (v, shape) = m.f32_slice(m.get("points"))?;
                     let n = scene.meshes[mesh].points.at(0).len();
                     if m.get("first_frame").as_u64() != Some(frames.len() as u64) || shape.len() != 3 || shape[1] != n || shape[2] != 3 || frames.len() + shape[0] > nf {
                         return Err(perr(format!("mesh_points of shape {shape:?} from frame {}", m.get("first_frame"))));
@@ -663,11 +663,11 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<(Vec<Mesh>, Vec<
     let paths: Vec<String> = m.get("paths").as_array().ok_or_else(|| perr("meshes without paths"))?.iter().map(|p| p.as_str().unwrap_or("").to_string()).collect();
     let left: Vec<bool> = m.get("left_handed").as_array().map(|a| a.iter().map(|v| v.as_bool().unwrap_or(false)).collect()).unwrap_or_default();
     let (point_counts, _) = m.u32s(m.get("point_counts"))?;
-    let (points, _) = m.f32s(m.get("points"))?;
+    let (points, _) = m.f32_slice(m.get("points"))?;
     let (fc_len, _) = m.u32s(m.get("face_counts_len"))?;
-    let (fc, _) = m.i32s(m.get("face_counts"))?;
+    let (fc, _) = m.i32_slice(m.get("face_counts"))?;
     let (ix_len, _) = m.u32s(m.get("indices_len"))?;
-    let (ix, _) = m.i32s(m.get("indices"))?;
+    let (ix, _) = m.i32_slice(m.get("indices"))?;
     let (h_len, _) = m.u32s(m.get("holes_len"))?;
     let (h, _) = m.i32s(m.get("holes"))?;
     let n = paths.len();
@@ -682,7 +682,7 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<(Vec<Mesh>, Vec<
     let mut animated: Vec<Option<Vec<Vec<Vec3>>>> = vec![None; n];
     for a in m.get("animated").as_array().into_iter().flatten() {
         let i = a["mesh"].as_u64().filter(|&i| (i as usize) < n).ok_or_else(|| perr("animated mesh index"))? as usize;
-        let (v, shape) = m.f32s(&a["points"])?;
+        let (v, shape) = m.f32_slice(&a["points"])?;
         if shape.len() != 3 || shape[0] != nf || shape[2] != 3 {
             return Err(perr(format!("animated points of shape {shape:?}")));
         }

@@ -2,8 +2,8 @@
 //! is defined in `python_bridge/PROTOCOL.md`).
 //!
 //! The decoder treats its input as hostile: every length is checked against
-//! the limits below and against the bytes that actually arrive before
-//! anything is allocated for it.
+//! the limits below, and a claimed length is allocated at most
+//! [`READ_STEP_BYTES`] ahead of the bytes that actually arrive.
 
 use std::io::{self, Read, Write};
 
@@ -67,12 +67,35 @@ pub fn write_message<W: Write>(w: &mut W, msg: &Message) -> io::Result<()> {
     w.flush()
 }
 
-/// Reads exactly `n` bytes, allocating only as they arrive.
+/// The most [`read_exact_vec`] allocates ahead of the bytes that arrived:
+/// a blob up to this size (every blob the bridge sends in practice: its
+/// messages are about 16 MiB) is one allocation of its exact size, read in
+/// place; a larger claimed size grows by this much only as bytes arrive.
+pub const READ_STEP_BYTES: u64 = 64 << 20;
+
+/// Reads exactly `n` bytes into a vector of exactly that length, allocating
+/// at most [`READ_STEP_BYTES`] beyond what has arrived.
 fn read_exact_vec<R: Read>(r: &mut R, n: u64) -> Result<Vec<u8>, ProtocolError> {
-    let mut out = Vec::with_capacity(n.min(1 << 20) as usize);
-    let got = r.by_ref().take(n).read_to_end(&mut out)?;
-    if (got as u64) < n {
-        return Err(bad(format!("truncated: expected {n} bytes, got {got}")));
+    read_exact_in_steps(r, n, READ_STEP_BYTES)
+}
+
+/// [`read_exact_vec`] growing by `step` bytes at a time.
+fn read_exact_in_steps<R: Read>(r: &mut R, n: u64, step: u64) -> Result<Vec<u8>, ProtocolError> {
+    let mut out: Vec<u8> = Vec::new();
+    while (out.len() as u64) < n {
+        let start = out.len();
+        let step = (n - start as u64).min(step) as usize;
+        out.reserve_exact(step);
+        out.resize(start + step, 0);
+        let mut got = start;
+        while got < out.len() {
+            match r.read(&mut out[got..]) {
+                Ok(0) => return Err(bad(format!("truncated: expected {n} bytes, got {got}"))),
+                Ok(k) => got += k,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e.into()),
+            }
+        }
     }
     Ok(out)
 }
@@ -187,6 +210,28 @@ impl Message {
         Ok((bytemuck::pod_collect_to_vec(bytes), shape))
     }
 
+    /// [`Message::typed`] without the copy where it can: the blob's own
+    /// bytes seen as `T`s when they are aligned for `T` (a blob is its own
+    /// allocation, which the allocator aligns), else a copy.
+    fn typed_slice<T: bytemuck::Pod>(&self, r: &Json, dtype: &str) -> Result<(std::borrow::Cow<'_, [T]>, Vec<usize>), ProtocolError> {
+        let (bytes, shape) = self.blob_bytes(r, dtype)?;
+        Ok(match bytemuck::try_cast_slice(bytes) {
+            Ok(values) => (std::borrow::Cow::Borrowed(values), shape),
+            Err(_) => (std::borrow::Cow::Owned(bytemuck::pod_collect_to_vec(bytes)), shape),
+        })
+    }
+
+    /// The `f32` blob `r` points at, borrowed when aligned ([`Message::typed_slice`]):
+    /// points, read once into their `Vec3`s.
+    pub fn f32_slice(&self, r: &Json) -> Result<(std::borrow::Cow<'_, [f32]>, Vec<usize>), ProtocolError> {
+        self.typed_slice(r, "f32")
+    }
+
+    /// The `i32` blob `r` points at, borrowed when aligned (topology).
+    pub fn i32_slice(&self, r: &Json) -> Result<(std::borrow::Cow<'_, [i32]>, Vec<usize>), ProtocolError> {
+        self.typed_slice(r, "i32")
+    }
+
     pub fn f64s(&self, r: &Json) -> Result<(Vec<f64>, Vec<usize>), ProtocolError> {
         self.typed(r, "f64")
     }
@@ -230,7 +275,21 @@ mod tests {
         let back = decode(&buf).unwrap();
         assert_eq!(back, msg);
         assert_eq!(back.f32s(&back.header["a"]).unwrap(), (vec![1.0, 2.0, 3.0], vec![1, 3]));
+        let (borrowed, shape) = back.f32_slice(&back.header["a"]).unwrap();
+        assert_eq!((&*borrowed, shape), (&[1.0f32, 2.0, 3.0][..], vec![1, 3]));
+        assert!(back.i32_slice(&back.header["a"]).is_err());
         assert!(back.f64s(&back.header["a"]).is_err());
+    }
+
+    #[test]
+    fn blobs_are_read_whole_or_refused_in_steps() {
+        let bytes: Vec<u8> = (0..10).collect();
+        let got = read_exact_in_steps(&mut &bytes[..], 10, 3).unwrap();
+        assert_eq!((got.len(), got.capacity()), (10, 10), "grown step by step to exactly its size");
+        assert_eq!(got, bytes);
+        assert_eq!(read_exact_in_steps(&mut &bytes[..], 10, 64).unwrap().capacity(), 10, "one allocation of its size");
+        let short = read_exact_in_steps(&mut &bytes[..7], 10, 3).unwrap_err();
+        assert_eq!(short.to_string(), "bad frame: truncated: expected 10 bytes, got 7");
     }
 
     #[test]
