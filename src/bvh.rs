@@ -12,7 +12,7 @@
 //! smallest value of a linear function (the depth) may still beat a bound;
 //! it never skips a triangle that could change the answer.
 
-use glam::{DVec3, Vec3};
+use glam::{DVec3, Vec3, Vec3A};
 
 use crate::clip::{Aabb, HalfSpace};
 
@@ -42,9 +42,9 @@ pub struct RefitBox {
 impl RefitBox {
     const EMPTY: RefitBox = RefitBox { min: Vec3::INFINITY, max: Vec3::NEG_INFINITY };
 
-    /// The box of `points` (empty when there are none).
-    pub fn around(points: impl Iterator<Item = Vec3>) -> RefitBox {
-        points.fold(RefitBox::EMPTY, |b, p| RefitBox { min: b.min.min(p), max: b.max.max(p) })
+    /// The box from `min` to `max`.
+    pub fn new(min: Vec3, max: Vec3) -> RefitBox {
+        RefitBox { min, max }
     }
 
     /// The box in f64.
@@ -148,10 +148,18 @@ impl TriangleBvh {
             let node = &self.nodes[n];
             boxes[n] = if node.count > 0 {
                 let (start, end) = leaves.ranges[n];
-                RefitBox::around(leaves.points[start as usize..end as usize].iter().map(|&i| points[i as usize]))
+                // Vec3A: one SIMD min and max per point (points are finite,
+                // the mesh's contract).
+                let (mut lo, mut hi) = (Vec3A::INFINITY, Vec3A::NEG_INFINITY);
+                for &i in &leaves.points[start as usize..end as usize] {
+                    let p = Vec3A::from(points[i as usize]);
+                    lo = lo.min(p);
+                    hi = hi.max(p);
+                }
+                RefitBox { min: lo.into(), max: hi.into() }
             } else {
                 let (a, b) = (boxes[node.first as usize], boxes[node.first as usize + 1]);
-                RefitBox { min: a.min.min(b.min), max: a.max.max(b.max) }
+                RefitBox { min: Vec3A::from(a.min).min(b.min.into()).into(), max: Vec3A::from(a.max).max(b.max.into()).into() }
             };
         }
         boxes

@@ -191,7 +191,22 @@ const SCAN_BLOCK: usize = 32;
 /// The boxes of consecutive blocks of [`SCAN_BLOCK`] triangles on `points`
 /// (in f32, the points' own precision, so exact), for [`scan_in_blocks`].
 fn block_boxes(points: &[glam::Vec3], triangles: &[[u32; 3]]) -> Vec<RefitBox> {
-    triangles.chunks(SCAN_BLOCK).map(|tris| RefitBox::around(tris.iter().flatten().map(|&i| points[i as usize]))).collect()
+    triangles
+        .chunks(SCAN_BLOCK)
+        .map(|tris| {
+            // Vec3A: one SIMD min and max per point (the points are finite,
+            // Mesh's contract, so NaN handling does not matter).
+            let (mut lo, mut hi) = (glam::Vec3A::INFINITY, glam::Vec3A::NEG_INFINITY);
+            for t in tris {
+                for &i in t {
+                    let p = glam::Vec3A::from(points[i as usize]);
+                    lo = lo.min(p);
+                    hi = hi.max(p);
+                }
+            }
+            RefitBox::new(lo.into(), hi.into())
+        })
+        .collect()
 }
 
 /// Calls `visit` with every triangle of a block of [`SCAN_BLOCK`]

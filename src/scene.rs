@@ -263,7 +263,15 @@ fn track_bounds(points: &PointsTrack) -> Result<Track<Aabb>, TopologyError> {
         if pts.iter().any(|p| !p.is_finite()) {
             return Err(TopologyError::NonFinitePoint);
         }
-        Ok(Aabb::from_points(pts.iter().map(|p| p.as_dvec3())))
+        // In f32 (min and max of f32 values are exact), one SIMD min and
+        // max per point, widened once.
+        let (mut lo, mut hi) = (glam::Vec3A::INFINITY, glam::Vec3A::NEG_INFINITY);
+        for &p in pts {
+            let p = glam::Vec3A::from(p);
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+        Ok(if pts.is_empty() { Aabb::EMPTY } else { Aabb { min: Vec3::from(lo).as_dvec3(), max: Vec3::from(hi).as_dvec3() } })
     };
     match points {
         Track::Static(p) => Ok(Track::Static(bound(p)?)),

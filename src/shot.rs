@@ -152,6 +152,7 @@ impl Shot {
     /// [`Shot::load`] with a located environment.
     pub fn load_in(env: &Environment, options: ShotOptions, read: Read) -> Result<Shot, ShotError> {
         let t0 = Instant::now();
+        crate::bridge::keep_freed_memory();
         let mut bridge = Bridge::start_with_timeout(env, options.bridge_timeout)?;
         bridge.set_stage_options(&options.resolve)?;
         let request = options.request();

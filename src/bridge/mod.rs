@@ -81,6 +81,32 @@ impl From<ProtocolError> for BridgeError {
     }
 }
 
+/// glibc's `M_MMAP_THRESHOLD` for the tool and the bridge: allocations
+/// below it come from the heap instead of their own mappings (its largest
+/// allowed value on 64-bit).
+pub const MALLOC_MMAP_THRESHOLD: i32 = 32 << 20;
+/// glibc's `M_TRIM_THRESHOLD`: free memory at the top of a heap is given
+/// back to the kernel only beyond this.
+pub const MALLOC_TRIM_THRESHOLD: i32 = 1 << 30;
+
+/// Keeps freed memory in this process for the next allocation instead of
+/// giving it back to the kernel (glibc; elsewhere nothing). A streamed read
+/// allocates and frees megabytes per frame on both sides (blobs, points,
+/// triangles, decoded crate values); with glibc's defaults each of those
+/// is a fresh mapping or a trimmed heap, faulted in page by page again on
+/// every frame: a third of the CPU of reading an FX cache
+/// (`bench/drawn.py`). The peak is what it was (freed memory is reused,
+/// not added to). The bridge gets the same settings through glibc's
+/// environment variables ([`Bridge::start_with_timeout`]).
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes the allocator's parameters.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, MALLOC_MMAP_THRESHOLD);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD);
+    }
+}
+
 const BRIDGE_SCRIPT: &str = "python_bridge/usdstereo_bridge.py";
 const SCHEMA_PLUGIN: &str = "schemas/StereoCameraAPI";
 
@@ -260,6 +286,8 @@ impl Bridge {
     pub fn start_with_timeout(env: &Environment, reply_timeout: Duration) -> Result<Bridge, BridgeError> {
         let mut command = env.python_command(&env.bridge_script);
         command.env("PXR_PLUGINPATH_NAME", env.plugin_path());
+        // The bridge's glibc keeps freed memory too ([`keep_freed_memory`]).
+        command.env("MALLOC_MMAP_THRESHOLD_", MALLOC_MMAP_THRESHOLD.to_string()).env("MALLOC_TRIM_THRESHOLD_", MALLOC_TRIM_THRESHOLD.to_string());
         let process = Supervised::spawn(command, reply_timeout).map_err(|source| BridgeError::Spawn { python: env.python.clone(), source })?;
         let mut bridge = Bridge { process, usd_version: vec![], schema_registered: false, used_layers: vec![] };
         let hello = bridge.receive()?;

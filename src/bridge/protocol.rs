@@ -79,22 +79,17 @@ fn read_exact_vec<R: Read>(r: &mut R, n: u64) -> Result<Vec<u8>, ProtocolError> 
     read_exact_in_steps(r, n, READ_STEP_BYTES)
 }
 
-/// [`read_exact_vec`] growing by `step` bytes at a time.
+/// [`read_exact_vec`] growing by `step` bytes at a time. Each step is
+/// reserved exactly and read with `read_to_end`, which reads into the
+/// reserved memory without zeroing it first (the pipe's reader fills it).
 fn read_exact_in_steps<R: Read>(r: &mut R, n: u64, step: u64) -> Result<Vec<u8>, ProtocolError> {
     let mut out: Vec<u8> = Vec::new();
     while (out.len() as u64) < n {
-        let start = out.len();
-        let step = (n - start as u64).min(step) as usize;
-        out.reserve_exact(step);
-        out.resize(start + step, 0);
-        let mut got = start;
-        while got < out.len() {
-            match r.read(&mut out[got..]) {
-                Ok(0) => return Err(bad(format!("truncated: expected {n} bytes, got {got}"))),
-                Ok(k) => got += k,
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(e.into()),
-            }
+        let step = (n - out.len() as u64).min(step);
+        out.reserve_exact(step as usize);
+        let got = r.by_ref().take(step).read_to_end(&mut out)?;
+        if (got as u64) < step {
+            return Err(bad(format!("truncated: expected {n} bytes, got {}", out.len())));
         }
     }
     Ok(out)
