@@ -155,7 +155,9 @@ class SkinnedFrames:
         `shape` (a fixed point count). The blocks are skinned by this
         process and forked workers in turn (`workers.in_order`), each by
         pxr's UsdSkel as `frame` does: the binding holds the GIL and runs
-        on one core, so processes are what spread it."""
+        on one core, so processes are what spread it. A block is valid
+        until the next is asked for (a worker's is a view of its shared
+        slot): the caller sends each on before the next."""
         n = self.shape[0]
         firsts = range(start, len(self.times), per_block)
 
@@ -165,7 +167,7 @@ class SkinnedFrames:
             for k, i in enumerate(frames):
                 out[k] = self.frame(i)
             return out
-        return workers.in_order(block, len(firsts))
+        return workers.in_order(block, len(firsts), borrowed=True)
 
 
 class _BlendShapes:

@@ -50,17 +50,20 @@ class WorkerFailed(Exception):
     """A worker died or failed before sending all its items."""
 
 
-def in_order(compute, count):
+def in_order(compute, count, borrowed=False):
     """Yields `compute(i)` for i in 0 .. count-1, in order; item i is
     computed by process `i % P` of P (`processes()`, fewer when there are
     fewer items), this one doing items 0, P, 2P, ... Items must pickle; the
     numpy arrays in them (as they are, or inside tuples and lists) arrive as
-    arrays of this process. An exception in a worker is reported here as
+    arrays of this process. With `borrowed`, a worker's arrays are
+    read-only views of its shared slot instead of copies, valid only until
+    the next item is asked for (a caller that sends each item on before
+    the next saves a copy). An exception in a worker is reported here as
     `WorkerFailed` (the worker's traceback goes to stderr)."""
     p = min(processes(), count)
     workers = []
     for k in range(1, p):
-        workers.append(_Worker(compute, range(k, count, p), [w.pipe for w in workers] + [w.freed for w in workers]))
+        workers.append(_Worker(compute, range(k, count, p), [w.pipe for w in workers] + [w.freed for w in workers], borrowed))
     try:
         for i in range(count):
             yield compute(i) if i % p == 0 else workers[i % p - 1].next()
@@ -101,21 +104,26 @@ def _pack(value, slot):
     return walk(value)
 
 
-def _unpack(value, slot):
-    """The inverse of `_pack`: every `_InSlot` copied out of `slot`."""
+def _unpack(value, slot, borrowed):
+    """The inverse of `_pack`: every `_InSlot` copied out of `slot` (or,
+    `borrowed`, a read-only view of it)."""
     if isinstance(value, _InSlot):
         dtype = np.dtype(value.dtype)
         count = int(np.prod(value.shape, dtype=np.int64))
-        return np.frombuffer(slot, dtype=dtype, count=count, offset=value.offset).reshape(value.shape).copy()
+        view = np.frombuffer(slot, dtype=dtype, count=count, offset=value.offset).reshape(value.shape)
+        if borrowed:
+            view.flags.writeable = False
+            return view
+        return view.copy()
     if isinstance(value, tuple):
-        return tuple(_unpack(x, slot) for x in value)
+        return tuple(_unpack(x, slot, borrowed) for x in value)
     if isinstance(value, list):
-        return [_unpack(x, slot) for x in value]
+        return [_unpack(x, slot, borrowed) for x in value]
     return value
 
 
 class _Worker:
-    def __init__(self, compute, items, earlier_pipes):
+    def __init__(self, compute, items, earlier_pipes, borrowed):
         # Two slots: the worker fills one while this process empties the
         # other. A token on `freed` gives a slot back, in turn.
         self.slots = [mmap.mmap(-1, SLOT_BYTES), mmap.mmap(-1, SLOT_BYTES)]
@@ -151,20 +159,33 @@ class _Worker:
         self.pipe = os.fdopen(read_end, "rb", buffering=1 << 16)
         self.freed = os.fdopen(freed_write, "wb", buffering=0)
         self.received = 0
+        # Borrowed: the slot of the item last handed out, freed when the
+        # next one is asked for.
+        self.borrowed, self.lent = borrowed, False
 
     def next(self):
+        if self.lent:
+            self._free()
         try:
             packed = pickle.load(self.pipe)
         except EOFError:
             raise WorkerFailed("a per-frame worker of the bridge stopped short (see the lines above)") from None
         slot = self.slots[self.received % len(self.slots)]
         self.received += 1
-        item = _unpack(packed, slot)
+        item = _unpack(packed, slot, self.borrowed)
+        if self.borrowed:
+            self.lent = True
+        else:
+            self._free()
+        return item
+
+    def _free(self):
+        """Gives the worker back the slot of the item last received."""
+        self.lent = False
         try:
             self.freed.write(b"\x01")
         except BrokenPipeError:
             pass  # the worker has sent its last item and ended
-        return item
 
     def close(self):
         self.pipe.close()

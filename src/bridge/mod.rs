@@ -680,8 +680,10 @@ fn runs<'a, T>(flat: &'a [T], lens: &[u32], what: &str) -> Result<Vec<&'a [T]>, 
     Ok(out)
 }
 
+/// Points from their flat coordinates (whole points; a remainder is
+/// ignored), moved three floats at a time.
 fn to_vec3(v: &[f32]) -> Vec<Vec3> {
-    v.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
+    bytemuck::cast_slice::<f32, [f32; 3]>(&v[..v.len() / 3 * 3]).iter().map(|&a| Vec3::from_array(a)).collect()
 }
 
 /// A `meshes` batch: its meshes, whether each is drawn by one placement
