@@ -286,8 +286,13 @@ impl Bridge {
     pub fn start_with_timeout(env: &Environment, reply_timeout: Duration) -> Result<Bridge, BridgeError> {
         let mut command = env.python_command(&env.bridge_script);
         command.env("PXR_PLUGINPATH_NAME", env.plugin_path());
-        // The bridge's glibc keeps freed memory too ([`keep_freed_memory`]).
-        command.env("MALLOC_MMAP_THRESHOLD_", MALLOC_MMAP_THRESHOLD.to_string()).env("MALLOC_TRIM_THRESHOLD_", MALLOC_TRIM_THRESHOLD.to_string());
+        // The bridge's glibc keeps freed memory too ([`keep_freed_memory`]),
+        // and numpy's OpenBLAS runs no threads of its own: they spin after
+        // every matrix product, and the bridge's are 4x4s on one core.
+        command
+            .env("MALLOC_MMAP_THRESHOLD_", MALLOC_MMAP_THRESHOLD.to_string())
+            .env("MALLOC_TRIM_THRESHOLD_", MALLOC_TRIM_THRESHOLD.to_string())
+            .env("OPENBLAS_NUM_THREADS", "1");
         let process = Supervised::spawn(command, reply_timeout).map_err(|source| BridgeError::Spawn { python: env.python.clone(), source })?;
         let mut bridge = Bridge { process, usd_version: vec![], schema_registered: false, used_layers: vec![] };
         let hello = bridge.receive()?;
