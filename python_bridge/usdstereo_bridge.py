@@ -64,6 +64,14 @@ STREAMED = object()
 _END = object()
 
 
+def _owned(frame):
+    """A frame (None or a tuple of arrays) whose views of a worker's slot
+    (`workers.is_borrowed`) are copied."""
+    if frame is None:
+        return None
+    return tuple(a.copy() if workers.is_borrowed(a) else a for a in frame)
+
+
 def _joined(arrays):
     """The arrays one after another (the only one as it is, no copy)."""
     if len(arrays) == 1:
@@ -790,7 +798,7 @@ class SceneReader:
         if len(frames) > 1 and len(first or []) >= PARALLEL_MIN_POINTS:
             # A big mesh read on every frame (an FX cache): pxr decodes each
             # frame on one core, so forked workers read frames in turn.
-            return self.emit_frames(path, color, left_handed, workers.in_order(read, len(frames)))
+            return self.emit_frames(path, color, left_handed, workers.in_order(read, len(frames), borrowed=True))
         return self.emit_frames(path, color, left_handed, (read(k) for k in range(len(frames))))
 
     def add_drawn(self, prim, path, points=None):
@@ -848,11 +856,18 @@ class SceneReader:
         count that changes gives one static mesh per run of identical
         frames, drawn on those frames only. Frames are consumed one at a
         time: once the topology has changed, only the previous frame is
-        kept (an FX cache is never held whole)."""
+        kept (an FX cache is never held whole).
+
+        `frames` may be borrowed (`workers.in_order(..., borrowed=True)`):
+        a frame computed by a worker is a read-only view of its shared
+        slot, valid while the next frame is read (the slot is reused two
+        of that worker's frames later). So a frame kept longer, in `held`
+        or in a pending batch, is copied (`_owned`); the previous frame,
+        compared with the current one, is not."""
         def same_topology(f):
             return f is not None and f[0].shape == first[0].shape and all(np.array_equal(a, b) for a, b in zip(f[1:], first[1:]))
         frames = iter(frames)
-        first = next(frames)
+        first = _owned(next(frames))
         held = [first]  # frames with the first frame's topology, in order
         if first is None:
             changed = next(frames, _END)
@@ -864,7 +879,7 @@ class SceneReader:
                 if not same_topology(f):
                     changed = f
                     break
-                held.append(f)
+                held.append(_owned(f))
         if changed is None:
             if len(held) == 1 or all(np.array_equal(f[0], first[0]) for f in held[1:]):
                 yield (self._emit_mesh(path, color, left_handed, first, None), None, None)
@@ -896,9 +911,17 @@ class SceneReader:
             run = np.zeros(n, dtype=bool)
             run[i] = True
             prev = f
-            mid = self._emit_mesh(path, color, left_handed, f, None)
+            # A big frame is sent at once; a small one waits in the batch.
+            mid = self._emit_mesh(path, color, left_handed, f if self.sent_at_once(f) else _owned(f), None)
         if run is not None:
             yield (mid, None, Track(frames=run))
+
+    @staticmethod
+    def sent_at_once(data):
+        """Whether `_emit_mesh` sends this mesh's arrays before it returns
+        (a big mesh travels in a batch of its own, flushed at once)."""
+        pts, counts, indices, _ = data
+        return pts.nbytes + 4 * (len(counts) + len(indices)) >= BATCH_BYTES // 8
 
     def _emit_mesh(self, path, color, left_handed, data, animated):
         """Adds one mesh to the pending batch and returns its id. `animated`
@@ -910,7 +933,7 @@ class SceneReader:
         size = pts.nbytes + 4 * (len(counts) + len(indices))
         # A big mesh (a frame of an FX cache) travels in a batch of its own:
         # its arrays are sent as they are, not copied into a joined one.
-        big = size >= BATCH_BYTES // 8
+        big = self.sent_at_once(data)
         if self.shapes or (big and self.batch["paths"]):
             self.flush_batch()
         b = self.batch

@@ -76,6 +76,17 @@ def in_order(compute, count, borrowed=False):
             w.wait()
 
 
+def is_borrowed(array):
+    """Whether `array` is a view of a worker's slot (`in_order(...,
+    borrowed=True)`), valid only for a while."""
+    base = array
+    while isinstance(base, np.ndarray):
+        base = base.base
+    if isinstance(base, memoryview):
+        base = base.obj
+    return isinstance(base, mmap.mmap)
+
+
 class _InSlot:
     """An array's place in a slot (what is pickled instead of it)."""
 
@@ -195,9 +206,9 @@ class _Worker:
             pass
 
     def wait(self):
+        # The slots are unmapped when the last view of them goes (a
+        # borrowed item may outlive the workers).
         try:
             os.waitpid(self.pid, 0)
         except ChildProcessError:
             pass
-        for slot in self.slots:
-            slot.close()

@@ -183,7 +183,10 @@ impl Mesh {
         if holes.is_empty() && indices.len() == 3 * counts.len() {
             // Every face a triangle (counts are >= 3 and sum to 3 per face),
             // none a hole: an FX cache's frame, a triangulated mesh.
-            let triangles = indices.chunks_exact(3).map(|f| if left_handed { [f[0] as u32, f[2] as u32, f[1] as u32] } else { [f[0] as u32, f[1] as u32, f[2] as u32] }).collect();
+            // Indices are checked non-negative above, so their bits are the
+            // u32 indices: one copy of the bytes.
+            let faces: &[[u32; 3]] = bytemuck::cast_slice(indices);
+            let triangles = if left_handed { faces.iter().map(|&[a, b, c]| [a, c, b]).collect() } else { faces.to_vec() };
             return Mesh::from_triangles(source, points, triangles);
         }
         let mut is_hole = vec![false; counts.len()];

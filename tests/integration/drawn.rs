@@ -254,3 +254,22 @@ fn streamed_detection_agrees_with_the_reference() {
         assert!(!depths.is_empty(), "{part}: the shot should violate the left edge");
     }
 }
+
+/// The bridge's forked workers hand back every item as computed, in order,
+/// through their shared slots (copied, or borrowed as views), and an array
+/// too big for a slot travels pickled.
+#[test]
+fn workers_hand_back_every_item_as_computed() {
+    let v = py_json("tests/support/check_workers.py", Vec::<String>::new());
+    assert_eq!(v["items"], 9, "{v}");
+    assert_eq!(v["equal"], true, "copied items differ from the serial ones: {v}");
+    assert_eq!(v["borrowed_equal"], true, "borrowed items differ from the serial ones: {v}");
+    assert_eq!(v["copied_views"], 0, "a copied item is still a view of a slot: {v}");
+    assert_eq!(v["too_big_borrowed"], false, "an array bigger than a slot cannot be in one: {v}");
+    if v["processes"].as_u64().unwrap() >= 2 {
+        // Items 1, 5 and 7 are workers' on any number of processes (item
+        // 3 does not fit a slot, 6 has no arrays, the even ones are this
+        // process's on 2).
+        assert!(v["borrowed_views"].as_u64().unwrap() >= 3, "the workers' items that fit a slot come as views: {v}");
+    }
+}
