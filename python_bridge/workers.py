@@ -1,6 +1,7 @@
-"""Forked worker processes for the bridge's per-frame work: skinning a
-character's frames (`skinning.SkinnedFrames.blocks`) and reading an FX
-cache's frames (`SceneReader.add_mesh`), spread over the cores.
+"""Forked worker processes for the bridge's heavy reading: skinning a
+character's frames (`skinning.SkinnedFrames.blocks`), reading an FX
+cache's frames (`SceneReader.add_mesh`) and the chunks of a stage of many
+gprims (`SceneReader.read_stage`), spread over the cores.
 
 pxr's Python bindings hold the GIL and the work they do per frame (UsdSkel's
 SkinPoints, a crate file's decompression) runs on one core
@@ -13,17 +14,19 @@ ends with `os._exit` (nothing of the bridge's runs in it after its work).
 How an item travels: its numpy arrays are copied into one of the worker's
 two shared memory slots (`SLOT_BYTES` each, mapped before the fork) and only
 a small description (the item with each array replaced by its place in the
-slot) is pickled through a pipe; this process copies the arrays out and
+slot) is pickled through a pipe, flushed at once (the bridge waits for it
+whole); this process copies the arrays out (or lends them, `borrowed`) and
 frees the slot. Pickling the arrays themselves through the pipe cost about
 10 ms per 4 MB item (a 64 KB pipe, both processes scheduled in turn on
-every page), more than decoding the frame. Arrays that do not fit a slot
-travel pickled. A worker holds at most two items (its two slots), so memory
-stays a few items per worker.
+every page), more than decoding the frame. Arrays that do not fit a slot,
+and everything that is not an array, travel pickled. A worker holds at most
+two items (its two slots), so memory stays a few items per worker.
 
 Determinism: every item is computed by the same code on the same stage,
 whichever process computes it, and arrays arrive byte for byte, so the
 result does not depend on how many processes there are.
 """
+import gc
 import mmap
 import os
 import pickle
@@ -38,12 +41,32 @@ MAX_PROCESSES = 4
 SLOT_BYTES = 24 << 20
 # Each array's offset in a slot is a multiple of this.
 _ALIGN = 64
+# True in a worker: its share of the work runs in it alone (a worker that
+# forked workers of its own would only oversubscribe the cores).
+_IN_WORKER = False
+
+
+# Sets how many processes share the work (1: this one alone), for a farm
+# task given fewer cores than the machine has; at most MAX_PROCESSES.
+PROCESSES_VARIABLE = "USDSTEREO_BRIDGE_PROCESSES"
 
 
 def processes():
-    """How many processes share per-frame work: one per core this process
-    may run on, at most MAX_PROCESSES."""
+    """How many processes share the work: PROCESSES_VARIABLE if set, else
+    one per core this process may run on; at most MAX_PROCESSES; one in a
+    worker."""
+    if _IN_WORKER:
+        return 1
+    wanted = os.environ.get(PROCESSES_VARIABLE)
+    if wanted:
+        if not wanted.isdigit() or int(wanted) < 1:
+            raise SettingError(f"{PROCESSES_VARIABLE}={wanted!r}: expected a whole number of processes, 1 or more")
+        return min(MAX_PROCESSES, int(wanted))
     return max(1, min(MAX_PROCESSES, len(os.sched_getaffinity(0))))
+
+
+class SettingError(ValueError):
+    """PROCESSES_VARIABLE holds no number of processes."""
 
 
 class WorkerFailed(Exception):
@@ -62,6 +85,12 @@ def in_order(compute, count, borrowed=False):
     `WorkerFailed` (the worker's traceback goes to stderr)."""
     p = min(processes(), count)
     workers = []
+    # The collector would write to every object the workers inherit (and
+    # so copy each page of them into each worker): what exists now is left
+    # out of its passes, here and in the workers (once, for nested calls).
+    froze = p > 1 and gc.get_freeze_count() == 0
+    if froze:
+        gc.freeze()
     for k in range(1, p):
         workers.append(_Worker(compute, range(k, count, p), [w.pipe for w in workers] + [w.freed for w in workers], borrowed))
     try:
@@ -74,6 +103,8 @@ def in_order(compute, count, borrowed=False):
             w.close()
         for w in workers:
             w.wait()
+        if froze:
+            gc.unfreeze()
 
 
 def is_borrowed(array):
@@ -143,6 +174,8 @@ class _Worker:
         os.write(freed_write, b"\x01" * len(self.slots))
         self.pid = os.fork()
         if self.pid == 0:
+            global _IN_WORKER
+            _IN_WORKER = True
             os.close(read_end)
             os.close(freed_write)
             # The earlier workers' pipes are the bridge's to use, not this
@@ -157,6 +190,8 @@ class _Worker:
                             raise BrokenPipeError
                         slot = self.slots[n % len(self.slots)]
                         pickle.dump(_pack(compute(i), slot), out, protocol=pickle.HIGHEST_PROTOCOL)
+                        # Now, not when the next item fills the buffer: the bridge is
+                        # waiting for this one's last bytes.
                         out.flush()
             except BrokenPipeError:
                 code = 1  # the bridge stopped reading (it failed or ended early)
