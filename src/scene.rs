@@ -183,7 +183,10 @@ impl Mesh {
         if holes.is_empty() && indices.len() == 3 * counts.len() {
             // Every face a triangle (counts are >= 3 and sum to 3 per face),
             // none a hole: an FX cache's frame, a triangulated mesh.
-            let triangles = indices.chunks_exact(3).map(|f| if left_handed { [f[0] as u32, f[2] as u32, f[1] as u32] } else { [f[0] as u32, f[1] as u32, f[2] as u32] }).collect();
+            // Indices are checked non-negative above, so their bits are the
+            // u32 indices: one copy of the bytes.
+            let faces: &[[u32; 3]] = bytemuck::cast_slice(indices);
+            let triangles = if left_handed { faces.iter().map(|&[a, b, c]| [a, c, b]).collect() } else { faces.to_vec() };
             return Mesh::from_triangles(source, points, triangles);
         }
         let mut is_hole = vec![false; counts.len()];
@@ -263,7 +266,15 @@ fn track_bounds(points: &PointsTrack) -> Result<Track<Aabb>, TopologyError> {
         if pts.iter().any(|p| !p.is_finite()) {
             return Err(TopologyError::NonFinitePoint);
         }
-        Ok(Aabb::from_points(pts.iter().map(|p| p.as_dvec3())))
+        // In f32 (min and max of f32 values are exact), one SIMD min and
+        // max per point, widened once.
+        let (mut lo, mut hi) = (glam::Vec3A::INFINITY, glam::Vec3A::NEG_INFINITY);
+        for &p in pts {
+            let p = glam::Vec3A::from(p);
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+        Ok(if pts.is_empty() { Aabb::EMPTY } else { Aabb { min: Vec3::from(lo).as_dvec3(), max: Vec3::from(hi).as_dvec3() } })
     };
     match points {
         Track::Static(p) => Ok(Track::Static(bound(p)?)),

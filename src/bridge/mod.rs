@@ -81,6 +81,32 @@ impl From<ProtocolError> for BridgeError {
     }
 }
 
+/// glibc's `M_MMAP_THRESHOLD` for the tool and the bridge: allocations
+/// below it come from the heap instead of their own mappings (its largest
+/// allowed value on 64-bit).
+pub const MALLOC_MMAP_THRESHOLD: i32 = 32 << 20;
+/// glibc's `M_TRIM_THRESHOLD`: free memory at the top of a heap is given
+/// back to the kernel only beyond this.
+pub const MALLOC_TRIM_THRESHOLD: i32 = 1 << 30;
+
+/// Keeps freed memory in this process for the next allocation instead of
+/// giving it back to the kernel (glibc; elsewhere nothing). A streamed read
+/// allocates and frees megabytes per frame on both sides (blobs, points,
+/// triangles, decoded crate values); with glibc's defaults each of those
+/// is a fresh mapping or a trimmed heap, faulted in page by page again on
+/// every frame: a third of the CPU of reading an FX cache
+/// (`bench/drawn.py`). The peak is what it was (freed memory is reused,
+/// not added to). The bridge gets the same settings through glibc's
+/// environment variables ([`Bridge::start_with_timeout`]).
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes the allocator's parameters.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, MALLOC_MMAP_THRESHOLD);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD);
+    }
+}
+
 const BRIDGE_SCRIPT: &str = "python_bridge/usdstereo_bridge.py";
 const SCHEMA_PLUGIN: &str = "schemas/StereoCameraAPI";
 
@@ -260,6 +286,13 @@ impl Bridge {
     pub fn start_with_timeout(env: &Environment, reply_timeout: Duration) -> Result<Bridge, BridgeError> {
         let mut command = env.python_command(&env.bridge_script);
         command.env("PXR_PLUGINPATH_NAME", env.plugin_path());
+        // The bridge's glibc keeps freed memory too ([`keep_freed_memory`]),
+        // and numpy's OpenBLAS runs no threads of its own: they spin after
+        // every matrix product, and the bridge's are 4x4s on one core.
+        command
+            .env("MALLOC_MMAP_THRESHOLD_", MALLOC_MMAP_THRESHOLD.to_string())
+            .env("MALLOC_TRIM_THRESHOLD_", MALLOC_TRIM_THRESHOLD.to_string())
+            .env("OPENBLAS_NUM_THREADS", "1");
         let process = Supervised::spawn(command, reply_timeout).map_err(|source| BridgeError::Spawn { python: env.python.clone(), source })?;
         let mut bridge = Bridge { process, usd_version: vec![], schema_registered: false, used_layers: vec![] };
         let hello = bridge.receive()?;
@@ -398,7 +431,7 @@ impl Bridge {
                 "mesh_points" => {
                     let mesh = m.get("mesh").as_u64().map(|i| i as usize).filter(|i| pending.contains_key(i)).ok_or_else(|| perr("mesh_points for a mesh that expects none"))?;
                     let frames = pending.get_mut(&mesh).expect("checked above");
-                    let (v, shape) = m.f32s(m.get("points"))?;
+                    let (v, shape) = m.f32_slice(m.get("points"))?;
                     let n = scene.meshes[mesh].points.at(0).len();
                     if m.get("first_frame").as_u64() != Some(frames.len() as u64) || shape.len() != 3 || shape[1] != n || shape[2] != 3 || frames.len() + shape[0] > nf {
                         return Err(perr(format!("mesh_points of shape {shape:?} from frame {}", m.get("first_frame"))));
@@ -652,8 +685,10 @@ fn runs<'a, T>(flat: &'a [T], lens: &[u32], what: &str) -> Result<Vec<&'a [T]>, 
     Ok(out)
 }
 
+/// Points from their flat coordinates (whole points; a remainder is
+/// ignored), moved three floats at a time.
 fn to_vec3(v: &[f32]) -> Vec<Vec3> {
-    v.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])).collect()
+    bytemuck::cast_slice::<f32, [f32; 3]>(&v[..v.len() / 3 * 3]).iter().map(|&a| Vec3::from_array(a)).collect()
 }
 
 /// A `meshes` batch: its meshes, whether each is drawn by one placement
@@ -663,11 +698,11 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<(Vec<Mesh>, Vec<
     let paths: Vec<String> = m.get("paths").as_array().ok_or_else(|| perr("meshes without paths"))?.iter().map(|p| p.as_str().unwrap_or("").to_string()).collect();
     let left: Vec<bool> = m.get("left_handed").as_array().map(|a| a.iter().map(|v| v.as_bool().unwrap_or(false)).collect()).unwrap_or_default();
     let (point_counts, _) = m.u32s(m.get("point_counts"))?;
-    let (points, _) = m.f32s(m.get("points"))?;
+    let (points, _) = m.f32_slice(m.get("points"))?;
     let (fc_len, _) = m.u32s(m.get("face_counts_len"))?;
-    let (fc, _) = m.i32s(m.get("face_counts"))?;
+    let (fc, _) = m.i32_slice(m.get("face_counts"))?;
     let (ix_len, _) = m.u32s(m.get("indices_len"))?;
-    let (ix, _) = m.i32s(m.get("indices"))?;
+    let (ix, _) = m.i32_slice(m.get("indices"))?;
     let (h_len, _) = m.u32s(m.get("holes_len"))?;
     let (h, _) = m.i32s(m.get("holes"))?;
     let n = paths.len();
@@ -682,7 +717,7 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<(Vec<Mesh>, Vec<
     let mut animated: Vec<Option<Vec<Vec<Vec3>>>> = vec![None; n];
     for a in m.get("animated").as_array().into_iter().flatten() {
         let i = a["mesh"].as_u64().filter(|&i| (i as usize) < n).ok_or_else(|| perr("animated mesh index"))? as usize;
-        let (v, shape) = m.f32s(&a["points"])?;
+        let (v, shape) = m.f32_slice(&a["points"])?;
         if shape.len() != 3 || shape[0] != nf || shape[2] != 3 {
             return Err(perr(format!("animated points of shape {shape:?}")));
         }
