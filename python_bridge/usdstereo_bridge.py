@@ -432,9 +432,11 @@ class Captured:
     """What `SceneReader.read_units` read in a chunk, in arrays (a chunk
     crosses a pipe: a few large arrays pickle at memory speed, thousands of
     small ones at a few µs each). `records`, in order: a batch of meshes
-    (`SceneReader._new_batch`'s, its blocks joined) or a shape (its dict);
-    their ids count from 0 in that order. `placements`: a `Placements`
-    (tuples while the chunk is read). `stats`: the counters it added."""
+    (`SceneReader._new_batch`'s, its blocks joined), a shape (its dict), or
+    the index in the chunk of a unit left to the bridge (`ReadAlone`); the
+    meshes' and shapes' ids count from 0 in that order. `placements`: a
+    `Placements` (tuples while the chunk is read). `stats`: the counters it
+    added."""
 
     __slots__ = ("records", "placements", "stats")
 
@@ -453,6 +455,10 @@ class Captured:
     def finish(self, reader):
         self.take_batch(reader)
         self.placements = Placements.of(self.placements)
+
+
+class ReadAlone(Exception):
+    """A gprim a chunk cannot capture (SceneReader.read_alone)."""
 
 
 class Placements:
@@ -498,9 +504,11 @@ class Placements:
             offset += len(b.labels)
         return out
 
-    def rebased(self, base):
-        """The same placements of meshes whose ids start at `base`."""
-        return Placements(self.mesh + base, self.static, self.animated, self.visibility, self.labels)
+    def with_ids(self, ids):
+        """The same placements, their mesh ids (0, 1, ...) replaced by
+        `ids[id]`."""
+        return Placements(ids[self.mesh] if len(self.mesh) else self.mesh, self.static, self.animated, self.visibility,
+                          self.labels)
 
 
 class Track:
@@ -783,7 +791,7 @@ class SceneReader:
         try:
             for job in jobs:
                 if isinstance(job, list):
-                    self.replay(next(captured))
+                    self.replay(next(captured), job)
                 else:
                     prim, path, kind, state, names = job
                     self.visit(prim, path, kind, state, names, None, self.placed)
@@ -855,28 +863,50 @@ class SceneReader:
         self.mesh_count, self.stats = 0, captured.stats
         self._new_batch()
         try:
-            for prim, kind, parent, _ in units:
-                path = prim.GetPath().pathString
-                names = prim.GetAuthoredPropertyNames()
-                state, verdict = self._filter(prim, path, kind, parent, names, None)
-                if verdict is VISIT:
-                    self.visit_gprim(prim, path, kind, state, names, None, path, captured.placements)
+            for k, unit in enumerate(units):
+                try:
+                    self.read_unit(unit, captured.placements)
+                except ReadAlone:
+                    # Nothing of it was captured: the bridge reads it when
+                    # it replays the chunk, streaming its frames.
+                    captured.take_batch(self)
+                    captured.records.append(k)
             captured.finish(self)
             return captured
         finally:
             self.capture = None
             self.mesh_count, self.stats, self.batch = saved
 
-    def replay(self, captured):
-        """Sends what `read_units` captured as if it were read here: each
-        mesh and shape takes the next id, and its placements that id."""
-        base = self.mesh_count
+    def read_unit(self, unit, items):
+        prim, kind, parent, _ = unit
+        path = prim.GetPath().pathString
+        names = prim.GetAuthoredPropertyNames()
+        state, verdict = self._filter(prim, path, kind, parent, names, None)
+        if verdict is VISIT:
+            self.visit_gprim(prim, path, kind, state, names, None, path, items)
+
+    def read_alone(self):
+        """Raises ReadAlone while a chunk is captured: called by the readers
+        of gprims read on more than one frame (an FX cache, animated points
+        or curves), which stream their frames and so cannot be held whole
+        in a chunk."""
+        if self.capture is not None:
+            raise ReadAlone()
+
+    def replay(self, captured, units):
+        """Sends what `read_units` captured of `units` as if it were read
+        here: each mesh and shape takes the next id, and its placements
+        that id; a unit it left (ReadAlone) is read here, in its place."""
+        ids = []  # the id of each captured mesh and shape, in order
         for record in captured.records:
-            if "paths" in record:
-                self.add_batch(record)
+            if isinstance(record, int):
+                self.read_unit(units[record], self.placed)
+            elif "paths" in record:
+                first = self.add_batch(record)
+                ids.extend(range(first, first + len(record["paths"])))
             else:
-                self._emit_shape(record)
-        self.placed.append(captured.placements.rebased(base))
+                ids.append(self._emit_shape(record))
+        self.placed.append(captured.placements.with_ids(np.asarray(ids, dtype=np.int64)))
         for k, n in captured.stats.items():
             self.stats[k] = self.stats.get(k, 0) + n
 
@@ -1025,6 +1055,8 @@ class SceneReader:
             return self.emit_frames(path, color, left_handed,
                                     (frame(next(skinned), topology(i)) for i in range(len(self.times))))
         frames = self._per_frame(attrs, points)
+        if len(frames) > 1:
+            self.read_alone()
         # The first frame's points, read once: they also say whether the
         # mesh is big enough for the workers.
         first = attrs[0].Get(self.time_codes[frames[0]]) if points is None and attrs[0] else None
@@ -1055,6 +1087,8 @@ class SceneReader:
             pts, tris = got
             return (pts, np.full(len(tris), 3, dtype=np.int32), tris.reshape(-1).astype(np.int32), np.zeros(0, np.int32))
         frames = self._per_frame(drawn.varying_attributes(prim), points)
+        if len(frames) > 1:
+            self.read_alone()
         self.stats["drawn"] = self.stats.get("drawn", 0) + 1
         return self.emit_frames(path, self.display_color(prim), False, (read(i) for i in frames))
 

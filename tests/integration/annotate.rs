@@ -120,10 +120,10 @@ fn instancing_matches_the_reference() {
 /// and transform: through typeless prims (whose purpose and visibility
 /// attributes are no opinions), a blocked purpose, guide and proxy above,
 /// visibility animated two levels up, an animated op xformOpOrder does not
-/// use, an animated ancestor, a gprim under a gprim. Same masks and prims
-/// as the reference (pxr's ComputePurpose, ComputeVisibility and
-/// ComputeLocalToWorldTransform per prim), and the cases do decide: some
-/// copies are drawn, some never.
+/// use, an animated ancestor, a gprim under a gprim, animated points and
+/// topology. Same masks and prims as the reference (pxr's ComputePurpose,
+/// ComputeVisibility and ComputeLocalToWorldTransform per prim), and the
+/// cases do decide: some copies are drawn, some never.
 #[test]
 fn inherited_purpose_visibility_and_motion_match_the_reference() {
     let dir = tempdir();
@@ -148,7 +148,8 @@ fn inherited_purpose_visibility_and_motion_match_the_reference() {
 
 /// A stage of many gprims is read in chunks by several bridge processes in
 /// turn (`SceneReader.read_stage`). With the inherited cases spread over
-/// chunks between 1,300 plain gprims (a gprim under a gprim among them), the layer
+/// chunks between 1,300 plain gprims (a gprim under a gprim and a morphing
+/// mesh, read apart from its chunk, among them), the layer
 /// is byte for byte the one a single process writes, and its masks and
 /// violating prims are those of the same cases without the crowd (which
 /// never violates; `inherited_purpose_visibility_and_motion_match_the_reference`

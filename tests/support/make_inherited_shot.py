@@ -36,6 +36,24 @@ def copy(stage, path, source):
     return path
 
 
+def morphing_copy(stage, path, first):
+    """A copy of the van whose points slide 40 units left over 24 frames
+    and which loses its second half of faces from frame 30 on."""
+    copy(stage, path, VAN)
+    van = UsdGeom.Mesh(stage.GetPrimAtPath(VAN))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath(path))
+    points = van.GetPointsAttr().Get()
+    counts, indices = list(van.GetFaceVertexCountsAttr().Get()), list(van.GetFaceVertexIndicesAttr().Get())
+    mesh.GetPointsAttr().Set(points, first)
+    mesh.GetPointsAttr().Set([(x - 40.0, y, z) for x, y, z in points], first + 24)
+    kept = len(counts) - len(counts) // 2
+    mesh.GetFaceVertexCountsAttr().Set(counts, first)
+    mesh.GetFaceVertexCountsAttr().Set(counts[:kept], first + 30)
+    mesh.GetFaceVertexIndicesAttr().Set(indices, first)
+    mesh.GetFaceVertexIndicesAttr().Set(indices[:sum(counts[:kept])], first + 30)
+    return path
+
+
 def crowd(stage, root, n):
     """n one-triangle meshes 5 km behind the street (never violating)."""
     UsdGeom.Scope.Define(stage, root)
@@ -110,6 +128,9 @@ def main():
     drawn.append(copy(stage, "/World/Pass/Slide/Typeless/Van", VAN))
     # A gprim under a gprim: its parent's transform, then its own.
     drawn.append(copy(stage, "/World/Pass/Slide/Typeless/Van/Van", VAN))
+    # Points and topology animated, as an FX cache's: read on every frame
+    # (and, in a crowd, left out of its chunk and streamed).
+    drawn.append(morphing_copy(stage, "/World/Pass/Morph", first))
     if n_crowd:
         crowd(stage, "/World/CrowdAfter", n_crowd - n_crowd // 2)
     layer.Save()
