@@ -779,9 +779,10 @@ class SceneReader:
         of its own. Chunks are read by this process and forked workers in
         turn (`workers.in_order`), each into a `Captured` record of the
         meshes and placements it found, which this process replays; it does
-        the other jobs itself, in the walk's order. So the meshes, their
-        ids and the bytes sent are those of one process reading the stage
-        alone, whatever the number of cores."""
+        the other jobs itself, in the walk's order, and reads in its place
+        a unit a chunk left to it (one read on more than one frame, whose
+        frames stream: `read_alone`). So the meshes, their ids and the
+        bytes sent are the same whatever the number of cores."""
         if self.include_generated:
             self.collect(self.stage.GetPseudoRoot(), False, self.placed)
             return
@@ -878,6 +879,7 @@ class SceneReader:
             self.mesh_count, self.stats, self.batch = saved
 
     def read_unit(self, unit, items):
+        """One unit of a chunk: its opinions, then what it draws."""
         prim, kind, parent, _ = unit
         path = prim.GetPath().pathString
         names = prim.GetAuthoredPropertyNames()
@@ -1226,7 +1228,6 @@ class SceneReader:
         b["bytes"] += size
         if animated is STREAMED:
             assert not capturing, "a streamed mesh is read by the bridge itself"
-
             b["streamed"].append(len(b["paths"]) - 1)
         elif animated is not None:
             b["animated"].append((len(b["paths"]) - 1, animated))
