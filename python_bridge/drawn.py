@@ -46,6 +46,10 @@ SEGMENTS = 24
 RINGS = 6
 # The width of a curve or point that authors none (Hydra draws 1).
 FALLBACK_WIDTH = 1.0
+
+
+class BadGeometry(ValueError):
+    """A prim whose authored geometry is inconsistent (one line naming it)."""
 # Samples per cubic segment at most; the chord error is added to the radius.
 MAX_SAMPLES = 16
 # Samples are chosen so the chord error is at most this fraction of the radius.
@@ -151,6 +155,12 @@ def capsules(a, b, radius):
 
 
 # ---------------------------------------------------------------- curves
+
+
+def _brief(values, shown=4):
+    """The first few of `values`, as a user reads them."""
+    head = ", ".join(str(int(v)) for v in list(values)[:shown])
+    return f"[{head}{', ...' if len(values) > shown else ''}]"
 
 
 def _widths(prim, t):
@@ -368,6 +378,9 @@ def triangles(prim, t, points=None):
         counts = UsdGeom.Curves(prim).GetCurveVertexCountsAttr().Get(t)
         if counts is None or len(counts) == 0:
             return None
+        if min(counts) < 1 or sum(counts) != len(pts):
+            raise BadGeometry(f"{prim.GetPath()}: curveVertexCounts {_brief(counts)} sum to {sum(counts)} "
+                              f"but the curves have {len(pts)} points")
         widths, interp = _widths(prim, t)
         if prim.IsA(UsdGeom.BasisCurves):
             c = UsdGeom.BasisCurves(prim)

@@ -130,6 +130,10 @@ class BridgeError(Exception):
         self.kind = kind
         self.message = message
 
+    def __reduce__(self):
+        # A forked worker's failure travels to the bridge pickled (workers.py).
+        return (BridgeError, (self.kind, self.message))
+
 
 # ---------------------------------------------------------------- reading
 
@@ -1526,7 +1530,10 @@ def read_scene(out, request):
     reader = SceneReader(stage, times, out, rig_prims)
     reader.include_generated = bool(request.get("include_generated"))
     reader.colors = request.get("display_colors", True) is not False
-    reader.run()
+    try:
+        reader.run()
+    except drawn.BadGeometry as e:
+        raise BridgeError("geometry", f"{path}: {e}") from None
     reader.stats["seconds"] = time.perf_counter() - t_start
     protocol.send(out, {"type": "done", "stats": reader.stats})
 
@@ -1814,6 +1821,8 @@ def main():
             protocol.send(out, {"type": "error", "kind": e.kind, "message": e.message})
         except workers.SettingError as e:
             protocol.send(out, {"type": "error", "kind": "request", "message": str(e)})
+        except drawn.BadGeometry as e:
+            protocol.send(out, {"type": "error", "kind": "geometry", "message": str(e)})
         except Tf.ErrorException as e:
             protocol.send(out, {"type": "error", "kind": "stage", "message": _first_line(e)})
         except Exception as e:  # a bug here must still be one line for the user

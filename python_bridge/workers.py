@@ -81,8 +81,9 @@ def in_order(compute, count, borrowed=False):
     arrays of this process. With `borrowed`, a worker's arrays are
     read-only views of its shared slot instead of copies, valid only until
     the next item is asked for (a caller that sends each item on before
-    the next saves a copy). An exception in a worker is reported here as
-    `WorkerFailed` (the worker's traceback goes to stderr)."""
+    the next saves a copy). An exception `compute` raises in a worker is
+    raised here when its item is asked for (as a `WorkerFailed` naming it
+    if it does not pickle); a worker that dies is a `WorkerFailed`."""
     p = min(processes(), count)
     workers = []
     # The collector would write to every object the workers inherit (and
@@ -116,6 +117,27 @@ def is_borrowed(array):
     if isinstance(base, memoryview):
         base = base.obj
     return isinstance(base, mmap.mmap)
+
+
+class _Raised:
+    """An exception a worker's `compute` raised, sent in place of its item."""
+
+    def __init__(self, error):
+        self.error = error
+
+
+def _send_raised(error, out):
+    """Sends `error` to the bridge: itself if it pickles, else a
+    WorkerFailed naming it (its traceback on stderr)."""
+    try:
+        data = pickle.dumps(_Raised(error), protocol=pickle.HIGHEST_PROTOCOL)
+        pickle.loads(data)  # an exception with its own arguments may not come back
+    except Exception:
+        import traceback
+        traceback.print_exception(error)
+        data = pickle.dumps(_Raised(WorkerFailed(f"{type(error).__name__}: {error}")), protocol=pickle.HIGHEST_PROTOCOL)
+    out.write(data)
+    out.flush()
 
 
 class _InSlot:
@@ -189,7 +211,15 @@ class _Worker:
                         if not os.read(freed_read, 1):
                             raise BrokenPipeError
                         slot = self.slots[n % len(self.slots)]
-                        pickle.dump(_pack(compute(i), slot), out, protocol=pickle.HIGHEST_PROTOCOL)
+                        try:
+                            item = compute(i)
+                        except Exception as e:
+                            # Raised again where the bridge asks for the item,
+                            # so the user reads what one process would report.
+                            _send_raised(e, out)
+                            code = 1
+                            break
+                        pickle.dump(_pack(item, slot), out, protocol=pickle.HIGHEST_PROTOCOL)
                         # Now, not when the next item fills the buffer: the bridge is
                         # waiting for this one's last bytes.
                         out.flush()
@@ -216,6 +246,8 @@ class _Worker:
             packed = pickle.load(self.pipe)
         except EOFError:
             raise WorkerFailed("a per-frame worker of the bridge stopped short (see the lines above)") from None
+        if isinstance(packed, _Raised):
+            raise packed.error
         slot = self.slots[self.received % len(self.slots)]
         self.received += 1
         item = _unpack(packed, slot, self.borrowed)

@@ -153,7 +153,8 @@ fn inherited_purpose_visibility_and_motion_match_the_reference() {
 /// is byte for byte the one a single process writes, and its masks and
 /// violating prims are those of the same cases without the crowd (which
 /// never violates; `inherited_purpose_visibility_and_motion_match_the_reference`
-/// checks those against the reference).
+/// checks those against the reference). A bad curve in a worker's chunk is
+/// refused with the line one process gives.
 #[test]
 fn many_gprims_read_by_several_processes_give_one_process_answer() {
     let dir = tempdir();
@@ -180,6 +181,22 @@ fn many_gprims_read_by_several_processes_give_one_process_answer() {
     assert!(one == three, "three bridge processes wrote another layer than one");
     assert_eq!(one_report["frames"], three_report["frames"]);
     assert_eq!(one_report["frames"], alone["frames"], "the crowd changed the masks or the violating prims");
+    // A bad input met in a worker's chunk is the line one process gives.
+    let bad = py_json("tests/support/make_inherited_shot.py", [dir.path().join("bad").to_str().unwrap(), "--crowd", "1300", "--bad-curve"]);
+    let refusals: Vec<String> = ["1", "3"]
+        .iter()
+        .map(|processes| {
+            let out = std::process::Command::new(bin())
+                .args(["annotate", bad["shot"].as_str().unwrap(), "-o", dir.path().join("bad.stereo.usda").to_str().unwrap(), "-q"])
+                .env("USDSTEREO_BRIDGE_PROCESSES", processes)
+                .output()
+                .unwrap();
+            assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+            String::from_utf8_lossy(&out.stderr).into_owned()
+        })
+        .collect();
+    assert_eq!(refusals[0], refusals[1]);
+    assert!(refusals[0].contains("/World/CrowdAfter/Tangle") && refusals[0].contains("curveVertexCounts [2, 2] sum to 4"), "{}", refusals[0]);
     // A bad setting is one clear line, not a traceback.
     let bad = std::process::Command::new(bin())
         .args(["annotate", crowded, "-o", dir.path().join("bad.usda").to_str().unwrap(), "-q"])

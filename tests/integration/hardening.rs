@@ -253,6 +253,7 @@ fn meshes_with_bad_topology_or_points() {
         ("mesh_nan_points.usda", &["/World/Bad", "NaN or infinite"]),
         ("mesh_inf_points.usda", &["/World/Bad", "NaN or infinite"]),
         ("mesh_animated_nan_points.usda", &["/World/Bad", "NaN or infinite"]),
+        ("curves_count_mismatch.usda", &["/World/Bad", "curveVertexCounts [3, 4] sum to 7", "4 points"]),
     ];
     for (name, expect) in cases {
         refused_named(name, expect);

@@ -3,7 +3,7 @@
 purpose, visibility and transform, through typeless prims, blocked and
 ignored opinions, animated visibility and unused animated ops.
 
-    .venv/bin/python tests/support/make_inherited_shot.py OUT_DIR [--crowd N]
+    .venv/bin/python tests/support/make_inherited_shot.py OUT_DIR [--crowd N [--bad-curve]]
 
 The shot sublayers sample_stages/street_offaxis.usda and adds, under
 /World/Pass, copies (internal references) of two prims that violate the
@@ -17,7 +17,9 @@ that must be drawn on some frame and those never drawn.
 --crowd N adds N small static meshes far behind the street, half before
 the cases and half after: a stage of that many gprims is read by several
 processes in turn (the bridge's SceneReader.read_stage), with the cases in
-different chunks.
+different chunks. --bad-curve ends the crowd with a BasisCurves whose
+curveVertexCounts do not add up to its points (a bad input met in a
+worker's chunk).
 """
 import json
 import os
@@ -133,6 +135,11 @@ def main():
     drawn.append(morphing_copy(stage, "/World/Pass/Morph", first))
     if n_crowd:
         crowd(stage, "/World/CrowdAfter", n_crowd - n_crowd // 2)
+        if "--bad-curve" in sys.argv:
+            tangle = UsdGeom.BasisCurves.Define(stage, "/World/CrowdAfter/Tangle")
+            tangle.CreateTypeAttr("linear")
+            tangle.CreatePointsAttr([(0.0, 0.0, -5000.0), (1.0, 0.0, -5000.0), (2.0, 0.0, -5000.0)])
+            tangle.CreateCurveVertexCountsAttr([2, 2])
     layer.Save()
     print(json.dumps({"shot": path, "drawn": drawn, "hidden": hidden}))
     return 0
