@@ -421,7 +421,7 @@ def _parent_path(path):
 PrimKind = namedtuple("PrimKind", "imageable xformable gprim mesh point_instancer skel_root")
 # A plain gprim in SceneReader.plan_stage's chunks: its opinions are read
 # by the chunk's reader, from its parent's state.
-Unit = namedtuple("Unit", "prim kind parent_state under_skel_root")
+Unit = namedtuple("Unit", "prim kind parent_state")
 # What SceneReader._filter says the pass does with a prim.
 VISIT, PASS, PRUNE = "visit", "pass", "prune"
 HIDDEN_PURPOSES = (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy)
@@ -668,9 +668,6 @@ class SceneReader:
         if self.transforms % XFORM_CACHE_PRIMS == 0:
             for cache in self.caches:
                 cache.Clear()
-        if root is None and not varies:
-            # Most prims: one lookup (pxr's Matrix4d is row-major, as is numpy).
-            return Track(np.asarray(self.caches[0].GetLocalToWorldTransform(prim), dtype=np.float64))
 
         def at(i):
             if root is None:
@@ -731,18 +728,19 @@ class SceneReader:
             names = prim.GetAuthoredPropertyNames() if kind.imageable else ()
             state, verdict = self._filter(prim, path, kind, stack[-1][1], names, in_root)
             stack.append((path, state))
+            suffix = path[len(root_path):] if in_prototype else path
             if verdict is PRUNE or (verdict is VISIT and self.visit(
-                    prim, path, kind, state, names, root if in_prototype else None, items)):
+                    prim, path, kind, state, names, root if in_prototype else None, suffix, items)):
                 it.PruneChildren()
         return items
 
-    def visit(self, prim, path, kind, state, names, root, items):
+    def visit(self, prim, path, kind, state, names, root, suffix, items):
         """Appends the items a prim the pass visits draws (itself, its
         instance's prototype, its point instancer's instances) to `items`;
-        `root` is the prototype's root prim, None on the stage. True when
+        `root` is the prototype's root prim, None on the stage, and
+        `suffix` the label of `prim` (its path below the root). True when
         its children are not to be visited (they were drawn through it)."""
         _, vis, varies = state
-        suffix = path if root is None else path[len(root.GetPath().pathString):]
         if kind.point_instancer:
             items.extend(self.instancer_items(prim, root, vis, suffix, varies))
             return True
@@ -799,7 +797,7 @@ class SceneReader:
                     self.replay(next(captured), job)
                 else:
                     prim, path, kind, state, names = job
-                    self.visit(prim, path, kind, state, names, None, self.placed)
+                    self.visit(prim, path, kind, state, names, None, path, self.placed)
         finally:
             captured.close()
 
@@ -822,12 +820,12 @@ class SceneReader:
                 continue
             top = stack[-1]
             if isinstance(top, Unit):
-                # A child of a plain gprim: its state is the gprim's.
-                u_prim, u_kind, u_parent, under_skel = top
-                u_path = u_prim.GetPath().pathString
+                # A child of a plain gprim (never under a SkelRoot): its
+                # state is the gprim's.
+                u_prim, u_kind, u_parent = top
                 names = u_prim.GetAuthoredPropertyNames()
-                state, verdict = self._filter(u_prim, u_path, u_kind, u_parent, names, None)
-                top = stack[-1] = (state, under_skel, verdict is PRUNE)
+                state, verdict = self._filter(u_prim, u_prim.GetPath().pathString, u_kind, u_parent, names, None)
+                top = stack[-1] = (state, False, verdict is PRUNE)
             parent_state, under_skel, pruned = top
             if pruned:
                 stack.append(top)
@@ -835,7 +833,7 @@ class SceneReader:
                 continue
             kind = self.kind(prim)
             if kind.gprim and not under_skel and not prim.IsInstance():
-                unit = Unit(prim, kind, parent_state, under_skel)
+                unit = Unit(prim, kind, parent_state)
                 chunk.append(unit)
                 stack.append(unit)
                 if len(chunk) == SHARD_UNITS:
@@ -884,7 +882,7 @@ class SceneReader:
 
     def read_unit(self, unit, items):
         """One unit of a chunk: its opinions, then what it draws."""
-        prim, kind, parent, _ = unit
+        prim, kind, parent = unit
         path = prim.GetPath().pathString
         names = prim.GetAuthoredPropertyNames()
         state, verdict = self._filter(prim, path, kind, parent, names, None)
