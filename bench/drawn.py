@@ -21,9 +21,12 @@ make_drawn_shot.py's rig) over the same static set, measured in one run:
 Each is annotated with `--timings` (`--repeat N`: N rounds of the three,
 each shot keeping its fastest); the table gives the wall time, the CPU
 seconds (tool, bridge and the bridge's workers), the concurrent peak memory
-(tool + bridge + workers, bench/run.py's tree sampler), what char and fx
-add to base and the 1-minute load average before the run. The targets:
-each adds at most 3 s and 1 GB.
+(tool + bridge + workers, bench/run.py's tree sampler: the tool's and the
+bridge's resident sets and each worker's private pages, so a page a forked
+worker shares with the bridge, such as pxr itself or a shared slot, counts
+once; the plain sum of resident sets, which counts those twice, is printed
+beside it), what char and fx add to base and the 1-minute load average
+before the run. The targets: each adds at most 3 s and 1 GB.
 """
 import argparse
 import json
@@ -155,11 +158,12 @@ def main():
                 sys.exit(f"annotate {path} failed: {m['stderr']}")
             with open(timings) as fh:
                 t = json.load(fh)
-            row = {"wall_s": m["wall_s"], "cpu_s": m["cpu_s"], "peak_mb": max(m["tree_peak_mb"], m["time_maxrss_mb"] or 0), "timings": t,
+            row = {"wall_s": m["wall_s"], "cpu_s": m["cpu_s"], "peak_mb": max(m["footprint_peak_mb"], m["time_maxrss_mb"] or 0),
+                   "rss_sum_mb": m["tree_peak_mb"], "timings": t,
                    "load_avg_1min": m["load_avg_1min"]}
             if name not in rows or row["wall_s"] < rows[name]["wall_s"]:
                 rows[name] = row
-    print(f"{'shot':6s} {'wall s':>8s} {'cpu s':>7s} {'read s':>8s} {'detect s':>9s} {'peak MB':>9s} {'adds s':>8s} {'adds cpu':>8s} {'adds MB':>8s} {'load':>5s}"
+    print(f"{'shot':6s} {'wall s':>8s} {'cpu s':>7s} {'read s':>8s} {'detect s':>9s} {'peak MB':>9s} {'adds s':>8s} {'adds cpu':>8s} {'adds MB':>8s} {'rss sum':>8s} {'load':>5s}"
           f"  target (+{ADD_S:g} s, +{ADD_MB:g} MB)")
     ok = True
     for name, r in rows.items():
@@ -172,7 +176,7 @@ def main():
         base = name == "base"
         print(f"{name:6s} {r['wall_s']:8.2f} {r['cpu_s'] or float('nan'):7.2f} {r['timings'].get('read_s', float('nan')):8.2f} "
               f"{r['timings'].get('detect_s', float('nan')):9.3f} {r['peak_mb']:9.0f} {0 if base else add_s:8.2f} {0 if base else add_cpu:8.2f} "
-              f"{0 if base else add_mb:8.0f} {r['load_avg_1min']:5.1f}  {verdict}")
+              f"{0 if base else add_mb:8.0f} {r['rss_sum_mb']:8.0f} {r['load_avg_1min']:5.1f}  {verdict}")
     with open(os.path.join(a.out, "drawn_results.json"), "w") as fh:
         json.dump(rows, fh, indent=1)
     return 0 if ok else 1

@@ -147,12 +147,13 @@ class TreeSampler(threading.Thread):
         self.root, self.period = root, period
         self.peak_sum_kb = 0
         self.peak_python_kb = 0
+        self.peak_footprint_kb = 0  # the tool's resident set + the Python processes' footprint
         self.hwm = {}          # pid -> (name, max VmHWM kB)
         self.stop = threading.Event()
 
     def run(self):
         while not self.stop.is_set():
-            todo, total, python = [(c, False) for c in _children(self.root)], 0, 0
+            todo, total, python, others = [(c, False) for c in _children(self.root)], 0, 0, 0
             while todo:
                 pid, under_python = todo.pop()
                 st = _status_kb(pid)
@@ -166,8 +167,11 @@ class TreeSampler(threading.Thread):
                 self.hwm[pid] = (st.get("Name", "?"), max(h, st.get("VmHWM", 0)))
                 if is_python:
                     python += _private_kb(pid) if under_python else st["VmRSS"]
+                else:
+                    others += st["VmRSS"]
             self.peak_sum_kb = max(self.peak_sum_kb, total)
             self.peak_python_kb = max(self.peak_python_kb, python)
+            self.peak_footprint_kb = max(self.peak_footprint_kb, others + python)
             self.stop.wait(self.period)
 
 
@@ -175,7 +179,8 @@ def measured(argv, log=None):
     """Runs argv under /usr/bin/time -v with the tree sampler. Returns a dict:
     wall_s, cpu_s (user + system, the whole tree: steadier than wall time
     on a loaded machine), rc, stdout, stderr, time_maxrss_mb, tree_peak_mb,
-    procs."""
+    python_peak_mb, footprint_peak_mb (the tree's concurrent peak with a
+    page a forked worker shares with the bridge counted once), procs."""
     tfile = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"usdstereo_bench_time_{os.getpid()}.txt")
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -202,6 +207,7 @@ def measured(argv, log=None):
     procs = sorted(((n, h / 1024.0) for n, h in sampler.hwm.values()), key=lambda x: -x[1])
     return {"wall_s": wall, "cpu_s": cpu, "rc": p.returncode, "load_avg_1min": load, "stdout": out, "stderr": err, "time_maxrss_mb": maxrss,
             "tree_peak_mb": sampler.peak_sum_kb / 1024.0, "python_peak_mb": sampler.peak_python_kb / 1024.0,
+            "footprint_peak_mb": sampler.peak_footprint_kb / 1024.0,
             "procs": procs}
 
 

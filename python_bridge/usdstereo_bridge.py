@@ -68,6 +68,12 @@ MESH_BLOCKS = ("points", "counts", "indices", "holes")
 MESH_BLOCK_FIELDS = tuple((name, "n_" + name) for name in MESH_BLOCKS)
 NO_HOLES = np.zeros(0, dtype=np.int32)
 NO_HOLES.flags.writeable = False
+# A mesh of at least this many faces, every one a triangle and none a hole,
+# is sent without its faceVertexCounts (`face_counts_len` 0, PROTOCOL.md):
+# a fifth of an FX cache frame's bytes, and the tool's checks of them. (On
+# small meshes, finding out costs about what it saves.)
+TRIANGLES_WITHOUT_COUNTS_MIN_FACES = 4096
+NO_COUNTS = NO_HOLES
 
 
 def _owned(frame):
@@ -1102,10 +1108,15 @@ class SceneReader:
         frame differs from the first, else sent as one mesh whose per-frame
         points follow in `mesh_points` messages, block by block as they are
         skinned (in parallel, `SkinnedFrames.blocks`), so neither side ever
-        holds more than a few blocks beyond the frames."""
+        holds more than a few blocks beyond the frames.
+
+        A generator: it yields the mesh before its frames are sent, so its
+        caller places it first, and the placement travels with the mesh's
+        batch (`flush_batch`), ahead of the frames: the tool detects each
+        block of frames as it arrives and keeps none of them."""
         first = frames.frame(0)
         if len(first) == 0:
-            return []
+            return
         first = first.copy()
         same, moved = 1, None
         while same < len(frames):
@@ -1115,10 +1126,12 @@ class SceneReader:
                 break
             same += 1
         if moved is None:
-            return [(self._emit_mesh(path, color, left_handed, (first,) + topo, None), None, None)]
+            yield (self._emit_mesh(path, color, left_handed, (first,) + topo, None), None, None)
+            return
         if moved.shape != first.shape:
             raise BridgeError("geometry", f"{path}: the skinned point count changes over the frame range")
         mid = self._emit_mesh(path, color, left_handed, (first,) + topo, STREAMED)
+        yield (mid, None, None)
         self.flush_batch()
         chunk = MeshPointsChunks(self.out, mid, first.shape[0])
         for _ in range(same):
@@ -1127,7 +1140,6 @@ class SceneReader:
         for block in frames.blocks(same + 1, len(chunk.block)):
             chunk.send(block)
         chunk.close()
-        return [(mid, None, None)]
 
     def emit_frames(self, path, color, left_handed, frames):
         """Sends the meshes of a gprim read on one frame (static) or on every
@@ -1211,6 +1223,11 @@ class SceneReader:
         # Mesh ids are the order of arrival: shapes read before this mesh
         # must be sent before it (a shape flushes pending meshes likewise).
         pts, counts, indices, holes = data
+        if len(counts) >= TRIANGLES_WITHOUT_COUNTS_MIN_FACES and len(indices) == 3 * len(counts) and len(holes) == 0 \
+                and counts.min() >= 3:
+            # Counts of at least 3 adding up to 3 per face are all 3.
+            counts = NO_COUNTS
+            data = (pts, counts, indices, holes)
         size = pts.nbytes + 4 * (len(counts) + len(indices))
         # A big mesh (a frame of an FX cache) travels in a batch of its own:
         # its arrays are sent as they are, not copied into a joined one.

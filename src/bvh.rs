@@ -16,8 +16,17 @@ use glam::{DVec3, Vec3, Vec3A};
 
 use crate::clip::{Aabb, HalfSpace};
 
-/// Triangles per leaf.
+/// Triangles per leaf of a static mesh's tree: small leaves, so a query
+/// clips few triangles beyond those that matter.
 pub const LEAF_SIZE: usize = 8;
+/// Triangles per leaf of a tree that is refitted on every frame (a mesh
+/// whose points move): a refit reads each leaf's points, and a point is
+/// shared by the leaves its triangles fall in, so bigger leaves read fewer
+/// points (on a 100k-point, 200k-triangle tube, measured: 0.6 to 1.1 ms
+/// a frame against 1.8 to 2.2 ms at [`LEAF_SIZE`]) while a query clips a
+/// few more triangles on the frames it reaches the mesh. The answers do not
+/// depend on it (a tree only skips what cannot matter).
+pub const REFIT_LEAF_SIZE: usize = 64;
 /// Meshes with fewer triangles are scanned directly.
 pub const MIN_TRIANGLES: usize = 256;
 
@@ -74,7 +83,11 @@ struct LeafPoints {
 }
 
 impl TriangleBvh {
-    pub fn build(points: &[Vec3], triangles: &[[u32; 3]]) -> TriangleBvh {
+    /// The tree over `triangles` on `points`, leaves of at most
+    /// `leaf_size` triangles ([`LEAF_SIZE`], or [`REFIT_LEAF_SIZE`] for a
+    /// tree that will be refitted).
+    pub fn build(points: &[Vec3], triangles: &[[u32; 3]], leaf_size: usize) -> TriangleBvh {
+        let leaf_size = leaf_size.max(1);
         let boxes: Vec<Aabb> = triangles.iter().map(|t| Aabb::from_points(t.iter().map(|&i| points[i as usize].as_dvec3()))).collect();
         let centers: Vec<DVec3> = boxes.iter().map(|b| b.center()).collect();
         let mut order: Vec<u32> = (0..triangles.len() as u32).collect();
@@ -84,7 +97,7 @@ impl TriangleBvh {
         while let Some((node, start, end)) = stack.pop() {
             let bounds = order[start..end].iter().fold(Aabb::EMPTY, |b, &t| b.union(&boxes[t as usize]));
             nodes[node].bounds = bounds;
-            if end - start <= LEAF_SIZE {
+            if end - start <= leaf_size {
                 nodes[node].first = start as u32;
                 nodes[node].count = (end - start) as u32;
                 continue;
@@ -212,7 +225,7 @@ mod tests {
                 tris.push([base, base + 1, base + 2]);
             }
         }
-        let bvh = TriangleBvh::build(&points, &tris);
+        let bvh = TriangleBvh::build(&points, &tris, LEAF_SIZE);
         let planes = [HalfSpace { normal: DVec3::X, offset: 4.2 }, HalfSpace { normal: -DVec3::X, offset: -2.5 }];
         let mut found = Vec::new();
         let mut bound = f64::INFINITY;

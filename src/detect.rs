@@ -20,6 +20,8 @@
 //! in blocks of consecutive triangles ([`scan_in_blocks`]) rather than
 //! indexed.
 
+use std::sync::Arc;
+
 use glam::{DAffine3, DVec3};
 use rayon::prelude::*;
 
@@ -239,7 +241,7 @@ fn scan_in_blocks(blocks: &[RefitBox], triangles: usize, planes: &[HalfSpace], d
 pub struct DetectIndex<'a> {
     scene: &'a Scene,
     accelerate: bool,
-    bvhs: Vec<std::sync::OnceLock<Option<TriangleBvh>>>,
+    bvhs: Vec<std::sync::OnceLock<Option<Arc<TriangleBvh>>>>,
     /// World boxes of placements whose mesh and transform never move, for a
     /// box-against-box test before any plane is pulled back.
     world_bounds: Vec<Option<Aabb>>,
@@ -277,18 +279,23 @@ impl<'a> DetectIndex<'a> {
             .collect();
         let mut drawn_frames = vec![0usize; scene.meshes.len()];
         for p in &scene.placements {
-            drawn_frames[p.mesh as usize] += p.visibility.as_ref().map_or(scene.frames.len(), |v| v.iter().filter(|&&b| b).count());
+            drawn_frames[p.mesh as usize] += visible_frames(scene, p);
         }
         DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds, drawn_frames, refits: RefitCache::default() }
     }
 
     /// The index for one placement alone (its mesh drawn by it only), for
-    /// [`detect_placement`].
-    fn of_placement(scene: &'a Scene, placement: usize) -> DetectIndex<'a> {
+    /// [`detect_placement`]; `tree`, when given, is its mesh's
+    /// ([`tree_for_placement`], kept by a caller that detects it in blocks).
+    fn of_placement(scene: &'a Scene, placement: usize, tree: Option<Option<Arc<TriangleBvh>>>) -> DetectIndex<'a> {
         let p = &scene.placements[placement];
         let mut drawn_frames = vec![0usize; scene.meshes.len()];
-        drawn_frames[p.mesh as usize] = p.visibility.as_ref().map_or(scene.frames.len(), |v| v.iter().filter(|&&b| b).count());
-        DetectIndex { scene, accelerate: true, bvhs: (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect(), world_bounds: vec![], drawn_frames, refits: RefitCache::default() }
+        drawn_frames[p.mesh as usize] = visible_frames(scene, p);
+        let bvhs: Vec<_> = (0..scene.meshes.len()).map(|_| std::sync::OnceLock::new()).collect();
+        if let Some(tree) = tree {
+            let _ = bvhs[p.mesh as usize].set(tree);
+        }
+        DetectIndex { scene, accelerate: true, bvhs, world_bounds: vec![], drawn_frames, refits: RefitCache::default() }
     }
 
     /// No acceleration: every triangle of every candidate is clipped.
@@ -321,14 +328,31 @@ impl<'a> DetectIndex<'a> {
         if !self.accelerate {
             return None;
         }
-        self.bvhs[mesh as usize]
-            .get_or_init(|| {
-                let m = &self.scene.meshes[mesh as usize];
-                (m.triangles.len() >= bvh::MIN_TRIANGLES && self.drawn_frames[mesh as usize] >= BVH_MIN_DRAWN_FRAMES)
-                    .then(|| TriangleBvh::build(m.points.at(0), &m.triangles))
-            })
-            .as_ref()
+        let m = &self.scene.meshes[mesh as usize];
+        self.bvhs[mesh as usize].get_or_init(|| tree_for(m, self.drawn_frames[mesh as usize], !m.points.is_static())).as_deref()
     }
+}
+
+/// The frames placement `p` is visible on.
+fn visible_frames(scene: &Scene, p: &crate::scene::Placement) -> usize {
+    p.visibility.as_ref().map_or(scene.frames.len(), |v| v.iter().filter(|&&b| b).count())
+}
+
+/// The tree detection gives `mesh`, drawn on `drawn_frames` placement-frames
+/// (none for a mesh too small or drawn too seldom for one to pay), built on
+/// its first frame's points, with leaves for refits when it is `moving`.
+fn tree_for(mesh: &crate::scene::Mesh, drawn_frames: usize, moving: bool) -> Option<Arc<TriangleBvh>> {
+    let leaf = if moving { bvh::REFIT_LEAF_SIZE } else { bvh::LEAF_SIZE };
+    (mesh.triangles.len() >= bvh::MIN_TRIANGLES && drawn_frames >= BVH_MIN_DRAWN_FRAMES).then(|| Arc::new(TriangleBvh::build(mesh.points.at(0), &mesh.triangles, leaf)))
+}
+
+/// The tree [`detect_placement_frames`] uses for placement `placement`,
+/// whose mesh moves (it is refitted on every frame) and is drawn by it
+/// alone: built on the mesh's points as they are now (its first frame),
+/// before any block of frames is held.
+pub fn tree_for_placement(scene: &Scene, placement: usize) -> Option<Arc<TriangleBvh>> {
+    let p = &scene.placements[placement];
+    tree_for(&scene.meshes[p.mesh as usize], visible_frames(scene, p), true)
 }
 
 /// Detection on one frame and side.
@@ -408,11 +432,35 @@ pub fn depth_end_in_view(scene: &Scene, index: &DetectIndex<'_>, placements: imp
 /// detects a big mesh drawn once as soon as it arrives and drops its
 /// geometry (`crate::shot`).
 pub fn detect_placement(scene: &Scene, placement: usize, rigs: &[StereoRig], tol: &Tolerances) -> Vec<[Option<f64>; 2]> {
-    let index = DetectIndex::of_placement(scene, placement);
+    placement_on_frames(&DetectIndex::of_placement(scene, placement, None), placement, 0, rigs, tol)
+}
+
+/// [`detect_placement`] on frames `frames` only, for a placement whose
+/// moving mesh holds their points alone ([`crate::scene::Mesh::hold_frames`]:
+/// a streamed read detects a skinned character a block of frames at a time
+/// as they arrive), with `tree` from [`tree_for_placement`], kept by the
+/// caller from block to block. The answers are [`detect_placement`]'s on
+/// those frames.
+pub fn detect_placement_frames(
+    scene: &Scene,
+    placement: usize,
+    frames: std::ops::Range<usize>,
+    tree: Option<Arc<TriangleBvh>>,
+    rigs: &[StereoRig],
+    tol: &Tolerances,
+) -> Vec<[Option<f64>; 2]> {
+    placement_on_frames(&DetectIndex::of_placement(scene, placement, Some(tree)), placement, frames.start, &rigs[frames], tol)
+}
+
+/// One placement's smallest depths on the frames of `rigs`, the first of
+/// them frame index `first`.
+fn placement_on_frames(index: &DetectIndex<'_>, placement: usize, first: usize, rigs: &[StereoRig], tol: &Tolerances) -> Vec<[Option<f64>; 2]> {
+    let scene = index.scene;
     let p = &scene.placements[placement];
     rigs.par_iter()
         .enumerate()
-        .map(|(frame, rig)| {
+        .map(|(k, rig)| {
+            let frame = first + k;
             if !p.visible(frame) {
                 return [None, None];
             }
@@ -420,7 +468,7 @@ pub fn detect_placement(scene: &Scene, placement: usize, rigs: &[StereoRig], tol
             let world_to_rig = rig.world_to_rig();
             let mut clipper = Clipper::default();
             [&frusta.negative_left, &frusta.negative_right]
-                .map(|volume| placement_d_min(scene, &index, placement, frame, &world_to_rig, volume, Culling::On, tol, &mut clipper))
+                .map(|volume| placement_d_min(scene, index, placement, frame, &world_to_rig, volume, Culling::On, tol, &mut clipper))
         })
         .collect()
 }

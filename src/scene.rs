@@ -12,6 +12,9 @@
 //!   ([`PointsTrack::PerFrame`], one array per frame, all the same length).
 //!   A prim whose topology does change (an FX cache) arrives as several
 //!   meshes, each drawn by a placement visible only on its own frames.
+//!   While a streamed read detects a moving mesh block by block
+//!   ([`Mesh::hold_frames`]), it holds the points of those frames only;
+//!   the others read as no points and empty bounds.
 //! * Meshes are what a renderer draws (python_bridge/PROTOCOL.md): skinned
 //!   poses from UsdSkel, curves and points as closed meshes holding their
 //!   round tubes and spheres, NURBS as control hulls.
@@ -173,22 +176,12 @@ impl Mesh {
         if sum != indices.len() as i64 {
             return Err(TopologyError::CountMismatch { sum, len: indices.len() });
         }
-        // The largest index as unsigned (a negative one is huge): one pass
-        // the compiler vectorises; the first bad index is looked for only
-        // when there is one.
-        if !indices.is_empty() && indices.iter().fold(0u32, |m, &i| m.max(i as u32)) as usize >= n_points {
-            let (at, &index) = indices.iter().enumerate().find(|(_, &i)| i < 0 || i as usize >= n_points).expect("an index is out of range");
-            return Err(TopologyError::IndexOutOfRange { at, index: index as i64, points: n_points });
-        }
         if holes.is_empty() && indices.len() == 3 * counts.len() {
             // Every face a triangle (counts are >= 3 and sum to 3 per face),
             // none a hole: an FX cache's frame, a triangulated mesh.
-            // Indices are checked non-negative above, so their bits are the
-            // u32 indices: one copy of the bytes.
-            let faces: &[[u32; 3]] = bytemuck::cast_slice(indices);
-            let triangles = if left_handed { faces.iter().map(|&[a, b, c]| [a, c, b]).collect() } else { faces.to_vec() };
-            return Mesh::from_triangles(source, points, triangles);
+            return Mesh::from_triangle_indices(source, points, indices, left_handed);
         }
+        check_indices(indices, n_points)?;
         let mut is_hole = vec![false; counts.len()];
         for &h in holes {
             if h >= 0 && (h as usize) < counts.len() {
@@ -214,6 +207,20 @@ impl Mesh {
         Mesh::from_triangles(source, points, triangles)
     }
 
+    /// Builds a mesh whose faces are all triangles from their corners alone
+    /// (`faceVertexCounts` all 3, which the bridge leaves out of a big
+    /// triangle mesh: PROTOCOL.md), validating the indices. `indices.len()`
+    /// is a multiple of 3 (the caller's check); `left_handed` flips the
+    /// winding.
+    pub fn from_triangle_indices(source: String, points: PointsTrack, indices: &[i32], left_handed: bool) -> Result<Mesh, TopologyError> {
+        check_indices(indices, points.at(0).len())?;
+        // Indices are checked non-negative, so their bits are the u32
+        // indices: one copy of the bytes.
+        let faces: &[[u32; 3]] = bytemuck::cast_slice(&indices[..indices.len() / 3 * 3]);
+        let triangles = if left_handed { faces.iter().map(|&[a, b, c]| [a, c, b]).collect() } else { faces.to_vec() };
+        Mesh::from_triangles(source, points, triangles)
+    }
+
     /// Builds a mesh from triangles whose indices the caller guarantees.
     pub fn from_triangles(source: String, points: PointsTrack, triangles: Vec<[u32; 3]>) -> Result<Mesh, TopologyError> {
         let bounds = track_bounds(&points)?;
@@ -232,6 +239,24 @@ impl Mesh {
         self.bounds = track_bounds(&points)?;
         self.points = points;
         Ok(())
+    }
+
+    /// Holds frames `first .. first + frames.len()` of a moving mesh's
+    /// points out of `n_frames` (checked by [`frames_bounds`], which gave
+    /// `bounds`), and no other frame's: a streamed read detects a
+    /// character's frames a block at a time as they arrive and keeps none
+    /// ([`crate::shot`]). Frames outside the block have no points and empty
+    /// bounds, so they meet nothing.
+    pub fn hold_frames(&mut self, n_frames: usize, first: usize, frames: Vec<Vec<Vec3>>, bounds: Vec<Aabb>) {
+        debug_assert!(first + frames.len() <= n_frames && bounds.len() == frames.len());
+        let mut held: Vec<Vec<Vec3>> = (0..n_frames).map(|_| Vec::new()).collect();
+        let mut boxes = vec![Aabb::EMPTY; n_frames];
+        for (k, (points, b)) in frames.into_iter().zip(bounds).enumerate() {
+            held[first + k] = points;
+            boxes[first + k] = b;
+        }
+        self.points = Track::PerFrame(held);
+        self.bounds = Track::PerFrame(boxes);
     }
 
     /// Drops the geometry of a mesh whose placements are done with it (a
@@ -259,34 +284,54 @@ impl Mesh {
     }
 }
 
+/// Refuses an index outside the `n_points` points (or negative).
+fn check_indices(indices: &[i32], n_points: usize) -> Result<(), TopologyError> {
+    // The largest index as unsigned (a negative one is huge): one pass the
+    // compiler vectorises; the first bad index is looked for only when there
+    // is one.
+    if !indices.is_empty() && indices.iter().fold(0u32, |m, &i| m.max(i as u32)) as usize >= n_points {
+        let (at, &index) = indices.iter().enumerate().find(|(_, &i)| i < 0 || i as usize >= n_points).expect("an index is out of range");
+        return Err(TopologyError::IndexOutOfRange { at, index: index as i64, points: n_points });
+    }
+    Ok(())
+}
+
+/// The local bounds of `points`, refusing a NaN or infinite coordinate.
+fn points_bounds(points: &[Vec3]) -> Result<Aabb, TopologyError> {
+    // In f32 (min and max of f32 values are exact), one pass of SIMD min,
+    // max and a sum of p - p per point, widened once: p - p is 0 for a
+    // finite coordinate and NaN for an infinite or NaN one, and a NaN stays
+    // in the sum, so the sum is finite exactly when every point is (a NaN
+    // would be lost by min and max alone).
+    let (mut lo, mut hi, mut finite) = (glam::Vec3A::INFINITY, glam::Vec3A::NEG_INFINITY, glam::Vec3A::ZERO);
+    for &p in points {
+        let p = glam::Vec3A::from(p);
+        lo = lo.min(p);
+        hi = hi.max(p);
+        finite += p - p;
+    }
+    if !finite.is_finite() {
+        return Err(TopologyError::NonFinitePoint);
+    }
+    Ok(if points.is_empty() { Aabb::EMPTY } else { Aabb { min: Vec3::from(lo).as_dvec3(), max: Vec3::from(hi).as_dvec3() } })
+}
+
+/// The local bounds of consecutive frames of a moving mesh's points, the
+/// first of them frame index `first`, refusing a frame whose point count
+/// is not `expected` and non-finite points (in parallel over frames).
+pub fn frames_bounds(frames: &[Vec<Vec3>], first: usize, expected: usize) -> Result<Vec<Aabb>, TopologyError> {
+    if let Some((i, f)) = frames.iter().enumerate().find(|(_, f)| f.len() != expected) {
+        return Err(TopologyError::PointCountChanged { frame: (first + i) as f64, got: f.len(), expected });
+    }
+    frames.par_iter().map(|p| points_bounds(p)).collect()
+}
+
 /// Local bounds of every frame of `points`, refusing non-finite points and
 /// a point count that changes.
 fn track_bounds(points: &PointsTrack) -> Result<Track<Aabb>, TopologyError> {
-    let bound = |pts: &[Vec3]| -> Result<Aabb, TopologyError> {
-        if pts.iter().any(|p| !p.is_finite()) {
-            return Err(TopologyError::NonFinitePoint);
-        }
-        // In f32 (min and max of f32 values are exact), one SIMD min and
-        // max per point, widened once.
-        let (mut lo, mut hi) = (glam::Vec3A::INFINITY, glam::Vec3A::NEG_INFINITY);
-        for &p in pts {
-            let p = glam::Vec3A::from(p);
-            lo = lo.min(p);
-            hi = hi.max(p);
-        }
-        Ok(if pts.is_empty() { Aabb::EMPTY } else { Aabb { min: Vec3::from(lo).as_dvec3(), max: Vec3::from(hi).as_dvec3() } })
-    };
     match points {
-        Track::Static(p) => Ok(Track::Static(bound(p)?)),
-        Track::PerFrame(frames) => {
-            let expected = frames[0].len();
-            for (i, f) in frames.iter().enumerate() {
-                if f.len() != expected {
-                    return Err(TopologyError::PointCountChanged { frame: i as f64, got: f.len(), expected });
-                }
-            }
-            Ok(Track::PerFrame(frames.par_iter().map(|p| bound(p)).collect::<Result<_, _>>()?))
-        }
+        Track::Static(p) => Ok(Track::Static(points_bounds(p)?)),
+        Track::PerFrame(frames) => Ok(Track::PerFrame(frames_bounds(frames, 0, frames[0].len())?)),
     }
 }
 
@@ -480,6 +525,21 @@ mod tests {
         assert_eq!(e, TopologyError::PointCountChanged { frame: 0.0, got: 1, expected: 5 });
         let e = m.move_points(vec![vec![Vec3::NAN; 5]]).unwrap_err();
         assert_eq!(e, TopologyError::NonFinitePoint);
+        // One bad coordinate among finite ones, where min and max alone
+        // would hide it: a NaN last (a SIMD min keeps the other operand),
+        // and infinities of either sign first.
+        for bad in [Vec3::new(0.5, f32::NAN, 0.5), Vec3::new(f32::INFINITY, 0.0, 0.0), Vec3::new(0.0, 0.0, f32::NEG_INFINITY)] {
+            for at in [0, 4] {
+                let mut frame = quad_points().at(0).clone();
+                frame[at] = bad;
+                assert_eq!(m.move_points(vec![frame]).unwrap_err(), TopologyError::NonFinitePoint, "{bad} at {at}");
+            }
+        }
+        // The largest finite values are finite (their p - p is 0).
+        let mut frame = quad_points().at(0).clone();
+        frame[2] = Vec3::new(f32::MAX, f32::MIN, f32::MAX);
+        m.move_points(vec![frame]).unwrap();
+        assert_eq!(m.bounds.at(0).max.x, f32::MAX as f64);
         m.drop_geometry();
         assert!(m.triangles.is_empty() && m.points.at(0).is_empty());
         assert_eq!(*m.bounds.at(0), Aabb::EMPTY);

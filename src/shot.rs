@@ -16,8 +16,11 @@ use std::time::Instant;
 
 use serde_json::Value as Json;
 
-use crate::bridge::{Bridge, BridgeError, Environment, ReadStats, SceneOptions, SceneRequest};
-use crate::clip::Tolerances;
+use glam::Vec3;
+
+use crate::bridge::{Arrivals, Bridge, BridgeError, Environment, ReadStats, SceneOptions, SceneRequest};
+use crate::bvh::TriangleBvh;
+use crate::clip::{Aabb, Tolerances};
 use crate::composition::StageOptions;
 use crate::layer::LayerMetadata;
 use crate::detect::{self, Culling, FrameResult, Violation};
@@ -127,6 +130,85 @@ pub struct DetectedOnArrival {
     pub triangles: usize,
     /// Per frame, `[left, right]`: its smallest depth inside RF−.
     pub d_min: Vec<[Option<f64>; 2]>,
+    /// The blocks of frames its moving mesh was detected in as they came
+    /// (0: detected whole, once complete).
+    pub blocks: usize,
+}
+
+/// [`Read::Detection`]'s [`Arrivals`]: detects a big mesh drawn once as it
+/// arrives and drops its geometry; a moving one (a skinned character whose
+/// placement comes before its frames) a block of frames at a time, so none
+/// of its frames is kept.
+struct DetectOnArrival<'a> {
+    options: &'a ShotOptions,
+    /// Built from the rig samples, which arrive before any geometry, on the
+    /// first mesh detected; `Some(None)`: the rig fails (reported after the
+    /// read, which then detects nothing on arrival).
+    rigs: Option<Option<Vec<StereoRig>>>,
+    detected: &'a mut Vec<DetectedOnArrival>,
+    /// Per placement whose frames are arriving: its mesh's tree (built on
+    /// the first frame) and what is detected so far.
+    streaming: std::collections::HashMap<usize, (Option<std::sync::Arc<TriangleBvh>>, DetectedOnArrival)>,
+}
+
+impl DetectOnArrival<'_> {
+    /// Whether placement `j`'s mesh is detected on arrival: big enough that
+    /// keeping it costs more than the per-mesh work, and a rig to detect with.
+    fn detects(&mut self, scene: &Scene, j: usize, moving: bool) -> bool {
+        let mesh = &scene.meshes[scene.placements[j].mesh as usize];
+        let frames = if moving { scene.frames.len() } else { 1 };
+        // With the floating windows read too, placement indices shift when
+        // they are set apart: nothing is streamed.
+        if self.options.include_generated || frames * mesh.points.at(0).len() * 12 + mesh.triangles.len() * 12 < STREAM_MIN_BYTES {
+            return false;
+        }
+        let screen = &self.options.screen;
+        self.rigs.get_or_insert_with(|| rig::build_rigs(&scene.rig, &scene.frames, screen).ok()).is_some()
+    }
+
+    fn rigs(&self) -> &[StereoRig] {
+        self.rigs.as_ref().and_then(Option::as_deref).expect("rigs are built by `detects`")
+    }
+}
+
+impl Arrivals for DetectOnArrival<'_> {
+    fn placed_once(&mut self, scene: &mut Scene, j: usize) {
+        let moving = !scene.meshes[scene.placements[j].mesh as usize].points.is_static();
+        if !self.detects(scene, j, moving) {
+            return;
+        }
+        let d_min = detect::detect_placement(scene, j, self.rigs(), &Tolerances::default());
+        let mesh = &mut scene.meshes[scene.placements[j].mesh as usize];
+        self.detected.push(DetectedOnArrival { placement: j as u32, triangles: mesh.triangles.len(), d_min, blocks: 0 });
+        mesh.drop_geometry();
+    }
+
+    fn wants_frames(&mut self, scene: &Scene, j: usize) -> bool {
+        if !self.detects(scene, j, true) {
+            return false;
+        }
+        let triangles = scene.meshes[scene.placements[j].mesh as usize].triangles.len();
+        let found = DetectedOnArrival { placement: j as u32, triangles, d_min: vec![[None, None]; scene.frames.len()], blocks: 0 };
+        self.streaming.insert(j, (detect::tree_for_placement(scene, j), found));
+        true
+    }
+
+    fn frames(&mut self, scene: &mut Scene, j: usize, first: usize, frames: Vec<Vec<Vec3>>, bounds: Vec<Aabb>) {
+        let mesh = scene.placements[j].mesh as usize;
+        let count = frames.len();
+        let nf = scene.frames.len();
+        scene.meshes[mesh].hold_frames(nf, first, frames, bounds);
+        let (tree, _) = &self.streaming[&j];
+        let d_min = detect::detect_placement_frames(scene, j, first..first + count, tree.clone(), self.rigs(), &Tolerances::default());
+        let (_, found) = self.streaming.get_mut(&j).expect("wants_frames said yes");
+        found.d_min[first..first + count].copy_from_slice(&d_min);
+        found.blocks += 1;
+        if first + count == nf {
+            let (_, found) = self.streaming.remove(&j).expect("wants_frames said yes");
+            self.detected.push(found);
+            scene.meshes[mesh].drop_geometry();
+        }
+    }
 }
 
 impl ShotOptions {
@@ -165,27 +247,8 @@ impl Shot {
                 (scene, extras.mesh_colors, stats)
             }
             Read::Detection => {
-                // The rigs are built from the rig samples, which arrive
-                // before any geometry; a rig that fails is reported below.
-                let mut rigs: Option<Option<Vec<StereoRig>>> = None;
-                let mut on_placed = |scene: &mut Scene, j: usize| {
-                    let p = &scene.placements[j];
-                    let mesh = &scene.meshes[p.mesh as usize];
-                    let frames = if mesh.points.is_static() { 1 } else { scene.frames.len() };
-                    // With the floating windows read too, placement indices
-                    // shift when they are set apart: nothing is streamed.
-                    if options.include_generated || frames * mesh.points.at(0).len() * 12 + mesh.triangles.len() * 12 < STREAM_MIN_BYTES {
-                        return;
-                    }
-                    let rigs = rigs.get_or_insert_with(|| rig::build_rigs(&scene.rig, &scene.frames, &options.screen).ok());
-                    if let Some(rigs) = rigs {
-                        let d_min = detect::detect_placement(scene, j, rigs, &Tolerances::default());
-                        let mesh = &mut scene.meshes[scene.placements[j].mesh as usize];
-                        detected.push(DetectedOnArrival { placement: j as u32, triangles: mesh.triangles.len(), d_min });
-                        mesh.drop_geometry();
-                    }
-                };
-                let (scene, extras, stats) = bridge.read_scene_streamed(&request, &scene_options, &mut on_placed)?;
+                let mut arrivals = DetectOnArrival { options: &options, rigs: None, detected: &mut detected, streaming: Default::default() };
+                let (scene, extras, stats) = bridge.read_scene_streamed(&request, &scene_options, &mut arrivals)?;
                 (scene, extras.mesh_colors, stats)
             }
             Read::RigOnly => (bridge.read_rig_only(&request)?, vec![], ReadStats::default()),

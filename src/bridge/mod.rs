@@ -20,6 +20,7 @@ use glam::{DAffine3, DMat4, Vec3};
 use rayon::prelude::*;
 use serde_json::{json, Value as Json};
 
+use crate::clip::Aabb;
 use crate::composition::{Composition, StageOptions};
 use crate::layer::Layer;
 use crate::scene::*;
@@ -378,21 +379,19 @@ impl Bridge {
     /// [`Bridge::read_scene`] with the optional review fields, returning the
     /// per-mesh colours too.
     pub fn read_scene_with(&mut self, req: &SceneRequest, opts: &SceneOptions) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
-        self.read_scene_streamed(req, opts, &mut |_: &mut Scene, _: usize| {})
+        self.read_scene_streamed(req, opts, &mut KeepEverything)
     }
 
-    /// [`Bridge::read_scene_with`], handing `placed_once(scene, j)` each
-    /// placement `j` whose mesh it alone draws as soon as both are complete
-    /// (the scene read so far: stage, frames, rig, the meshes and placements
-    /// up to it). The callback may detect on it and drop the mesh's
-    /// geometry; every later message is decoded as usual.
+    /// [`Bridge::read_scene_with`], handing `arrivals` each mesh drawn by
+    /// one placement as it arrives ([`Arrivals`]); every later message is
+    /// decoded as usual.
     pub fn read_scene_streamed(
         &mut self,
         req: &SceneRequest,
         opts: &SceneOptions,
-        placed_once: &mut dyn FnMut(&mut Scene, usize),
+        arrivals: &mut dyn Arrivals,
     ) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
-        let r = self.read_scene_unsupervised(req, opts, placed_once);
+        let r = self.read_scene_unsupervised(req, opts, arrivals);
         self.supervised(r)
     }
 
@@ -400,7 +399,7 @@ impl Bridge {
         &mut self,
         req: &SceneRequest,
         opts: &SceneOptions,
-        placed_once: &mut dyn FnMut(&mut Scene, usize),
+        arrivals: &mut dyn Arrivals,
     ) -> Result<(Scene, SceneExtras, ReadStats), BridgeError> {
         self.send(Message::new(req.to_json(Some(opts))))?;
         let mut colors: Vec<[f32; 3]> = Vec::new();
@@ -413,9 +412,9 @@ impl Bridge {
         let rig = decode_rig(&rig_msg, nf)?;
         let mut scene = Scene { stage, frames, rig, meshes: vec![], placements: vec![] };
         // Per mesh: drawn by one placement only; its per-frame points still
-        // arriving in `mesh_points` (the frames so far).
+        // arriving in `mesh_points`.
         let mut once: Vec<bool> = Vec::new();
-        let mut pending: std::collections::HashMap<usize, Vec<Vec<Vec3>>> = Default::default();
+        let mut pending: std::collections::HashMap<usize, PendingPoints> = Default::default();
         let stats;
         loop {
             let m = self.receive()?;
@@ -425,24 +424,41 @@ impl Bridge {
                     let (meshes, placed_once_flags, streamed) = decode_meshes(&m, nf, &stage_name)?;
                     scene.meshes.extend(meshes);
                     once.extend(placed_once_flags);
-                    pending.extend(streamed.into_iter().map(|i| (first + i, Vec::with_capacity(nf))));
+                    for i in streamed {
+                        let n_points = scene.meshes[first + i].points.at(0).len();
+                        pending.insert(first + i, PendingPoints { n_points, ..PendingPoints::default() });
+                    }
                     colors.extend(decode_colors(&m, scene.meshes.len() - colors.len())?);
                 }
                 "mesh_points" => {
                     let mesh = m.get("mesh").as_u64().map(|i| i as usize).filter(|i| pending.contains_key(i)).ok_or_else(|| perr("mesh_points for a mesh that expects none"))?;
-                    let frames = pending.get_mut(&mesh).expect("checked above");
+                    let state = pending.get_mut(&mesh).expect("checked above");
                     let (v, shape) = m.f32_slice(m.get("points"))?;
-                    let n = scene.meshes[mesh].points.at(0).len();
-                    if m.get("first_frame").as_u64() != Some(frames.len() as u64) || shape.len() != 3 || shape[1] != n || shape[2] != 3 || frames.len() + shape[0] > nf {
+                    let (n, first) = (state.n_points, state.received);
+                    if m.get("first_frame").as_u64() != Some(first as u64) || shape.len() != 3 || shape[1] != n || shape[2] != 3 || first + shape[0] > nf {
                         return Err(perr(format!("mesh_points of shape {shape:?} from frame {}", m.get("first_frame"))));
                     }
-                    frames.extend(v.chunks_exact((3 * n).max(1)).take(shape[0]).map(to_vec3));
-                    if frames.len() == nf {
-                        let frames = pending.remove(&mesh).expect("checked above");
-                        let target = &mut scene.meshes[mesh];
-                        target
-                            .move_points(frames)
-                            .map_err(|source| BridgeError::Topology { stage: stage_name.clone(), prim: target.source.clone(), source })?;
+                    let frames: Vec<Vec<Vec3>> = v.chunks_exact((3 * n).max(1)).take(shape[0]).map(to_vec3).collect();
+                    state.received += frames.len();
+                    let prim = scene.meshes[mesh].source.clone();
+                    let topology = |source| BridgeError::Topology { stage: stage_name.clone(), prim: prim.clone(), source };
+                    if first == 0 {
+                        state.taken_by = state.placement.filter(|&j| arrivals.wants_frames(&scene, j));
+                    }
+                    if let Some(j) = state.taken_by {
+                        let bounds = crate::scene::frames_bounds(&frames, first, n).map_err(topology)?;
+                        arrivals.frames(&mut scene, j, first, frames, bounds);
+                    } else {
+                        state.frames.extend(frames);
+                    }
+                    if state.received == nf {
+                        let state = pending.remove(&mesh).expect("checked above");
+                        if state.taken_by.is_none() {
+                            scene.meshes[mesh].move_points(state.frames).map_err(topology)?;
+                            if let Some(j) = state.placement {
+                                arrivals.placed_once(&mut scene, j);
+                            }
+                        }
                     }
                 }
                 "shapes" => {
@@ -456,8 +472,12 @@ impl Bridge {
                     scene.placements.extend(decode_placements(&m, nf, scene.meshes.len())?);
                     for j in first..scene.placements.len() {
                         let mesh = scene.placements[j].mesh as usize;
-                        if once[mesh] && !pending.contains_key(&mesh) {
-                            placed_once(&mut scene, j);
+                        if once[mesh] {
+                            match pending.get_mut(&mesh) {
+                                // Its frames follow (a streamed mesh placed first).
+                                Some(state) => state.placement = Some(j),
+                                None => arrivals.placed_once(&mut scene, j),
+                            }
                         }
                     }
                 }
@@ -691,6 +711,59 @@ fn to_vec3(v: &[f32]) -> Vec<Vec3> {
     bytemuck::cast_slice::<f32, [f32; 3]>(&v[..v.len() / 3 * 3]).iter().map(|&a| Vec3::from_array(a)).collect()
 }
 
+/// What [`Bridge::read_scene_streamed`] hands on as the scene arrives: the
+/// meshes drawn by one placement each (a gprim outside any prototype), so
+/// its caller can detect on them and drop their geometry. Each call sees
+/// the scene read so far (stage, frames, rig, the meshes and placements up
+/// to the one named).
+pub trait Arrivals {
+    /// Placement `placement` and every point of the mesh it alone draws
+    /// have arrived.
+    fn placed_once(&mut self, scene: &mut Scene, placement: usize);
+
+    /// Whether to be handed the per-frame points of the mesh placement
+    /// `placement` alone draws as they arrive ([`Arrivals::frames`]),
+    /// instead of the mesh keeping them (asked once, before its first
+    /// frames, when its placement came before them: a streamed skinned
+    /// character, PROTOCOL.md). The mesh holds its first frame's points.
+    fn wants_frames(&mut self, scene: &Scene, placement: usize) -> bool;
+
+    /// Frames `first .. first + frames.len()` of those points, checked
+    /// (their point count, finite: `bounds` are theirs), in order until the
+    /// last frame; the mesh is the receiver's to keep or drop.
+    fn frames(&mut self, scene: &mut Scene, placement: usize, first: usize, frames: Vec<Vec<Vec3>>, bounds: Vec<Aabb>);
+}
+
+/// [`Arrivals`] that keeps every mesh whole (a read for `check` or review).
+struct KeepEverything;
+
+impl Arrivals for KeepEverything {
+    fn placed_once(&mut self, _: &mut Scene, _: usize) {}
+
+    fn wants_frames(&mut self, _: &Scene, _: usize) -> bool {
+        false
+    }
+
+    fn frames(&mut self, _: &mut Scene, _: usize, _: usize, _: Vec<Vec<Vec3>>, _: Vec<Aabb>) {
+        unreachable!("KeepEverything wants no frames")
+    }
+}
+
+/// A streamed mesh whose per-frame points are still arriving.
+#[derive(Default)]
+struct PendingPoints {
+    /// Its point count (every frame's).
+    n_points: usize,
+    /// The frames received so far.
+    received: usize,
+    /// Those frames, kept unless `taken_by`.
+    frames: Vec<Vec<Vec3>>,
+    /// Its placement, once arrived (drawn by it alone).
+    placement: Option<usize>,
+    /// The placement whose [`Arrivals`] takes its frames as they come.
+    taken_by: Option<usize>,
+}
+
 /// A `meshes` batch: its meshes, whether each is drawn by one placement
 /// only (`placed_once`), and the batch indices of those whose per-frame
 /// points follow in `mesh_points` (`streamed`; static until they arrive).
@@ -740,8 +813,16 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<(Vec<Mesh>, Vec<
                 Some(frames) => Track::PerFrame(frames),
                 None => Track::Static(to_vec3(pts[i])),
             };
-            Mesh::from_polygons(paths[i].clone(), track, fcs[i], ixs[i], hs[i], left[i])
-                .map_err(|source| BridgeError::Topology { stage: stage.into(), prim: paths[i].clone(), source })
+            // No counts: every face a triangle (PROTOCOL.md).
+            let mesh = if fcs[i].is_empty() && !ixs[i].is_empty() {
+                if ixs[i].len() % 3 != 0 || !hs[i].is_empty() {
+                    return Err(perr(format!("mesh {} has no face counts, {} indices and {} holes", paths[i], ixs[i].len(), hs[i].len())));
+                }
+                Mesh::from_triangle_indices(paths[i].clone(), track, ixs[i], left[i])
+            } else {
+                Mesh::from_polygons(paths[i].clone(), track, fcs[i], ixs[i], hs[i], left[i])
+            };
+            mesh.map_err(|source| BridgeError::Topology { stage: stage.into(), prim: paths[i].clone(), source })
         })
         .collect::<Result<Vec<Mesh>, BridgeError>>()?;
     Ok((meshes, once, streamed))

@@ -352,7 +352,13 @@ pub fn print_read(args: &ShotArgs, shot: &crate::shot::Shot) {
         let scene = &shot.scene;
         eprintln!("usdstereo: read {} meshes, {} placements ({} triangles placed): {}", scene.meshes.len(), scene.placements.len(), shot.placed_triangle_count(), shot.read_stats.bridge);
         if !shot.detected.is_empty() {
-            eprintln!("usdstereo: {} big meshes drawn once were detected as they arrived (their geometry not kept)", shot.detected.len());
+            let in_blocks: Vec<_> = shot.detected.iter().filter(|d| d.blocks > 0).collect();
+            let moving = if in_blocks.is_empty() {
+                String::new()
+            } else {
+                format!("; {} moving ones a block of frames at a time, in {} blocks", in_blocks.len(), in_blocks.iter().map(|d| d.blocks).sum::<usize>())
+            };
+            eprintln!("usdstereo: {} big meshes drawn once were detected as they arrived (their geometry not kept{moving})", shot.detected.len());
         }
     }
 }

@@ -236,8 +236,9 @@ fn check_farm_and_preview_cover_the_new_geometry() {
     assert!(a != b, "preview drew nothing of the new geometry");
 }
 
-/// Annotate detects a big mesh drawn once (a skinned character, each frame
-/// of an FX cache) as it arrives and drops it (`shot::Read::Detection`):
+/// Annotate detects a big mesh drawn once (a skinned character, block of
+/// frames by block of frames, and each frame of an FX cache) as it arrives
+/// and drops it (`shot::Read::Detection`):
 /// the answer is still the reference's on every frame, and the output the
 /// same as the farm's (whose pass 1 streams the same way).
 #[test]
@@ -250,6 +251,10 @@ fn streamed_detection_agrees_with_the_reference() {
         let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join(format!("{part}.stereo.usda"))), "-v"]);
         run.ok();
         assert!(run.stderr.contains("detected as they arrived"), "{part}: nothing was streamed: {}", run.stderr);
+        // The character's placement comes before its frames, which are
+        // detected as they come (frames 0-1, then 2) and never kept.
+        let in_blocks = run.stderr.contains("1 moving ones a block of frames at a time, in 2 blocks");
+        assert_eq!(in_blocks, part == "char", "{part}: {}", run.stderr);
         let depths = agrees(&stage, EXACT);
         assert!(!depths.is_empty(), "{part}: the shot should violate the left edge");
     }
