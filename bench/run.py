@@ -31,7 +31,7 @@ detect; write: authoring), and the peak resident memory of the tool and its
 bridge child together. Memory is measured two ways: GNU time's "maximum
 resident set size" (which on Linux is the largest single process among the
 tool and the children it waited for, not their sum) and a sampler that sums
-VmRSS over the whole process tree every 10 ms (the concurrent peak), plus
+VmRSS over the whole process tree every 50 ms (the concurrent peak), plus
 each process's own VmHWM. The targets use the larger of the two.
 
 For (a) the city's pxr floor (bench/city_floor.py: start Python, import
@@ -140,11 +140,24 @@ class TreeSampler(threading.Thread):
     Python processes' footprint: the resident set of each Python process
     that is not a Python process's child (the bridge, or the pxr floor)
     plus the private pages of those that are (the bridge's forked workers),
-    so that a page a worker shares with the bridge counts once."""
+    so that a page a worker shares with the bridge counts once.
 
-    def __init__(self, root, period=0.01):
+    The sampler must not slow what it measures. A worker's private pages
+    come from /proc/PID/smaps_rollup, which walks its whole address space
+    (7 to 9 ms a read on an FX cache's worker): read with the rest every
+    10 ms, as it was, it took most of a core from the run it measured (on
+    2 cores, annotate on bench d took 4.9 to 5.8 s sampled against 4.2 to
+    4.4 s alone; the FX cache of bench/drawn.py 0.6 to 1 s more). So the
+    tree is sampled every `period` (50 ms: the peaks are plateaus of
+    seconds) and a worker's private pages every `private_period`, the
+    largest value seen so far standing for them between reads (a peak is
+    never under-counted for that); sampled runs now take the time of
+    unsampled ones, within the noise."""
+
+    def __init__(self, root, period=0.05, private_period=0.5):
         super().__init__(daemon=True)
-        self.root, self.period = root, period
+        self.root, self.period, self.private_period = root, period, private_period
+        self.private = {}  # worker pid -> (time of the last read, largest private kB seen)
         self.peak_sum_kb = 0
         self.peak_python_kb = 0
         self.peak_footprint_kb = 0  # the tool's resident set + the Python processes' footprint
@@ -166,13 +179,21 @@ class TreeSampler(threading.Thread):
                 h = self.hwm.get(pid, ("?", 0))[1]
                 self.hwm[pid] = (st.get("Name", "?"), max(h, st.get("VmHWM", 0)))
                 if is_python:
-                    python += _private_kb(pid) if under_python else st["VmRSS"]
+                    python += self._private(pid) if under_python else st["VmRSS"]
                 else:
                     others += st["VmRSS"]
             self.peak_sum_kb = max(self.peak_sum_kb, total)
             self.peak_python_kb = max(self.peak_python_kb, python)
             self.peak_footprint_kb = max(self.peak_footprint_kb, others + python)
             self.stop.wait(self.period)
+
+    def _private(self, pid):
+        now = time.perf_counter()
+        read_at, kb = self.private.get(pid, (None, 0))
+        if read_at is None or now - read_at >= self.private_period:
+            kb = max(kb, _private_kb(pid))
+            self.private[pid] = (now, kb)
+        return kb
 
 
 def measured(argv, log=None):

@@ -193,22 +193,25 @@ const SCAN_BLOCK: usize = 32;
 /// The boxes of consecutive blocks of [`SCAN_BLOCK`] triangles on `points`
 /// (in f32, the points' own precision, so exact), for [`scan_in_blocks`].
 fn block_boxes(points: &[glam::Vec3], triangles: &[[u32; 3]]) -> Vec<RefitBox> {
-    triangles
-        .chunks(SCAN_BLOCK)
-        .map(|tris| {
-            // Vec3A: one SIMD min and max per point (the points are finite,
-            // Mesh's contract, so NaN handling does not matter).
-            let (mut lo, mut hi) = (glam::Vec3A::INFINITY, glam::Vec3A::NEG_INFINITY);
-            for t in tris {
-                for &i in t {
-                    let p = glam::Vec3A::from(points[i as usize]);
-                    lo = lo.min(p);
-                    hi = hi.max(p);
-                }
+    let block = |tris: &[[u32; 3]]| {
+        // Vec3A: one SIMD min and max per point (the points are finite,
+        // Mesh's contract, so NaN handling does not matter).
+        let (mut lo, mut hi) = (glam::Vec3A::INFINITY, glam::Vec3A::NEG_INFINITY);
+        for t in tris {
+            for &i in t {
+                let p = glam::Vec3A::from(points[i as usize]);
+                lo = lo.min(p);
+                hi = hi.max(p);
             }
-            RefitBox::new(lo.into(), hi.into())
-        })
-        .collect()
+        }
+        RefitBox::new(lo.into(), hi.into())
+    };
+    // A big mesh's boxes (an FX cache's frame, drawn once: its read and its
+    // detection follow one another, frame by frame) on every thread.
+    if triangles.len() >= crate::scene::PARALLEL_MIN_ITEMS {
+        return triangles.par_chunks(SCAN_BLOCK).map(block).collect();
+    }
+    triangles.chunks(SCAN_BLOCK).map(block).collect()
 }
 
 /// Calls `visit` with every triangle of a block of [`SCAN_BLOCK`]
@@ -519,6 +522,27 @@ mod tests {
         let points: Vec<Vec3> = triangles.iter().flatten().copied().collect();
         let tris = (0..triangles.len() as u32).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
         test_scene(Mesh::from_triangles("/m".into(), Track::Static(points), tris).unwrap(), placements)
+    }
+
+    #[test]
+    fn a_big_meshs_block_boxes_are_those_of_its_blocks() {
+        // Past PARALLEL_MIN_ITEMS triangles the boxes are made on every
+        // thread: each is still its block's, in order (a partial block last).
+        let n = crate::scene::PARALLEL_MIN_ITEMS + 7;
+        let points: Vec<Vec3> = (0..n + 2).map(|i| Vec3::new(i as f32, (i % 5) as f32, -(i as f32))).collect();
+        let tris: Vec<[u32; 3]> = (0..n as u32).map(|i| [i, i + 2, i + 1]).collect();
+        let boxes = block_boxes(&points, &tris);
+        assert_eq!(boxes.len(), n.div_ceil(SCAN_BLOCK));
+        for (k, b) in boxes.iter().enumerate() {
+            let (first, last) = (k * SCAN_BLOCK, ((k + 1) * SCAN_BLOCK).min(n) - 1);
+            // Block k's triangles use points first ..= last + 2.
+            let ys = (first..=last + 2).map(|i| (i % 5) as f32);
+            let expected = RefitBox::new(
+                Vec3::new(first as f32, ys.clone().fold(f32::INFINITY, f32::min), -((last + 2) as f32)),
+                Vec3::new((last + 2) as f32, ys.fold(f32::NEG_INFINITY, f32::max), -(first as f32)),
+            );
+            assert_eq!(*b, expected, "block {k}");
+        }
     }
 
     #[test]

@@ -217,7 +217,8 @@ impl Mesh {
         // Indices are checked non-negative, so their bits are the u32
         // indices: one copy of the bytes.
         let faces: &[[u32; 3]] = bytemuck::cast_slice(&indices[..indices.len() / 3 * 3]);
-        let triangles = if left_handed { faces.iter().map(|&[a, b, c]| [a, c, b]).collect() } else { faces.to_vec() };
+        let wound = |&[a, b, c]: &[u32; 3]| if left_handed { [a, c, b] } else { [a, b, c] };
+        let triangles = if faces.len() >= PARALLEL_MIN_ITEMS { faces.par_iter().map(wound).collect() } else { faces.iter().map(wound).collect() };
         Mesh::from_triangles(source, points, triangles)
     }
 
@@ -289,15 +290,36 @@ fn check_indices(indices: &[i32], n_points: usize) -> Result<(), TopologyError> 
     // The largest index as unsigned (a negative one is huge): one pass the
     // compiler vectorises; the first bad index is looked for only when there
     // is one.
-    if !indices.is_empty() && indices.iter().fold(0u32, |m, &i| m.max(i as u32)) as usize >= n_points {
+    let largest = |indices: &[i32]| indices.iter().fold(0u32, |m, &i| m.max(i as u32));
+    let largest = if indices.len() >= PARALLEL_MIN_ITEMS {
+        indices.par_chunks(PARALLEL_MIN_ITEMS / 4).map(largest).max().unwrap_or(0)
+    } else {
+        largest(indices)
+    };
+    if !indices.is_empty() && largest as usize >= n_points {
         let (at, &index) = indices.iter().enumerate().find(|(_, &i)| i < 0 || i as usize >= n_points).expect("an index is out of range");
         return Err(TopologyError::IndexOutOfRange { at, index: index as i64, points: n_points });
     }
     Ok(())
 }
 
+/// Arrays at least this long (points, corner indices, triangles) are
+/// checked and bounded on every thread: a big mesh drawn once (an FX
+/// cache's frame) is read, checked and detected frame after frame on the
+/// tool's one reading thread, which would otherwise be the run's
+/// bottleneck while the other cores wait.
+pub const PARALLEL_MIN_ITEMS: usize = 1 << 16;
+
 /// The local bounds of `points`, refusing a NaN or infinite coordinate.
 fn points_bounds(points: &[Vec3]) -> Result<Aabb, TopologyError> {
+    if points.len() >= PARALLEL_MIN_ITEMS {
+        return points.par_chunks(PARALLEL_MIN_ITEMS / 4).map(points_bounds_serial).try_reduce(|| Aabb::EMPTY, |a, b| Ok(a.union(&b)));
+    }
+    points_bounds_serial(points)
+}
+
+/// [`points_bounds`] on one thread.
+fn points_bounds_serial(points: &[Vec3]) -> Result<Aabb, TopologyError> {
     // In f32 (min and max of f32 values are exact), one pass of SIMD min,
     // max and a sum of p - p per point, widened once: p - p is 0 for a
     // finite coordinate and NaN for an infinite or NaN one, and a NaN stays
@@ -512,6 +534,28 @@ mod tests {
         // [10, -4] sums to the 6 indices, but face 0 would run past them.
         let e = Mesh::from_polygons("/m".into(), quad_points(), &[10, -4], &[0, 1, 2, 3, 4, 0], &[], false).unwrap_err();
         assert_eq!(e, TopologyError::ShortFace { face: 1, count: -4 });
+    }
+
+    #[test]
+    fn big_meshes_are_checked_and_bounded_on_every_thread_as_on_one() {
+        // Past PARALLEL_MIN_ITEMS, in chunks on every thread: the same
+        // bounds and the same refusals, the bad value in the last chunk.
+        let n = PARALLEL_MIN_ITEMS + 5;
+        let points: Vec<Vec3> = (0..n).map(|i| Vec3::new(i as f32, -0.5 * i as f32, (i % 7) as f32)).collect();
+        let b = points_bounds(&points).unwrap();
+        assert_eq!(b, points_bounds_serial(&points).unwrap());
+        assert_eq!((b.min, b.max), (DVec3::new(0.0, -0.5 * (n - 1) as f64, 0.0), DVec3::new((n - 1) as f64, 0.0, 6.0)));
+        let mut bad = points.clone();
+        bad[n - 1].y = f32::NAN;
+        assert_eq!(points_bounds(&bad).unwrap_err(), TopologyError::NonFinitePoint);
+        // Triangles (i, i + 1, i + 2) over the points, three corners each.
+        let indices: Vec<i32> = (0..n as i32 - 2).flat_map(|i| [i, i + 1, i + 2]).collect();
+        let m = Mesh::from_triangle_indices("/big".into(), Track::Static(points.clone()), &indices, true).unwrap();
+        assert_eq!((m.triangles.len(), m.triangles[0], m.triangles[n - 3]), (n - 2, [0, 2, 1], [n as u32 - 3, n as u32 - 1, n as u32 - 2]));
+        let mut bad = indices.clone();
+        *bad.last_mut().unwrap() = n as i32;
+        let e = Mesh::from_triangle_indices("/big".into(), Track::Static(points), &bad, false).unwrap_err();
+        assert_eq!(e, TopologyError::IndexOutOfRange { at: indices.len() - 1, index: n as i64, points: n });
     }
 
     #[test]

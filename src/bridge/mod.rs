@@ -708,7 +708,11 @@ fn runs<'a, T>(flat: &'a [T], lens: &[u32], what: &str) -> Result<Vec<&'a [T]>, 
 /// Points from their flat coordinates (whole points; a remainder is
 /// ignored), moved three floats at a time.
 fn to_vec3(v: &[f32]) -> Vec<Vec3> {
-    bytemuck::cast_slice::<f32, [f32; 3]>(&v[..v.len() / 3 * 3]).iter().map(|&a| Vec3::from_array(a)).collect()
+    let points = bytemuck::cast_slice::<f32, [f32; 3]>(&v[..v.len() / 3 * 3]);
+    if points.len() >= PARALLEL_MIN_ITEMS {
+        return points.par_iter().map(|&a| Vec3::from_array(a)).collect();
+    }
+    points.iter().map(|&a| Vec3::from_array(a)).collect()
 }
 
 /// What [`Bridge::read_scene_streamed`] hands on as the scene arrives: the
