@@ -1154,9 +1154,9 @@ class SceneReader:
         `frames` may be borrowed (`workers.in_order(..., borrowed=True)`):
         a frame computed by a worker is a read-only view of its shared
         slot, valid while the next frame is read (the slot is reused two
-        of that worker's frames later). So a frame kept longer, in `held`
-        or in a pending batch, is copied (`_owned`); the previous frame,
-        compared with the current one, is not."""
+        of that worker's frames later). So a frame kept longer is copied
+        (`_owned`): in `held` here, in a pending batch by `_emit_mesh`; the
+        previous frame, compared with the current one, is not."""
         def same_topology(f):
             return f is not None and f[0].shape == first[0].shape and all(np.array_equal(a, b) for a, b in zip(f[1:], first[1:]))
         frames = iter(frames)
@@ -1204,17 +1204,9 @@ class SceneReader:
             run = np.zeros(n, dtype=bool)
             run[i] = True
             prev = f
-            # A big frame is sent at once; a small one waits in the batch.
-            mid = self._emit_mesh(path, color, left_handed, f if self.sent_at_once(f) else _owned(f), None)
+            mid = self._emit_mesh(path, color, left_handed, f, None)
         if run is not None:
             yield (mid, None, Track(frames=run))
-
-    def sent_at_once(self, data):
-        """Whether `_emit_mesh` sends this mesh's arrays before it returns
-        (a big mesh travels in a batch of its own, flushed at once, unless
-        a chunk is being captured)."""
-        pts, counts, indices, _ = data
-        return self.capture is None and pts.nbytes + 4 * (len(counts) + len(indices)) >= BATCH_BYTES // 8
 
     def _emit_mesh(self, path, color, left_handed, data, animated):
         """Adds one mesh to the pending batch and returns its id. `animated`
@@ -1233,9 +1225,14 @@ class SceneReader:
         # its arrays are sent as they are, not copied into a joined one.
         # (While a chunk is captured, its meshes stay in its batch.)
         capturing = self.capture is not None
-        big = self.sent_at_once(data)
+        big = not capturing and size >= BATCH_BYTES // 8
         if not capturing and (self.shapes or (big and self.batch["paths"])):
             self.flush_batch()
+        if not big and not capturing:
+            # It waits in the batch: a frame lent by a worker's slot
+            # (`workers.in_order(..., borrowed=True)`) would not last. (A
+            # chunk's meshes are read on one frame, never lent.)
+            data = _owned(data)
         b = self.batch
         b["paths"].append(path)
         b["colors"].append(color)
