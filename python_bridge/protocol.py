@@ -1,9 +1,11 @@
 """Framing of the usdstereo bridge protocol, version 1 (see PROTOCOL.md).
 
 One message is a JSON header plus binary blobs; numpy arrays become blobs
-without a copy through JSON numbers.
+without a copy through JSON numbers. A large blob may travel through shared
+memory instead of the pipe (`SharedBlobs`).
 """
 import json
+import mmap
 import os
 import struct
 import sys
@@ -48,6 +50,104 @@ def _pad(n):
     return (8 - n % 8) % 8
 
 
+# Set in a blob's length when its bytes are in a shared slot (`SharedBlobs`):
+# the slot's index follows as a u64 and nothing else of it is in the frame.
+SHARED_BIT = 1 << 63
+# Disables SharedBlobs when "0" (every blob through the pipe, as on a
+# platform without memfd_create).
+SHARED_BLOBS_VARIABLE = "USDSTEREO_SHARED_BLOBS"
+
+
+class SharedBlobs:
+    """Slots of shared memory (a memfd) through which the bridge sends large
+    blobs: an FX cache's frames are about 1.7 GB over 480 frames, and a
+    pipe costs both sides a system call per 64 KiB and a copy in the
+    kernel (about 1.4 CPU s for those frames against 0.7 s through a slot,
+    measured on the 2-core machine).
+
+    Offered in `hello` (`offer`), used once the tool has opened it and said
+    so (`shared_blobs` request: `accept`). A blob of MIN_BYTES to
+    SLOT_BYTES is copied into a free slot and the frame carries the slot's
+    index; the tool copies it out as it reads the frame and gives the slot
+    back by writing its index (one byte) to the `freed` pipe. Before
+    waiting for a slot the reply stream is flushed, so every slot in use
+    belongs to a frame the tool can read: no wait can deadlock. The slots
+    are mapped here, so their pages count in the bridge's memory."""
+
+    SLOTS = 4
+    SLOT_BYTES = 4 << 20  # an FX frame's points or indices; larger blobs use the pipe
+    MIN_BYTES = 256 << 10  # below this a pipe's cost is small
+
+    @classmethod
+    def offer(cls):
+        """A new set of slots, or None where memfd_create is missing or the
+        variable says not to."""
+        if not hasattr(os, "memfd_create") or os.environ.get(SHARED_BLOBS_VARIABLE) == "0":
+            return None
+        try:
+            fd = os.memfd_create("usdstereo-blobs", os.MFD_CLOEXEC)
+            os.ftruncate(fd, cls.SLOTS * cls.SLOT_BYTES)
+            memory = mmap.mmap(fd, cls.SLOTS * cls.SLOT_BYTES)
+            freed_read, freed_write = os.pipe()
+        except OSError:
+            return None
+        return cls(fd, memory, freed_read, freed_write)
+
+    def __init__(self, fd, memory, freed_read, freed_write):
+        self.fd, self.memory, self.freed_read, self.freed_write = fd, memory, freed_read, freed_write
+        self.free = list(range(self.SLOTS))
+        self.accepted = False
+        self.sent = 0  # blobs sent through the slots (`stats` of a read)
+
+    def hello(self):
+        """The `shared_blobs` field of `hello`: where the tool opens them."""
+        pid = os.getpid()
+        return {"memory": f"/proc/{pid}/fd/{self.fd}", "freed": f"/proc/{pid}/fd/{self.freed_write}",
+                "slots": self.SLOTS, "slot_bytes": self.SLOT_BYTES}
+
+    def accept(self):
+        """The tool has opened the memory and the write end of `freed`: blobs
+        may go through the slots. This process's write end is closed, so a
+        tool that dies ends a wait for a slot (the read sees the end)."""
+        if not self.accepted:
+            self.accepted = True
+            os.close(self.freed_write)
+
+    def place(self, raw, stream):
+        """Copies `raw` (a byte memoryview) into a free slot and returns its
+        index, or None when it is to go through the pipe."""
+        if not self.accepted or not self.MIN_BYTES <= raw.nbytes <= self.SLOT_BYTES:
+            return None
+        if not self.free:
+            stream.flush()  # the frames naming the slots in use reach the tool first
+            while not self.free:
+                freed = os.read(self.freed_read, self.SLOTS)
+                if not freed:
+                    raise BrokenPipeError("the tool closed the freed-slot pipe")
+                if any(k >= self.SLOTS or k in self.free for k in freed):
+                    raise ProtocolError(f"the tool gave back slots {list(freed)} it does not hold")
+                self.free.extend(freed)
+        slot = self.free.pop(0)
+        self.sent += 1
+        np.frombuffer(self.memory, np.uint8, raw.nbytes, slot * self.SLOT_BYTES)[...] = np.frombuffer(raw, np.uint8)
+        return slot
+
+
+# The bridge's SharedBlobs, set by `share_blobs` (its replies only; requests
+# and a worker's pipes never use them).
+_shared = None
+
+
+def share_blobs(shared):
+    global _shared
+    _shared = shared
+
+
+def shared_blobs_sent():
+    """How many blobs went through the shared slots so far."""
+    return _shared.sent if _shared is not None else 0
+
+
 class Writer:
     """Builds one message: `ref = w.blob(array, "f32")` puts an array in a
     blob and returns the header reference to it."""
@@ -67,6 +167,10 @@ class Writer:
         for a in self.blobs:
             # The array's own buffer, not a copy (skinned points are large).
             raw = memoryview(a.reshape(-1).view(np.uint8))
+            slot = _shared.place(raw, stream) if _shared is not None else None
+            if slot is not None:
+                stream.write(struct.pack("<QQ", raw.nbytes | SHARED_BIT, slot))
+                continue
             stream.write(struct.pack("<Q", raw.nbytes))
             stream.write(raw)
             stream.write(b"\0" * _pad(raw.nbytes))

@@ -1540,6 +1540,7 @@ def read_scene(out, request):
         protocol.send(out, {"type": "done", "stats": {"geometry": False, "seconds": time.perf_counter() - t_start}})
         return
     reader = SceneReader(stage, times, out, rig_prims)
+    shared_before = protocol.shared_blobs_sent()
     reader.include_generated = bool(request.get("include_generated"))
     reader.colors = request.get("display_colors", True) is not False
     try:
@@ -1547,6 +1548,8 @@ def read_scene(out, request):
     except drawn.BadGeometry as e:
         raise BridgeError("geometry", f"{path}: {e}") from None
     reader.stats["seconds"] = time.perf_counter() - t_start
+    if protocol.shared_blobs_sent() > shared_before:
+        reader.stats["shared_blobs"] = protocol.shared_blobs_sent() - shared_before
     protocol.send(out, {"type": "done", "stats": reader.stats})
 
 
@@ -1798,8 +1801,10 @@ def validate(out, request):
 def main():
     # pxr and numpy never write to the protocol stream: it is not fd 1.
     inp, out = PROTOCOL_STREAMS
+    shared = protocol.SharedBlobs.offer()
     protocol.send(out, {"type": "hello", "protocol": protocol.VERSION, "usd_version": list(Usd.GetVersion()),
-                        "schema_registered": _schema_registered()})
+                        "schema_registered": _schema_registered(),
+                        "shared_blobs": shared.hello() if shared else None})
     while True:
         try:
             msg = protocol.receive(inp)
@@ -1825,6 +1830,12 @@ def main():
                 layer_info(out, header)
             elif kind == "stage_options":
                 stage_options(out, header)
+            elif kind == "shared_blobs":
+                if shared is None:
+                    raise BridgeError("request", "shared_blobs: this bridge offered none")
+                shared.accept()
+                protocol.share_blobs(shared)
+                protocol.send(out, {"type": "done"})
             elif kind == "world_bounds":
                 __import__("bounds").world_bounds(out, header, sys.modules[__name__])
             else:

@@ -13,10 +13,10 @@ use std::io::{BufReader, BufWriter, Read};
 use std::process::{Child, ChildStdin, ChildStdout, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, SyncSender};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
-use super::protocol::{read_message, write_message, Message, ProtocolError};
+use super::protocol::{read_message_shared, write_message, Message, ProtocolError, SharedBlobs};
 
 /// How long a bridge may take for one reply by default: the longest single
 /// step is opening and composing the stage before its first reply. A 102 MB
@@ -98,6 +98,9 @@ pub struct Supervised {
     requests: Option<Sender<Message>>,
     replies: Receiver<Reply>,
     stderr: Arc<StderrLog>,
+    /// The bridge's shared slots once opened ([`Supervised::share_blobs`]):
+    /// the reader thread copies blobs out of them.
+    shared: Arc<OnceLock<SharedBlobs>>,
     pub reply_timeout: Duration,
     /// Set once the child has been stopped or has died: later calls fail
     /// at once with the same failure.
@@ -133,8 +136,17 @@ impl Supervised {
         std::thread::spawn(move || write_requests(stdin, queue));
         let (replies_tx, replies) = mpsc::sync_channel::<Reply>(REPLIES_AHEAD);
         let stdout = child.stdout.take().expect("piped stdout");
-        std::thread::spawn(move || read_replies(stdout, replies_tx));
-        Ok(Supervised { child, requests: Some(requests), replies, stderr, reply_timeout, gone: None })
+        let shared = Arc::new(OnceLock::new());
+        let slots = shared.clone();
+        std::thread::spawn(move || read_replies(stdout, replies_tx, &slots));
+        Ok(Supervised { child, requests: Some(requests), replies, stderr, shared, reply_timeout, gone: None })
+    }
+
+    /// Gives the reader the bridge's shared slots, before the request that
+    /// lets the bridge use them is sent (so no frame naming a slot is read
+    /// without them).
+    pub fn share_blobs(&self, blobs: SharedBlobs) {
+        let _ = self.shared.set(blobs);
     }
 
     pub fn pid(&self) -> u32 {
@@ -283,10 +295,10 @@ fn write_requests(stdin: ChildStdin, queue: Receiver<Message>) {
     }
 }
 
-fn read_replies(stdout: ChildStdout, replies: SyncSender<Reply>) {
+fn read_replies(stdout: ChildStdout, replies: SyncSender<Reply>, shared: &OnceLock<SharedBlobs>) {
     let mut r = BufReader::with_capacity(1 << 20, stdout);
     loop {
-        match read_message(&mut r) {
+        match read_message_shared(&mut r, shared) {
             Ok(m) => {
                 if replies.send(Reply::Frame(Ok(m))).is_err() {
                     return;

@@ -3,9 +3,13 @@
 //!
 //! The decoder treats its input as hostile: every length is checked against
 //! the limits below, and a claimed length is allocated at most
-//! [`READ_STEP_BYTES`] ahead of the bytes that actually arrive.
+//! [`READ_STEP_BYTES`] ahead of the bytes that actually arrive. A blob in
+//! one of the bridge's shared slots ([`SharedBlobs`]) is copied out as its
+//! frame is read, so a decoded [`Message`] owns all its bytes.
 
-use std::io::{self, Read, Write};
+use std::fs::File;
+use std::io::{self, Read, Seek, SeekFrom, Write};
+use std::sync::OnceLock;
 
 use serde_json::Value as Json;
 
@@ -14,6 +18,9 @@ pub const VERSION: u32 = 1;
 pub const MAX_HEADER_BYTES: u32 = 64 << 20;
 pub const MAX_BLOBS: u32 = 1_000_000;
 pub const MAX_BLOB_BYTES: u64 = 16 << 30;
+/// Set in a blob's length when its bytes are in a shared slot: the slot's
+/// index follows (u64) instead of the bytes.
+pub const SHARED_BIT: u64 = 1 << 63;
 
 /// One frame: a JSON header and its binary blobs.
 #[derive(Clone, Debug, PartialEq)]
@@ -95,6 +102,54 @@ fn read_exact_in_steps<R: Read>(r: &mut R, n: u64, step: u64) -> Result<Vec<u8>,
     Ok(out)
 }
 
+/// The bridge's shared slots (PROTOCOL.md, "Shared blobs"), opened from
+/// the paths its `hello` offers: large blobs arrive in them instead of
+/// through the pipe (an FX cache's frames: about half the CPU the pipe
+/// costs). The memory is read with `pread`-like reads of the memfd, not
+/// mapped: nothing of the tool ever refers to memory the bridge may be
+/// writing, and the slots' pages count once, in the bridge.
+#[derive(Debug)]
+pub struct SharedBlobs {
+    memory: File,
+    /// Where a slot is given back: its index, one byte.
+    freed: File,
+    slots: u64,
+    slot_bytes: u64,
+}
+
+impl SharedBlobs {
+    /// Opens the slots `offer` (the `shared_blobs` field of `hello`) names.
+    pub fn open(offer: &Json) -> io::Result<SharedBlobs> {
+        let field = |k: &str| offer[k].as_str().ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, format!("shared_blobs has no {k}")));
+        let number = |k: &str| offer[k].as_u64().ok_or_else(|| io::Error::new(io::ErrorKind::InvalidData, format!("shared_blobs has no {k}")));
+        let slots = number("slots")?;
+        if !(1..=255).contains(&slots) {
+            return Err(io::Error::new(io::ErrorKind::InvalidData, format!("shared_blobs offers {slots} slots (1 to 255)")));
+        }
+        let memory = File::open(field("memory")?)?;
+        let freed = std::fs::OpenOptions::new().write(true).open(field("freed")?)?;
+        let slot_bytes = number("slot_bytes")?;
+        if memory.metadata()?.len() < slots.saturating_mul(slot_bytes) {
+            return Err(io::Error::new(io::ErrorKind::InvalidData, "shared_blobs: the memory is smaller than its slots"));
+        }
+        Ok(SharedBlobs { memory, freed, slots, slot_bytes })
+    }
+
+    /// Copies blob bytes `len` out of slot `slot` and gives the slot back.
+    fn take(&self, slot: u64, len: u64) -> Result<Vec<u8>, ProtocolError> {
+        if slot >= self.slots || len > self.slot_bytes {
+            return Err(bad(format!("a shared blob of {len} bytes in slot {slot} (there are {} of {} bytes)", self.slots, self.slot_bytes)));
+        }
+        let mut memory = &self.memory;
+        memory.seek(SeekFrom::Start(slot * self.slot_bytes))?;
+        let out = read_exact_vec(&mut memory, len)?;
+        // The bytes are the tool's now. A bridge that is gone no longer
+        // needs its slot back (its end of the stream says what happened).
+        let _ = (&self.freed).write_all(&[slot as u8]);
+        Ok(out)
+    }
+}
+
 fn read_u32<R: Read>(r: &mut R) -> Result<u32, ProtocolError> {
     let mut b = [0u8; 4];
     r.read_exact(&mut b).map_err(|e| if e.kind() == io::ErrorKind::UnexpectedEof { bad("truncated") } else { e.into() })?;
@@ -103,6 +158,13 @@ fn read_u32<R: Read>(r: &mut R) -> Result<u32, ProtocolError> {
 
 /// Reads one frame. `Err(Closed)` on a clean end of stream before a frame.
 pub fn read_message<R: Read>(r: &mut R) -> Result<Message, ProtocolError> {
+    static NONE: OnceLock<SharedBlobs> = OnceLock::new();
+    read_message_shared(r, &NONE)
+}
+
+/// [`read_message`] of a stream whose blobs may be in `shared` slots, looked
+/// up when a shared blob is met (a shared blob with none set is a bad frame).
+pub fn read_message_shared<R: Read>(r: &mut R, shared: &OnceLock<SharedBlobs>) -> Result<Message, ProtocolError> {
     let mut magic = [0u8; 4];
     let mut got = 0;
     while got < 4 {
@@ -138,6 +200,12 @@ pub fn read_message<R: Read>(r: &mut R) -> Result<Message, ProtocolError> {
         let mut b = [0u8; 8];
         r.read_exact(&mut b).map_err(|_| bad("truncated blob length"))?;
         let len = u64::from_le_bytes(b);
+        if len & SHARED_BIT != 0 {
+            r.read_exact(&mut b).map_err(|_| bad("truncated shared blob"))?;
+            let shared = shared.get().ok_or_else(|| bad("a shared blob, but no shared slots were opened"))?;
+            blobs.push(shared.take(u64::from_le_bytes(b), len & !SHARED_BIT)?);
+            continue;
+        }
         if len > MAX_BLOB_BYTES {
             return Err(bad(format!("blob of {len} bytes")));
         }
@@ -285,6 +353,38 @@ mod tests {
         assert_eq!(read_exact_in_steps(&mut &bytes[..], 10, 64).unwrap().capacity(), 10, "one allocation of its size");
         let short = read_exact_in_steps(&mut &bytes[..7], 10, 3).unwrap_err();
         assert_eq!(short.to_string(), "bad frame: truncated: expected 10 bytes, got 7");
+    }
+
+    /// A frame whose second blob is in slot 1 of two 8-byte slots: the
+    /// blob is copied out of the memory and slot 1 is given back.
+    #[test]
+    fn a_shared_blob_is_copied_out_of_its_slot_and_the_slot_given_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let (memory, freed) = (dir.path().join("memory"), dir.path().join("freed"));
+        std::fs::write(&memory, b"AAAAAAAAslot-one").unwrap();
+        std::fs::write(&freed, b"").unwrap();
+        let offer = json!({"memory": memory, "freed": freed, "slots": 2, "slot_bytes": 8});
+        let shared = OnceLock::new();
+        shared.set(SharedBlobs::open(&offer).unwrap()).unwrap();
+        let mut frame = Vec::new();
+        write_message(&mut frame, &Message { header: json!({"type": "x"}), blobs: vec![vec![7, 7]] }).unwrap();
+        frame[12..16].copy_from_slice(&2u32.to_le_bytes());
+        let shared_ref = |slot: u64, len: u64| [(len | SHARED_BIT).to_le_bytes(), slot.to_le_bytes()].concat();
+        let with = |slot, len| [&frame[..], &shared_ref(slot, len)].concat();
+        let got = read_message_shared(&mut &with(1, 6)[..], &shared).unwrap();
+        assert_eq!(got.blobs, vec![vec![7, 7], b"slot-o".to_vec()]);
+        assert_eq!(std::fs::read(&freed).unwrap(), vec![1], "slot 1 is given back");
+        // A slot that does not exist, a blob longer than a slot, a shared
+        // blob on a stream without slots: bad frames, nothing given back.
+        for (slot, len) in [(2, 4), (0, 9)] {
+            let e = read_message_shared(&mut &with(slot, len)[..], &shared).unwrap_err();
+            assert!(e.to_string().starts_with("bad frame: a shared blob of"), "{e}");
+        }
+        assert_eq!(decode(&with(0, 4)).unwrap_err().to_string(), "bad frame: a shared blob, but no shared slots were opened");
+        assert_eq!(std::fs::read(&freed).unwrap(), vec![1]);
+        // An offer whose memory is smaller than its slots is refused.
+        let short = json!({"memory": memory, "freed": freed, "slots": 3, "slot_bytes": 8});
+        assert!(SharedBlobs::open(&short).is_err());
     }
 
     #[test]

@@ -257,6 +257,14 @@ fn streamed_detection_agrees_with_the_reference() {
         assert_eq!(in_blocks, part == "char", "{part}: {}", run.stderr);
         let depths = agrees(&stage, EXACT);
         assert!(!depths.is_empty(), "{part}: the shot should violate the left edge");
+        // Its large blobs came through the bridge's shared slots (Linux),
+        // and the layer is the one the pipe alone gives.
+        assert!(run.stderr.contains("\"shared_blobs\":"), "{part}: no blob came through shared memory: {}", run.stderr);
+        let piped = dir.path().join(format!("{part}.piped.stereo.usda"));
+        let run = usdstereo_env(["annotate", &s(&stage), "-o", &s(&piped), "-v"], &[("USDSTEREO_SHARED_BLOBS", "0")]);
+        assert!(!run.ok().stderr.contains("\"shared_blobs\":"), "{part}: USDSTEREO_SHARED_BLOBS=0 still shared: {}", run.stderr);
+        let shared = std::fs::read_to_string(dir.path().join(format!("{part}.stereo.usda"))).unwrap();
+        assert!(shared == std::fs::read_to_string(&piped).unwrap(), "{part}: shared memory changed the layer");
     }
 }
 

@@ -55,8 +55,18 @@ where
     I: IntoIterator<Item = S>,
     S: AsRef<std::ffi::OsStr>,
 {
+    usdstereo_env(args, &[])
+}
+
+/// [`usdstereo`] with `vars` set in its minimal environment.
+pub fn usdstereo_env<I, S>(args: I, vars: &[(&str, &str)]) -> Run
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
     let mut cmd = Command::new(bin());
     cmd.args(args).current_dir(std::env::temp_dir()).env_clear().env("PATH", "/usr/bin:/bin").env("HOME", std::env::temp_dir());
+    cmd.envs(vars.iter().copied());
     Run::from(cmd.output().expect("run usdstereo"))
 }
 
