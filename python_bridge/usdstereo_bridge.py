@@ -274,12 +274,15 @@ def find_rig(stage, path, camera):
             f"{camera}: not a stereo camera (a Camera with stereo:interaxial and stereo:convergenceDistance, "
             "or the parent of a stereoRole left/right camera pair)",
         )
-    # One light pass: per prim only its type (cached per type name) and, off
-    # cameras, whether apiSchemas is authored. Generated prims (and all below
-    # them) are left out afterwards, for the few prims found.
+    # One light pass: per prim only its type info (its type, cached per
+    # type name, and off cameras its applied API schemas, authored or not
+    # registered: 3.3 µs a prim against 5.2 for the type name and an
+    # apiSchemas lookup, bench e's 250,000 prims). Generated prims (and all
+    # below them) are left out afterwards, for the few prims found.
     found, role_parents, camera_types = [], set(), {}
     for prim in Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate):
-        name = prim.GetTypeName()
+        info = prim.GetPrimTypeInfo()
+        name = info.GetTypeName()
         is_camera = camera_types.get(name)
         if is_camera is None:
             is_camera = camera_types[name] = prim.IsA(UsdGeom.Camera)
@@ -291,8 +294,7 @@ def find_rig(stage, path, camera):
                 if parent.GetPath() not in role_parents:
                     role_parents.add(parent.GetPath())
                     found.append(("pair", parent))
-        elif prim.HasAuthoredMetadata("apiSchemas") and _has_stereo_attrs(prim) \
-                and "StereoCameraAPI" in prim.GetMetadata("apiSchemas").GetAddedOrExplicitItems():
+        elif "StereoCameraAPI" in info.GetAppliedAPISchemas():
             found.append(("misapplied", prim))
     api, pairs = [], []
     for what, prim in found:

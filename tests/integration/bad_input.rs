@@ -42,6 +42,10 @@ fn missing_and_unreadable_stages() {
 fn camera_problems() {
     refused(&bad_stage("no_camera.usda"), &[], &["no_camera.usda", "no stereo camera"]);
     refused(&bad_stage("two_cameras.usda"), &[], &["several stereo cameras", "/World/Cam", "/World/Cam2", "--camera"]);
+    // The API on a prim that is no camera is refused, found by the search
+    // or named by --camera, even beside a good camera.
+    refused(&bad_stage("api_on_xform.usda"), &[], &["/World/Rig", "StereoCameraAPI is on a Xform prim", "Camera prims only"]);
+    refused(&bad_stage("api_on_xform.usda"), &["--camera", "/World/Rig"], &["/World/Rig", "StereoCameraAPI is on a Xform prim"]);
     refused(&bad_stage("good_rig.usda"), &["--camera", "/World/Nope"], &["no prim at /World/Nope"]);
     refused(&bad_stage("orthographic.usda"), &[], &["/World/Cam", "orthographic"]);
     refused(&bad_stage("bad_mode_token.usda"), &[], &["stereo:convergenceMode", "sideways"]);
