@@ -240,7 +240,9 @@ fn check_farm_and_preview_cover_the_new_geometry() {
 /// frames by block of frames, and each frame of an FX cache) as it arrives
 /// and drops it (`shot::Read::Detection`):
 /// the answer is still the reference's on every frame, and the output the
-/// same as the farm's (whose pass 1 streams the same way).
+/// same as the farm's (whose pass 1 streams the same way). Their frames
+/// come through the bridge's shared slots, and the layer is the same bytes
+/// with every blob through the pipe (`USDSTEREO_SHARED_BLOBS=0`).
 #[test]
 fn streamed_detection_agrees_with_the_reference() {
     let dir = tempdir();
