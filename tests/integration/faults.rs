@@ -156,6 +156,22 @@ fn a_malformed_answer_while_the_bridge_keeps_writing_does_not_deadlock() {
     refused_with_fake(flood, &[], 60.0, &["sent something unexpected", "unknown rig kind", "flooding"]);
 }
 
+/// A bridge whose frame names a shared slot it never offered (PROTOCOL.md,
+/// "Shared blobs": it offers 4) is stopped with one line naming the slot.
+#[test]
+fn a_shared_blob_in_a_slot_never_offered_is_refused() {
+    let bad_slot = "import struct\nout = os.fdopen(1, 'wb')\nshared = protocol.SharedBlobs.offer()\n\
+        protocol.send(out, {'type': 'hello', 'protocol': 1, 'usd_version': [0, 26, 11], 'schema_registered': True, 'shared_blobs': shared.hello()})\n\
+        assert protocol.receive(sys.stdin.buffer)[0]['type'] == 'shared_blobs'\n\
+        shared.accept()\nprotocol.send(out, {'type': 'done'})\nprotocol.receive(sys.stdin.buffer)\n\
+        print('fake bridge: naming slot 9', file=sys.stderr, flush=True)\n\
+        head = b'{\"type\":\"meshes\"}'\n\
+        frame = protocol.MAGIC + struct.pack('<III', 1, len(head), 1) + head\n\
+        frame += bytes(protocol._pad(len(frame))) + struct.pack('<QQ', 16 | protocol.SHARED_BIT, 9)\n\
+        out.write(frame); out.flush()\ntime.sleep(3600)\n";
+    refused_with_fake(bad_slot, &[], 60.0, &["a shared blob of 16 bytes in slot 9", "there are 4", "naming slot 9"]);
+}
+
 /// The real bridge, with C's printf and a raw write to file descriptor 1
 /// before every message it sends: the protocol is on its own descriptor,
 /// so the run succeeds, writes the same layer as a normal run, and the
