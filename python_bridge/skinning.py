@@ -22,8 +22,11 @@ Data contract (what `SkinnedPrims.deform` returns for a skinned prim):
   first, then skinning). Frames are computed one at a time, so a caller
   that streams them holds one frame, not the whole range.
 
-Prims inside instance prototypes are not skinned (UsdSkel does not populate
-through instancing); they are read in their authored pose.
+UsdSkel skins on the stage only: an instance prototype is not a SkelRoot
+and its prims bind to nothing. So an instance with a SkelRoot at or below
+it is read through instance proxies (`SceneReader.expand_instance`), each
+instance skinned on its own; a SkelRoot that is an instance or an instance
+proxy is populated with `Usd.TraverseInstanceProxies`.
 """
 import numpy as np
 
@@ -38,26 +41,33 @@ class SkinnedPrims:
     def __init__(self, times):
         self.times = times
         self.cache = UsdSkel.Cache()
-        # prim path -> (SkeletonQuery, SkinningQuery)
+        # prim path -> (SkeletonQuery, SkinningQuery, Skeleton prim)
         self.targets = {}
 
     def add_root(self, root_prim):
         """Registers the skinned prims of one SkelRoot (called as the
         traversal enters it, before its descendants)."""
         root = UsdSkel.Root(root_prim)
-        self.cache.Populate(root, Usd.PrimDefaultPredicate)
-        for binding in self.cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate):
+        predicate = Usd.PrimDefaultPredicate
+        if root_prim.IsInstance() or root_prim.IsInstanceProxy():
+            predicate = Usd.TraverseInstanceProxies(predicate)
+        self.cache.Populate(root, predicate)
+        for binding in self.cache.ComputeSkelBindings(root, predicate):
             skel_query = self.cache.GetSkelQuery(binding.GetSkeleton())
             if not skel_query:
                 continue
+            # The binding's Skeleton, not the query's prim: for an instance
+            # proxy the query is shared and names the prototype's Skeleton,
+            # whose transform is not the instance's.
+            skeleton = binding.GetSkeleton().GetPrim()
             for query in binding.GetSkinningTargets():
-                self.targets[query.GetPrim().GetPath()] = (skel_query, query)
+                self.targets[query.GetPrim().GetPath()] = (skel_query, query, skeleton)
 
     def is_skinned(self, prim):
         return prim.GetPath() in self.targets
 
     def skeleton_prim(self, prim):
-        return self.targets[prim.GetPath()][0].GetPrim()
+        return self.targets[prim.GetPath()][2]
 
     def _skinning_transforms(self, skel_query):
         """Per frame, the skeleton's skinning transforms (or None when the
@@ -67,7 +77,7 @@ class SkinnedPrims:
     def deform(self, prim):
         """See the module docs. `None` when UsdSkel cannot skin the prim (no
         valid influences): it is then read as authored."""
-        skel_query, query = self.targets[prim.GetPath()]
+        skel_query, query, _ = self.targets[prim.GetPath()]
         if not query.HasJointInfluences() and not query.HasBlendShapes():
             return None
         xforms = self._skinning_transforms(skel_query)

@@ -584,6 +584,7 @@ class SceneReader:
         self.colors = True
         self.skinning = skinning.SkinnedPrims(times)
         self.skel_roots = False  # skinned prims lie under a SkelRoot met first
+        self.deforming_prototypes = {}  # prototype path -> UsdSkel deforms some of it
         # The stage's placements not yet sent, in order, and how many were
         # sent; meshes emitted for a gprim outside any prototype have exactly one.
         self.placed, self.placed_sent = [], 0
@@ -712,21 +713,30 @@ class SceneReader:
             return state, PRUNE
         return state, VISIT
 
-    def collect(self, root, in_prototype, items=None):
+    def collect(self, root, in_prototype, items=None, root_state=None):
         """Items (mesh id, transform Track relative to root, visibility Track,
         label suffix) of every drawable gprim under `root`, appended to
         `items` or to a new list. One Usd.PrimRange pass: each prim's
         purpose, visibility and transform variability come from its
         parent's (a stack of the ancestors' states) and its own authored
         opinions. The stage itself is read by `read_stage`, which finds
-        the same items."""
+        the same items.
+
+        With `root_state` (`expand_instance`), `root` is an instance on the
+        stage already visited with that state: its descendants are walked
+        as instance proxies, on the stage (transforms are world ones)."""
         items = [] if items is None else items
         if in_prototype and root.IsInstance():
             return self.prototype_items(root.GetPrototype())
         root_path = root.GetPath().pathString
         in_root = root_path if in_prototype else None
-        stack = [(_parent_path(root_path), self.state_above(root, in_prototype))]
-        it = iter(Usd.PrimRange(root, Usd.PrimDefaultPredicate))
+        if root_state is None:
+            stack = [(_parent_path(root_path), self.state_above(root, in_prototype))]
+            it = iter(Usd.PrimRange(root, Usd.PrimDefaultPredicate))
+        else:
+            stack = [(root_path, root_state)]
+            it = iter(Usd.PrimRange(root, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
+            next(it)  # the instance itself
         for prim in it:
             path = prim.GetPath().pathString
             parent = _parent_path(path)
@@ -753,6 +763,9 @@ class SceneReader:
             items.extend(self.instancer_items(prim, root, vis, suffix, varies))
             return True
         if prim.IsInstance() and prim != root:
+            if root is None and self.deforms_inside(prim):
+                self.expand_instance(prim, state, items)
+                return True
             xf = self.transform(prim, root, varies)
             for mesh, rel, v, sub in self.prototype_items(prim.GetPrototype()):
                 items.append((mesh, compose(rel, xf), both(v, vis), suffix + sub))
@@ -763,6 +776,29 @@ class SceneReader:
             self.skinning.add_root(prim)
             self.skel_roots = True
         return False
+
+    def deforms_inside(self, instance):
+        """Whether UsdSkel deforms anything of `instance` (a SkelRoot at or
+        below it, through nested instances), cached per prototype: its
+        prototype cannot be read once for every instance, since UsdSkel
+        skins only on the stage (through instance proxies), and a shared
+        prototype would draw the bind pose."""
+        key = instance.GetPrototype().GetPath()
+        found = self.deforming_prototypes.get(key)
+        if found is None:
+            found = self.deforming_prototypes[key] = any(
+                self.kind(p).skel_root for p in Usd.PrimRange(instance, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
+        return found
+
+    def expand_instance(self, instance, state, items):
+        """Appends the items of an instance UsdSkel deforms (`deforms_inside`),
+        read as instance proxies on the stage like any other prims: each
+        such instance is skinned and read on its own (labels are proxy
+        paths)."""
+        if self.kind(instance).skel_root:
+            self.skinning.add_root(instance)
+            self.skel_roots = True
+        self.collect(instance, False, items, root_state=state)
 
     def visit_gprim(self, prim, path, kind, state, names, root, suffix, items):
         """`visit` for a gprim (what a chunk's unit is)."""

@@ -84,6 +84,23 @@ fn varies(depths: &[f64]) -> bool {
     depths.iter().any(|d| (d - depths[0]).abs() > 1e-6 * depths[0])
 }
 
+/// A skinned character drawn by instances only (one instance that is the
+/// SkelRoot, one nested two instances deep) is skinned instance by
+/// instance through instance proxies, as the reference draws the same
+/// stage de-instanced. (UsdSkel binds nothing inside a prototype: read as
+/// a prototype, the crowd stood in its bind pose.)
+#[test]
+fn instanced_skinned_characters_are_skinned_per_instance() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "crowd", 6);
+    let depths = agrees(&stage, EXACT);
+    assert!(varies(&depths), "the crowd's nearest point should move: {depths:?}");
+    let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join("crowd.stereo.usda")), "-v"]);
+    assert!(run.ok().stderr.contains("\"skinned\":8"), "both instances' four prims are skinned: {}", run.stderr);
+    let prims = prims_seen(&detection(&stage));
+    assert!(prims.iter().any(|p| p.starts_with("/World/CrowdA/")) && prims.iter().any(|p| p.starts_with("/World/CrowdB/Char/Root/")), "{prims:?}");
+}
+
 #[test]
 fn skinned_points_are_those_of_bake_skinning() {
     let dir = tempdir();

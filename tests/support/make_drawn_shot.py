@@ -2,7 +2,7 @@
 """Builds shots of what a renderer draws beyond static polygon meshes, for
 the integration tests of issue 13 (`tests/integration/drawn.rs`).
 
-    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv] [--frames N]
+    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv,crowd] [--frames N]
 
 One off-axis stereo camera at the origin looking down -Z (metres,
 convergence 6 m, interaxial 0.065 m, 35 mm lens on a 36 mm aperture), so
@@ -23,6 +23,8 @@ and moves so that its nearest violating point changes frame by frame:
 - shapes: a Sphere whose radius is animated.
 - nurbs: a NurbsPatch and a NurbsCurves.
 - subdiv: a catmullClark cube cage.
+- crowd (only when asked for): the skel character drawn by instances
+  only, one that is the SkelRoot and one nested two instances deep.
 """
 import argparse
 import math
@@ -143,6 +145,28 @@ def skel(stage, frames):
     del root, root_xf
 
 
+def crowd(stage, frames):
+    """The skel character as instances only (its own prims made a class,
+    drawn by nothing): /World/CrowdA, an instance that is the SkelRoot,
+    where the character stood; /World/CrowdB, an instance of a group whose
+    child is an instance of the whole character, 0.3 m right and 0.5 m
+    back (a SkelRoot below a nested instance)."""
+    skel(stage, frames)
+    char = stage.GetPrimAtPath("/World/Char")
+    char.SetSpecifier(Sdf.SpecifierClass)
+    a = stage.DefinePrim("/World/CrowdA")  # typeless here: the SkelRoot it references gives its type
+    UsdGeom.Xformable(a).AddTranslateOp().Set(at_edge(3.0, 0.1) + Gf.Vec3d(0, -0.8, 0))
+    a.GetReferences().AddInternalReference("/World/Char/Root")
+    a.SetInstanceable(True)
+    stage.CreateClassPrim("/World/Group")
+    inner = stage.DefinePrim("/World/Group/Char")
+    inner.GetReferences().AddInternalReference("/World/Char")
+    inner.SetInstanceable(True)
+    b = xform(stage, "/World/CrowdB", Gf.Vec3d(0.3, 0, -0.5)).GetPrim()
+    b.GetReferences().AddInternalReference("/World/Group")
+    b.SetInstanceable(True)
+
+
 def fx(stage, frames):
     xform(stage, "/World/Fx", at_edge(2.5, -0.3))
     mesh = UsdGeom.Mesh.Define(stage, "/World/Fx/Splash")
@@ -245,6 +269,8 @@ def subdiv(stage, frames):
 
 
 PARTS = {"skel": skel, "fx": fx, "curves": curves, "points": points, "shapes": shapes, "nurbs": nurbs, "subdiv": subdiv}
+# Not in the default: it is the skel part again, instanced.
+PARTS_ALSO = {"crowd": crowd}
 
 
 def main():
@@ -264,7 +290,7 @@ def main():
     stage.SetDefaultPrim(UsdGeom.Xform.Define(stage, "/World").GetPrim())
     camera(stage, frames)
     for part in filter(None, a.parts.split(",")):
-        PARTS[part](stage, frames)
+        {**PARTS, **PARTS_ALSO}[part](stage, frames)
     stage.GetRootLayer().Save()
 
 

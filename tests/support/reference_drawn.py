@@ -35,8 +35,18 @@ BASIS = {
 
 
 def bake_skinning(stage):
-    """Bakes every SkelRoot of the stage in memory (UsdSkel.BakeSkinning)."""
+    """Bakes every SkelRoot of the stage in memory (UsdSkel.BakeSkinning).
+    Instances holding a SkelRoot are made not instanceable first (an
+    instance draws what its own copy of the subtree would, and
+    BakeSkinning cannot write into a prototype)."""
     from pxr import Gf, Usd, UsdSkel
+    while True:  # outer instances first: nested ones are met once those are not
+        deforming = [p for p in stage.Traverse() if p.IsInstance()
+                     and any(q.IsA(UsdSkel.Root) for q in Usd.PrimRange(p, Usd.TraverseInstanceProxies()))]
+        if not deforming:
+            break
+        for p in deforming:
+            p.SetInstanceable(False)
     roots = [p for p in stage.Traverse() if p.IsA(UsdSkel.Root)]
     if not roots:
         return
