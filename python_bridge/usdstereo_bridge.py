@@ -778,16 +778,24 @@ class SceneReader:
         return False
 
     def deforms_inside(self, instance):
-        """Whether UsdSkel deforms anything of `instance` (a SkelRoot at or
-        below it, through nested instances), cached per prototype: its
+        """Whether UsdSkel deforms anything of `instance` (it is a SkelRoot,
+        or its prototype holds one, through nested instances): its
         prototype cannot be read once for every instance, since UsdSkel
         skins only on the stage (through instance proxies), and a shared
         prototype would draw the bind pose."""
-        key = instance.GetPrototype().GetPath()
+        return self.kind(instance).skel_root or self.prototype_deforms(instance.GetPrototype())
+
+    def prototype_deforms(self, proto):
+        """Whether a prototype holds a SkelRoot, itself or in the prototype
+        of a nested instance, cached per prototype: each prototype's own
+        prims are walked once, never an expanded (proxy) subtree, which on
+        a set of nested instances would be the whole set."""
+        key = proto.GetPath()
         found = self.deforming_prototypes.get(key)
         if found is None:
             found = self.deforming_prototypes[key] = any(
-                self.kind(p).skel_root for p in Usd.PrimRange(instance, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
+                self.kind(p).skel_root or (p.IsInstance() and self.prototype_deforms(p.GetPrototype()))
+                for p in Usd.PrimRange(proto, Usd.PrimDefaultPredicate))
         return found
 
     def expand_instance(self, instance, state, items):

@@ -305,14 +305,13 @@ impl Bridge {
         }
         bridge.usd_version = hello.get("usd_version").as_array().map(|a| a.iter().filter_map(Json::as_u64).collect()).unwrap_or_default();
         bridge.schema_registered = hello.get("schema_registered").as_bool().unwrap_or(false);
-        // Large blobs through shared memory when the bridge offers it and
-        // its slots open here (Linux); else every blob comes through the pipe.
-        if !hello.get("shared_blobs").is_null() {
-            if let Ok(blobs) = protocol::SharedBlobs::open(hello.get("shared_blobs")) {
-                bridge.process.share_blobs(blobs);
-                bridge.send(Message::new(json!({"type": "shared_blobs"})))?;
-                bridge.expect_done()?;
-            }
+        // Large blobs through shared memory when the bridge offers it (not
+        // null) and its slots open here (Linux); else every blob comes
+        // through the pipe.
+        if let Ok(blobs) = protocol::SharedBlobs::open(hello.get("shared_blobs")) {
+            bridge.process.share_blobs(blobs);
+            bridge.send(Message::new(json!({"type": "shared_blobs"})))?;
+            bridge.expect_done()?;
         }
         Ok(bridge)
     }
