@@ -26,7 +26,9 @@ UsdSkel skins on the stage only: an instance prototype is not a SkelRoot
 and its prims bind to nothing. So an instance with a SkelRoot at or below
 it is read through instance proxies (`SceneReader.expand_instance`), each
 instance skinned on its own; a SkelRoot that is an instance or an instance
-proxy is populated with `Usd.TraverseInstanceProxies`.
+proxy is populated with `Usd.TraverseInstanceProxies`. A point instancer's
+prototypes are stage prims: what UsdSkel skins there is skinned, relative
+to the prototype's root (`SceneReader.add_gprim`).
 """
 import numpy as np
 

@@ -713,7 +713,7 @@ class SceneReader:
             return state, PRUNE
         return state, VISIT
 
-    def collect(self, root, in_prototype, items=None, root_state=None):
+    def collect(self, root, in_prototype, items=None, root_state=None, frame_root=None):
         """Items (mesh id, transform Track relative to root, visibility Track,
         label suffix) of every drawable gprim under `root`, appended to
         `items` or to a new list. One Usd.PrimRange pass: each prim's
@@ -722,20 +722,31 @@ class SceneReader:
         opinions. The stage itself is read by `read_stage`, which finds
         the same items.
 
-        With `root_state` (`expand_instance`), `root` is an instance on the
-        stage already visited with that state: its descendants are walked
-        as instance proxies, on the stage (transforms are world ones)."""
+        `in_prototype`: `root` is a prototype's root (an instance's or a
+        point instancer's), transforms and labels relative to it. A point
+        instancer's prototype is made of stage prims, which UsdSkel skins:
+        one that is an instance holding a SkelRoot (`deforms_inside`) is
+        walked through instance proxies, not read as its shared prototype.
+
+        With `root_state` (`expand_instance`), `root` is an instance
+        already visited with that state: its descendants are walked as
+        instance proxies, relative to `frame_root` (None: on the stage,
+        world transforms)."""
         items = [] if items is None else items
-        if in_prototype and root.IsInstance():
-            return self.prototype_items(root.GetPrototype())
+        predicate = Usd.PrimDefaultPredicate
+        if root_state is None and in_prototype and root.IsInstance():
+            if not (self.on_stage(root) and self.deforms_inside(root)):
+                return self.prototype_items(root.GetPrototype())
+            predicate = Usd.TraverseInstanceProxies(predicate)
         root_path = root.GetPath().pathString
-        in_root = root_path if in_prototype else None
+        frame = frame_root if root_state is not None else (root if in_prototype else None)
+        frame_path = frame.GetPath().pathString if frame is not None else None
         if root_state is None:
             stack = [(_parent_path(root_path), self.state_above(root, in_prototype))]
-            it = iter(Usd.PrimRange(root, Usd.PrimDefaultPredicate))
+            it = iter(Usd.PrimRange(root, predicate))
         else:
             stack = [(root_path, root_state)]
-            it = iter(Usd.PrimRange(root, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
+            it = iter(Usd.PrimRange(root, Usd.TraverseInstanceProxies(predicate)))
             next(it)  # the instance itself
         for prim in it:
             path = prim.GetPath().pathString
@@ -744,13 +755,19 @@ class SceneReader:
                 stack.pop()
             kind = self.kind(prim)
             names = prim.GetAuthoredPropertyNames() if kind.imageable else ()
-            state, verdict = self._filter(prim, path, kind, stack[-1][1], names, in_root)
+            state, verdict = self._filter(prim, path, kind, stack[-1][1], names, frame_path)
             stack.append((path, state))
-            suffix = path[len(root_path):] if in_prototype else path
-            if verdict is PRUNE or (verdict is VISIT and self.visit(
-                    prim, path, kind, state, names, root if in_prototype else None, suffix, items)):
+            suffix = path[len(frame_path):] if frame is not None else path
+            if verdict is PRUNE or (verdict is VISIT and self.visit(prim, path, kind, state, names, frame, suffix, items)):
                 it.PruneChildren()
         return items
+
+    @staticmethod
+    def on_stage(prim):
+        """Whether `prim` is a stage prim or an instance proxy, not a prim
+        of an instance's prototype: UsdSkel binds only on the stage, so
+        only there is anything skinned."""
+        return not prim.IsInPrototype()
 
     def visit(self, prim, path, kind, state, names, root, suffix, items):
         """Appends the items a prim the pass visits draws (itself, its
@@ -763,8 +780,8 @@ class SceneReader:
             items.extend(self.instancer_items(prim, root, vis, suffix, varies))
             return True
         if prim.IsInstance() and prim != root:
-            if root is None and self.deforms_inside(prim):
-                self.expand_instance(prim, state, items)
+            if (root is None or self.on_stage(root)) and self.deforms_inside(prim):
+                self.expand_instance(prim, state, items, root)
                 return True
             xf = self.transform(prim, root, varies)
             for mesh, rel, v, sub in self.prototype_items(prim.GetPrototype()):
@@ -772,7 +789,7 @@ class SceneReader:
             return True
         if kind.gprim:
             self.visit_gprim(prim, path, kind, state, names, root, suffix, items)
-        elif kind.skel_root and root is None:
+        elif kind.skel_root and (root is None or self.on_stage(root)):
             self.skinning.add_root(prim)
             self.skel_roots = True
         return False
@@ -798,15 +815,15 @@ class SceneReader:
                 for p in Usd.PrimRange(proto, Usd.PrimDefaultPredicate))
         return found
 
-    def expand_instance(self, instance, state, items):
+    def expand_instance(self, instance, state, items, root=None):
         """Appends the items of an instance UsdSkel deforms (`deforms_inside`),
-        read as instance proxies on the stage like any other prims: each
-        such instance is skinned and read on its own (labels are proxy
-        paths)."""
+        read as instance proxies like any other prims, relative to `root`
+        (a point instancer's prototype root; None: on the stage): each such
+        instance is skinned and read on its own (labels are proxy paths)."""
         if self.kind(instance).skel_root:
             self.skinning.add_root(instance)
             self.skel_roots = True
-        self.collect(instance, False, items, root_state=state)
+        self.collect(instance, root is not None, items, root_state=state, frame_root=root)
 
     def visit_gprim(self, prim, path, kind, state, names, root, suffix, items):
         """`visit` for a gprim (what a chunk's unit is)."""
@@ -815,7 +832,7 @@ class SceneReader:
         # range), each on its own frames, or travel with its skeleton
         # instead of its own transform (UsdSkel).
         own = None
-        for mesh, xf, frames in self.add_gprim(prim, root is not None, path, names, kind.mesh):
+        for mesh, xf, frames in self.add_gprim(prim, root, path, names, kind.mesh):
             if xf is None:
                 own = own or self.transform(prim, root, varies)
             items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
@@ -1026,25 +1043,29 @@ class SceneReader:
 
     # -- geometry
 
-    def add_gprim(self, prim, in_prototype, path, names, is_mesh):
+    def add_gprim(self, prim, root, path, names, is_mesh):
         """The meshes a gprim draws, as [(mesh id, transform Track or None
-        for the prim's own, frames Track or None for every frame)]; `names`
-        are its authored property names, `is_mesh` whether it is a Mesh.
+        for the prim's own, frames Track or None for every frame)]; `root`
+        is the prototype's root prim (None on the stage), `names` its
+        authored property names, `is_mesh` whether it is a Mesh.
 
         A skinned prim (UsdSkel) is drawn in its skeleton's space: its
         deformed points, or its own geometry moved by its rigid skinning
-        transform, then the Skeleton prim's local-to-world."""
-        self.placing_once = not in_prototype
-        if not in_prototype and self.skel_roots and self.skinning.is_skinned(prim):
+        transform, then the Skeleton prim's transform (to the world, or to
+        the root of the point instancer's prototype it is in). A prim of an
+        instance's prototype is never skinned (UsdSkel binds nothing
+        there; each instance that holds a SkelRoot is expanded instead)."""
+        self.placing_once = root is None
+        if self.skel_roots and (root is None or self.on_stage(root)) and self.skinning.is_skinned(prim):
             deformed = self.skinning.deform(prim)
             if deformed is not None:
-                skel_to_world = self.transform(self.skinning.skeleton_prim(prim), None)
+                skel_to_root = self.transform(self.skinning.skeleton_prim(prim), root)
                 kind, value = deformed
                 self.stats["skinned"] = self.stats.get("skinned", 0) + 1
                 if kind == "rigid":
                     rigid = Track(value) if value.ndim == 2 else Track(frames=value)
-                    return ((m, compose(rigid, skel_to_world), f) for m, _, f in self.add_geometry(prim, path, None, names, is_mesh))
-                return ((m, skel_to_world, f) for m, _, f in self.add_geometry(prim, path, value, names, is_mesh))
+                    return ((m, compose(rigid, skel_to_root), f) for m, _, f in self.add_geometry(prim, path, None, names, is_mesh))
+                return ((m, skel_to_root, f) for m, _, f in self.add_geometry(prim, path, value, names, is_mesh))
         return self.add_geometry(prim, path, None, names, is_mesh)
 
     def add_geometry(self, prim, path, points, names, is_mesh):

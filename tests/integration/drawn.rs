@@ -101,6 +101,21 @@ fn instanced_skinned_characters_are_skinned_per_instance() {
     assert!(prims.iter().any(|p| p.starts_with("/World/CrowdA/")) && prims.iter().any(|p| p.starts_with("/World/CrowdB/Char/Root/")), "{prims:?}");
 }
 
+/// A point instancer's prototypes are stage prims, which UsdSkel skins: a
+/// character used as one (plain, and as an instance) is drawn deformed at
+/// every instance, as `BakeSkinning` leaves it, not in its bind pose.
+#[test]
+fn a_point_instancers_skinned_prototypes_are_drawn_deformed() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "herd", 6);
+    let depths = agrees(&stage, EXACT);
+    assert!(varies(&depths), "the herd's nearest point should move: {depths:?}");
+    let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join("herd.stereo.usda")), "-v"]);
+    assert!(run.ok().stderr.contains("\"skinned\":8"), "both prototypes' four prims are skinned: {}", run.stderr);
+    let prims = prims_seen(&detection(&stage));
+    assert!(prims.iter().any(|p| p.starts_with("/World/Herd[")), "{prims:?}");
+}
+
 #[test]
 fn skinned_points_are_those_of_bake_skinning() {
     let dir = tempdir();

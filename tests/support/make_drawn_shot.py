@@ -2,7 +2,7 @@
 """Builds shots of what a renderer draws beyond static polygon meshes, for
 the integration tests of issue 13 (`tests/integration/drawn.rs`).
 
-    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv,crowd] [--frames N]
+    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv,crowd,herd] [--frames N]
 
 One off-axis stereo camera at the origin looking down -Z (metres,
 convergence 6 m, interaxial 0.065 m, 35 mm lens on a 36 mm aperture), so
@@ -25,6 +25,9 @@ and moves so that its nearest violating point changes frame by frame:
 - subdiv: a catmullClark cube cage.
 - crowd (only when asked for): the skel character drawn by instances
   only, one that is the SkelRoot and one nested two instances deep.
+- herd (only when asked for): the skel character drawn by a
+  PointInstancer only, through a prototype of plain prims (twice) and
+  one that is an instance of it (once).
 """
 import argparse
 import math
@@ -167,6 +170,27 @@ def crowd(stage, frames):
     b.SetInstanceable(True)
 
 
+def herd(stage, frames):
+    """The skel character as a PointInstancer's prototypes only (its own
+    prims made a class): /World/Herd draws prototype Plain (the character
+    referenced as plain prims: a SkelRoot below the prototype root) where
+    the character stood and 0.25 m right, 0.3 m up, 0.6 m back; and
+    prototype Instanced (an instanceable reference to it: the SkelRoot in
+    an instance) 0.2 m left, 0.4 m forward."""
+    skel(stage, frames)
+    stage.GetPrimAtPath("/World/Char").SetSpecifier(Sdf.SpecifierClass)
+    pi = UsdGeom.PointInstancer.Define(stage, "/World/Herd")
+    stage.DefinePrim("/World/Herd/Prototypes")
+    plain = stage.DefinePrim("/World/Herd/Prototypes/Plain")
+    plain.GetReferences().AddInternalReference("/World/Char")
+    instanced = stage.DefinePrim("/World/Herd/Prototypes/Instanced")
+    instanced.GetReferences().AddInternalReference("/World/Char")
+    instanced.SetInstanceable(True)
+    pi.CreatePrototypesRel().SetTargets([plain.GetPath(), instanced.GetPath()])
+    pi.CreateProtoIndicesAttr().Set([0, 0, 1])
+    pi.CreatePositionsAttr().Set(Vt.Vec3fArray([Gf.Vec3f(0, 0, 0), Gf.Vec3f(0.25, 0.3, -0.6), Gf.Vec3f(-0.2, 0, 0.4)]))
+
+
 def fx(stage, frames):
     xform(stage, "/World/Fx", at_edge(2.5, -0.3))
     mesh = UsdGeom.Mesh.Define(stage, "/World/Fx/Splash")
@@ -270,7 +294,7 @@ def subdiv(stage, frames):
 
 PARTS = {"skel": skel, "fx": fx, "curves": curves, "points": points, "shapes": shapes, "nurbs": nurbs, "subdiv": subdiv}
 # Not in the default: it is the skel part again, instanced.
-PARTS_ALSO = {"crowd": crowd}
+PARTS_ALSO = {"crowd": crowd, "herd": herd}
 
 
 def main():
