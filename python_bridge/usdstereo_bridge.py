@@ -612,15 +612,15 @@ class SceneReader:
             self.kinds[name] = k
         return k
 
-    def inherited_state(self, prim, parent, names):
-        """`prim`'s (purpose, visibility Track, transform varies) from its
-        parent's and its own authored opinions (`names`, its authored
-        property names): the nearest authored purpose among Imageable
-        prims (itself first), as UsdGeomImageable.ComputePurpose; visible
-        where it and every Imageable ancestor are not invisible, as
+    def inherited_state(self, prim, parent, names, clipped):
+        """`prim`'s state, (purpose, visibility Track, transform varies,
+        under value clips), from its parent's and its own opinions
+        (`names`, `opinion_names`): the nearest authored purpose among
+        Imageable prims (itself first), as UsdGeomImageable.ComputePurpose;
+        visible where it and every Imageable ancestor are not invisible, as
         ComputeVisibility; its transform varies if its own or an ancestor's
         may. Opinions not authored are the schema fallbacks, never read."""
-        purpose, vis, varies = parent
+        purpose, vis, varies, _ = parent
         if "purpose" in names:
             attr = prim.GetAttribute("purpose")
             if attr.HasAuthoredValue():
@@ -633,27 +633,38 @@ class SceneReader:
                 vis = Track(False)
         if not varies:
             # TransformMightBeTimeVarying (the ops in xformOpOrder) only when
-            # an authored op may vary at all: most prims have none.
-            varies = any(prim.GetAttribute(n).ValueMightBeTimeVarying() for n in names if n.startswith("xformOp:")) \
-                and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
-        return purpose, vis, varies
+            # an authored op may vary at all: most prims have none. A clip
+            # may animate an op whose attribute no layer of the prim holds.
+            if clipped:
+                varies = prim.IsA(UsdGeom.Xformable) and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
+            else:
+                varies = any(prim.GetAttribute(n).ValueMightBeTimeVarying() for n in names if n.startswith("xformOp:")) \
+                    and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
+        return purpose, vis, varies, clipped
 
     def state_above(self, root, in_prototype):
         """The state `root`'s parent hands it: on the stage, the pseudo-root's;
         in a prototype, visible and not moving from the prototype root down
         (what is above a point instancer's prototype, such as a hidden
-        container, does not hide it) with the purpose authored above it."""
-        purpose = UsdGeom.Tokens.default_
+        container, does not hide it) with the purpose authored above it,
+        and under value clips if a clip set is authored above it (above an
+        instance's prototype: above its first instance, or on it)."""
+        purpose, found_purpose, clipped = UsdGeom.Tokens.default_, False, False
         if in_prototype:
-            p = root.GetParent()
-            while p and not p.IsPseudoRoot():
-                if self.kind(p).imageable:
+            above = root
+            if root.IsPrototype():
+                instances = root.GetInstances()
+                above = instances[0] if instances else None
+                clipped = bool(above) and above.HasAuthoredMetadata("clips")
+            p = above.GetParent() if above else None
+            while p and not p.IsPseudoRoot() and not (found_purpose and clipped):
+                if not found_purpose and self.kind(p).imageable:
                     attr = p.GetAttribute("purpose")
                     if attr.HasAuthoredValue():
-                        purpose = attr.Get()
-                        break
+                        purpose, found_purpose = attr.Get(), True
+                clipped = clipped or p.HasAuthoredMetadata("clips")
                 p = p.GetParent()
-        return purpose, Track(True), False
+        return purpose, Track(True), False, clipped
 
     def transform_varies(self, prim, root):
         """Whether prim's transform relative to `root` (None: world) may vary:
@@ -690,28 +701,45 @@ class SceneReader:
 
     # -- traversal
 
-    def _filter(self, prim, path, kind, parent, names, root_path):
-        """`prim`'s state from its parent's and its own authored opinions
-        (`names`), and what the pass does with it: VISIT (it may draw),
-        PASS (it does not draw; its children may) or PRUNE (neither it nor
-        its children). `root_path` is the prototype's root, None on the
-        stage."""
-        state = self.inherited_state(prim, parent, names) if names else parent
+    @staticmethod
+    def opinion_names(prim, clipped):
+        """The names of `prim`'s properties that may hold opinions: those
+        authored in its layers; under value clips (`clipped`), every
+        property it has, builtin ones too, since a clip's values need no
+        spec in the prim's own layers (an FX cache's clips often bring
+        its points and topology alone)."""
+        return prim.GetPropertyNames() if clipped else prim.GetAuthoredPropertyNames()
+
+    def _filter(self, prim, path, kind, parent, root_path):
+        """`prim`'s state from its parent's and its own opinions, what the
+        pass does with it: VISIT (it may draw), PASS (it does not draw; its
+        children may) or PRUNE (neither it nor its children), and the
+        names of its properties that may hold opinions (`opinion_names`;
+        none for a prim that is not Imageable). `root_path` is the
+        prototype's root, None on the stage. A clip set authored on a prim
+        (its `clips` metadata) puts it and its descendants under value
+        clips."""
+        clipped = parent[3] or prim.HasAuthoredMetadata("clips")
+        names = self.opinion_names(prim, clipped) if kind.imageable else ()
+        if names:
+            state = self.inherited_state(prim, parent, names, clipped)
+        else:
+            state = parent if clipped == parent[3] else parent[:3] + (clipped,)
         if path == root_path and state[2]:
-            state = state[:2] + (False,)  # transforms are relative to the root: its own ops do not count
+            state = state[:2] + (False,) + state[3:]  # transforms are relative to the root: its own ops do not count
         if self.include_generated:
             # Review renders: the tool's own geometry (floating windows)
             # counts, even below the rig prim; nothing else there does.
             if path in self.exclude or (not is_generated(prim) and self._in_excluded(prim)):
-                return state, PASS
+                return state, PASS, names
         elif path in self.exclude or is_generated(prim):
-            return state, PRUNE
+            return state, PRUNE, names
         if not kind.imageable:
-            return state, PASS
-        purpose, vis, _ = state
+            return state, PASS, names
+        purpose, vis = state[0], state[1]
         if purpose in HIDDEN_PURPOSES or not _visible_anywhere(vis):
-            return state, PRUNE
-        return state, VISIT
+            return state, PRUNE, names
+        return state, VISIT, names
 
     def collect(self, root, in_prototype, items=None, root_state=None, frame_root=None):
         """Items (mesh id, transform Track relative to root, visibility Track,
@@ -754,8 +782,7 @@ class SceneReader:
             while stack[-1][0] != parent:
                 stack.pop()
             kind = self.kind(prim)
-            names = prim.GetAuthoredPropertyNames() if kind.imageable else ()
-            state, verdict = self._filter(prim, path, kind, stack[-1][1], names, frame_path)
+            state, verdict, names = self._filter(prim, path, kind, stack[-1][1], frame_path)
             stack.append((path, state))
             suffix = path[len(frame_path):] if frame is not None else path
             if verdict is PRUNE or (verdict is VISIT and self.visit(prim, path, kind, state, names, frame, suffix, items)):
@@ -775,7 +802,7 @@ class SceneReader:
         `root` is the prototype's root prim, None on the stage, and
         `suffix` the label of `prim` (its path below the root). True when
         its children are not to be visited (they were drawn through it)."""
-        _, vis, varies = state
+        _, vis, varies, _ = state
         if kind.point_instancer:
             items.extend(self.instancer_items(prim, root, vis, suffix, varies))
             return True
@@ -827,7 +854,7 @@ class SceneReader:
 
     def visit_gprim(self, prim, path, kind, state, names, root, suffix, items):
         """`visit` for a gprim (what a chunk's unit is)."""
-        _, vis, varies = state
+        _, vis, varies, _ = state
         # One gprim may draw several meshes (one per topology over the
         # range), each on its own frames, or travel with its skeleton
         # instead of its own transform (UsdSkel).
@@ -892,8 +919,7 @@ class SceneReader:
                 # A child of a plain gprim (never under a SkelRoot): its
                 # state is the gprim's.
                 u_prim, u_kind, u_parent = top
-                names = u_prim.GetAuthoredPropertyNames()
-                state, verdict = self._filter(u_prim, u_prim.GetPath().pathString, u_kind, u_parent, names, None)
+                state, verdict, _ = self._filter(u_prim, u_prim.GetPath().pathString, u_kind, u_parent, None)
                 top = stack[-1] = (state, False, verdict is PRUNE)
             parent_state, under_skel, pruned = top
             if pruned:
@@ -910,8 +936,7 @@ class SceneReader:
                     chunk = []
                 continue
             path = prim.GetPath().pathString
-            names = prim.GetAuthoredPropertyNames() if kind.imageable else ()
-            state, verdict = self._filter(prim, path, kind, parent_state, names, None)
+            state, verdict, names = self._filter(prim, path, kind, parent_state, None)
             stack.append((state, under_skel or kind.skel_root, verdict is PRUNE))
             if verdict is PRUNE:
                 it.PruneChildren()
@@ -953,8 +978,7 @@ class SceneReader:
         """One unit of a chunk: its opinions, then what it draws."""
         prim, kind, parent = unit
         path = prim.GetPath().pathString
-        names = prim.GetAuthoredPropertyNames()
-        state, verdict = self._filter(prim, path, kind, parent, names, None)
+        state, verdict, names = self._filter(prim, path, kind, parent, None)
         if verdict is VISIT:
             self.visit_gprim(prim, path, kind, state, names, None, path, items)
 

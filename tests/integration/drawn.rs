@@ -151,6 +151,20 @@ fn a_mesh_whose_topology_changes_every_frame_is_read_per_frame() {
     assert!(depths.len() >= 6 && varies(&depths), "{depths:?}");
 }
 
+/// An FX cache written as value clips (a layer a frame): the clips bring
+/// points, topology and visibility that no layer of the shot holds, on the
+/// mesh's own clip set and on one authored on a group above it.
+#[test]
+fn an_fx_cache_in_value_clips_is_read_from_its_clips() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "clips", 6);
+    let depths = agrees(&stage, EXACT);
+    assert!(depths.len() >= 6 && varies(&depths), "{depths:?}");
+    let frames = detection(&stage);
+    let debris = |f: &Value| f["left"]["prims"].as_array().unwrap().iter().any(|p| p == "/World/ClipGroup/Debris");
+    assert!(debris(&frames[0]) && !debris(&frames[1]), "the debris is hidden by its clip on the second frame only: {frames:?}");
+}
+
 #[test]
 fn an_animated_sphere_radius_is_read_per_frame() {
     let dir = tempdir();

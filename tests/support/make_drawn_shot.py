@@ -2,7 +2,7 @@
 """Builds shots of what a renderer draws beyond static polygon meshes, for
 the integration tests of issue 13 (`tests/integration/drawn.rs`).
 
-    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv,crowd,herd] [--frames N]
+    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv,crowd,clips,herd] [--frames N]
 
 One off-axis stereo camera at the origin looking down -Z (metres,
 convergence 6 m, interaxial 0.065 m, 35 mm lens on a 36 mm aperture), so
@@ -25,6 +25,11 @@ and moves so that its nearest violating point changes frame by frame:
 - subdiv: a catmullClark cube cage.
 - crowd (only when asked for): the skel character drawn by instances
   only, one that is the SkelRoot and one nested two instances deep.
+- clips (only when asked for): the fx fan read from value clips, one
+  layer a frame beside OUT, as FX caches are written: a clip set on the
+  mesh itself (whose points and topology no layer of the shot holds), and
+  one on a group above a second mesh (clipPrimPath), whose clips also
+  animate its visibility (hidden on the second frame).
 - herd (only when asked for): the skel character drawn by a
   PointInstancer only, through a prototype of plain prims (twice) and
   one that is an instance of it (once).
@@ -209,6 +214,54 @@ def fx(stage, frames):
         mesh.GetFaceVertexIndicesAttr().Set(idx, f)
 
 
+def fan(mesh, f, k, radius, time):
+    """Frame `f`'s fan of the fx part (the k-th frame: 3 + 2k triangles)
+    on `mesh`, authored at `time`."""
+    n = 3 + 2 * k
+    pts = [Gf.Vec3f(0, 0, 0)]
+    for j in range(n + 1):
+        a = math.pi * j / n
+        pts.append(Gf.Vec3f(radius * math.cos(a), radius * math.sin(a), 0.3 * math.sin(3 * a + f)))
+    mesh.GetPointsAttr().Set(Vt.Vec3fArray(pts), time)
+    mesh.GetFaceVertexCountsAttr().Set([3] * n, time)
+    mesh.GetFaceVertexIndicesAttr().Set(sum(([0, j + 1, j + 2] for j in range(n)), []), time)
+
+
+def clips(stage, frames):
+    """The `clips` part: clip layers clip_splash.N.usdc and clip_debris.N.usdc
+    beside the stage, one per frame."""
+    import os
+    here = os.path.dirname(stage.GetRootLayer().realPath)
+
+    def clip_set(prim, name, clip_prim, author):
+        paths = []
+        for k, f in enumerate(frames):
+            rel = f"./clip_{name}.{k + 1}.usdc"
+            layer = Usd.Stage.CreateNew(os.path.join(here, rel))
+            author(layer, f, k)
+            layer.GetRootLayer().Save()
+            paths.append(Sdf.AssetPath(rel))
+        api = Usd.ClipsAPI(prim)
+        api.SetClipAssetPaths(paths)
+        api.SetClipPrimPath(clip_prim)
+        api.SetClipActive([(f, k) for k, f in enumerate(frames)])
+        api.SetClipTimes([(f, f) for f in frames])
+    xform(stage, "/World/Clipped", at_edge(2.5, -0.3))
+    splash = stage.DefinePrim("/World/Clipped/Splash", "Mesh")  # no attribute of its own
+    clip_set(splash, "splash", "/Fx", lambda layer, f, k: fan(UsdGeom.Mesh.Define(layer, "/Fx"), f, k, 0.8, f))
+    group = xform(stage, "/World/ClipGroup", at_edge(2.0, -0.2) + Gf.Vec3d(0, -0.6, 0)).GetPrim()
+    stage.DefinePrim("/World/ClipGroup/Debris", "Mesh")
+
+    def debris(layer, f, k):
+        mesh = UsdGeom.Mesh.Define(layer, "/Group/Debris")
+        fan(mesh, f + 1, k, 0.5, f)
+        if k == 1:
+            mesh.GetVisibilityAttr().Set(UsdGeom.Tokens.invisible, f)
+        else:
+            mesh.GetVisibilityAttr().Set(UsdGeom.Tokens.inherited, f)
+    clip_set(group, "debris", "/Group", debris)
+
+
 def curves(stage, frames):
     xform(stage, "/World/Cables", at_edge(2.0, 0.05))
     specs = [
@@ -293,8 +346,9 @@ def subdiv(stage, frames):
 
 
 PARTS = {"skel": skel, "fx": fx, "curves": curves, "points": points, "shapes": shapes, "nurbs": nurbs, "subdiv": subdiv}
-# Not in the default: it is the skel part again, instanced.
-PARTS_ALSO = {"crowd": crowd, "herd": herd}
+# Not in the default: the skel part again, instanced, and the fx part as
+# value clips.
+PARTS_ALSO = {"crowd": crowd, "clips": clips, "herd": herd}
 
 
 def main():
