@@ -558,6 +558,15 @@ def both(a, b):
     return Track(frames=frames(a) & frames(b))
 
 
+def _any_varies(attrs):
+    """Whether any of `attrs` (Usd.Attributes, or None for one not
+    authored) may vary over time."""
+    for a in attrs:
+        if a is not None and a.ValueMightBeTimeVarying():
+            return True
+    return False
+
+
 def _visible_anywhere(v):
     return bool(v.static) if v.frames is None else bool(np.any(v.frames))
 
@@ -638,8 +647,10 @@ class SceneReader:
             if clipped:
                 varies = prim.IsA(UsdGeom.Xformable) and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
             else:
-                varies = any(prim.GetAttribute(n).ValueMightBeTimeVarying() for n in names if n.startswith("xformOp:")) \
-                    and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
+                for n in names:
+                    if n.startswith("xformOp:") and prim.GetAttribute(n).ValueMightBeTimeVarying():
+                        varies = UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
+                        break
         return purpose, vis, varies, clipped
 
     def state_above(self, root, in_prototype):
@@ -1129,6 +1140,17 @@ class SceneReader:
         attrs = [prim.GetAttribute(n) if n in names else None for n in self.MESH_ATTRIBUTES]
         left_handed = "orientation" in names and prim.GetAttribute("orientation").Get() == UsdGeom.Tokens.leftHanded
         color = self.display_color(prim)
+        if points is None and not _any_varies(attrs):
+            # Static (most meshes): each attribute read once, straight into
+            # the batch (the layers of the general case below cost a fifth
+            # of a plain mesh's read).
+            t = self.time_codes[0]
+            pts, counts, indices, holes = [None if a is None else a.Get(t) for a in attrs]
+            if pts is None or counts is None or indices is None or len(counts) == 0 or len(pts) == 0:
+                return []
+            data = (np.asarray(pts, dtype=np.float32).reshape(-1, 3), np.asarray(counts, dtype=np.int32),
+                    np.asarray(indices, dtype=np.int32), NO_HOLES if holes is None else np.asarray(holes, dtype=np.int32))
+            return [(self._emit_mesh(path, color, left_handed, data, None), None, None)]
 
         def topology(i):
             t = self.time_codes[i]
@@ -1161,10 +1183,6 @@ class SceneReader:
         # The first frame's points, read once: they also say whether the
         # mesh is big enough for the workers.
         first = attrs[0].Get(self.time_codes[frames[0]]) if points is None and attrs[0] else None
-        if points is None and len(frames) == 1:
-            # Static (most meshes): read once, straight into the batch.
-            f = frame(first, topology(0))
-            return [] if f is None else [(self._emit_mesh(path, color, left_handed, f, None), None, None)]
 
         def read(k):
             i = frames[k]
@@ -1598,7 +1616,15 @@ def render_settings(out, request):
     protocol.send(out, {"type": "done"})
 
 
+# The last stage read and its reader, kept until the next read_scene (or
+# the bridge's exit, which skips tearing them down): freeing a stage of
+# 25,000 meshes takes about 0.05 s, which the tool would wait for before
+# its next request (writing the layer).
+_LAST_READ = []
+
+
 def read_scene(out, request):
+    _LAST_READ.clear()
     t_start = time.perf_counter()
     path = request["stage"]
     stage = open_stage(path)
@@ -1642,6 +1668,7 @@ def read_scene(out, request):
     if protocol.shared_blobs_sent() > shared_before:
         reader.stats["shared_blobs"] = protocol.shared_blobs_sent() - shared_before
     protocol.send(out, {"type": "done", "stats": reader.stats})
+    _LAST_READ.extend((stage, reader))
 
 
 # ---------------------------------------------------------------- writing
@@ -1947,6 +1974,17 @@ def main():
 
 if __name__ == "__main__":
     try:
-        sys.exit(main())
+        code = main()
     except (BrokenPipeError, KeyboardInterrupt):
-        sys.exit(1)
+        code = 1
+    # Everything the bridge owes is written and flushed by now (each message
+    # is flushed as sent, each layer saved before its reply, each worker
+    # waited for): exiting without the interpreter's teardown spares the
+    # tool, which waits for the bridge to end, freeing the stage and every
+    # pxr registry (about 0.07 s on a set of 25,000 meshes).
+    for stream in (PROTOCOL_STREAMS[1], sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (BrokenPipeError, ValueError):
+            code = code or 1
+    os._exit(code)
