@@ -1,8 +1,9 @@
 """The pxr side of usdstereo: reads composed stages and authors layers.
 
-Run by the Rust tool as one subprocess per invocation; it speaks the protocol
-in PROTOCOL.md on the pipes it was given as stdin/stdout (moved to private
-file descriptors at start-up, so nothing printed can corrupt them).
+Run by the Rust tool as one subprocess per invocation (through
+`start_bridge.py`); it speaks the protocol in PROTOCOL.md on the pipes it
+was given as stdin/stdout (moved to private file descriptors at start-up,
+so nothing printed can corrupt them).
 Composition (references, payloads, variants, instancing, time samples) is
 USD's job, done here by pxr; every computation on the result is the Rust
 tool's. This file knows no stereo math: it finds
@@ -26,8 +27,10 @@ import composition  # noqa: E402
 import protocol  # noqa: E402
 from layers_used import used_layers  # noqa: E402
 
-# Run as the bridge: the protocol moves to its own file descriptors before
-# pxr loads (protocol.claim_stdio); imported, the module leaves stdio alone.
+# Run as the bridge, as a script (start_bridge.py claims them itself and
+# imports this module): the protocol moves to its own file descriptors
+# before pxr loads (protocol.claim_stdio); imported for anything else, the
+# module leaves stdio alone.
 PROTOCOL_STREAMS = protocol.claim_stdio() if __name__ == "__main__" else None
 
 from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdRender, UsdShade, UsdSkel, Vt  # noqa: E402
@@ -1916,9 +1919,11 @@ def validate(out, request):
 # ---------------------------------------------------------------- main loop
 
 
-def main():
+def main(streams):
+    """Answers requests on `streams` (requests, replies) until the tool
+    quits; the exit code."""
     # pxr and numpy never write to the protocol stream: it is not fd 1.
-    inp, out = PROTOCOL_STREAMS
+    inp, out = streams
     shared = protocol.SharedBlobs.offer()
     protocol.send(out, {"type": "hello", "protocol": protocol.VERSION, "usd_version": list(Usd.GetVersion()),
                         "schema_registered": _schema_registered(),
@@ -1972,19 +1977,25 @@ def main():
                                 "message": f"internal bridge error: {type(e).__name__}: {e}"})
 
 
-if __name__ == "__main__":
+def serve(streams):
+    """Runs the bridge on `streams` and ends the process (it never returns).
+
+    Everything the bridge owes is written and flushed by then (each message
+    is flushed as sent, each layer saved before its reply, each worker
+    waited for): exiting without the interpreter's teardown spares the
+    tool, which waits for the bridge to end, freeing the stage and every
+    pxr registry (about 0.07 s on a set of 25,000 meshes)."""
     try:
-        code = main()
+        code = main(streams)
     except (BrokenPipeError, KeyboardInterrupt):
         code = 1
-    # Everything the bridge owes is written and flushed by now (each message
-    # is flushed as sent, each layer saved before its reply, each worker
-    # waited for): exiting without the interpreter's teardown spares the
-    # tool, which waits for the bridge to end, freeing the stage and every
-    # pxr registry (about 0.07 s on a set of 25,000 meshes).
-    for stream in (PROTOCOL_STREAMS[1], sys.stdout, sys.stderr):
+    for stream in (streams[1], sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (BrokenPipeError, ValueError):
             code = code or 1
     os._exit(code)
+
+
+if __name__ == "__main__":
+    serve(PROTOCOL_STREAMS)

@@ -108,7 +108,7 @@ pub fn keep_freed_memory() {
     }
 }
 
-const BRIDGE_SCRIPT: &str = "python_bridge/usdstereo_bridge.py";
+const BRIDGE_SCRIPT: &str = "python_bridge/start_bridge.py";
 const SCHEMA_PLUGIN: &str = "schemas/StereoCameraAPI";
 
 impl Environment {

@@ -1,6 +1,6 @@
 //! A bridge that misbehaves (issue 12): the real binary run with
-//! `USDSTEREO_HOME` pointing at a folder whose `python_bridge/usdstereo_bridge.py`
-//! is a fake that hangs, prints on its protocol output, dies half-way
+//! `USDSTEREO_HOME` pointing at a folder whose `python_bridge/start_bridge.py`
+//! (the script the tool runs) is a fake that hangs, prints on its protocol output, dies half-way
 //! through a message, or floods a malformed answer; and the real bridge
 //! with C code writing to file descriptor 1 before every message.
 //!
@@ -28,7 +28,7 @@ fn preamble() -> String {
 fn fake_home(dir: &Path, script: &str) -> PathBuf {
     let home = dir.join("home");
     std::fs::create_dir_all(home.join("python_bridge")).unwrap();
-    std::fs::write(home.join("python_bridge/usdstereo_bridge.py"), format!("{}{script}", preamble())).unwrap();
+    std::fs::write(home.join("python_bridge/start_bridge.py"), format!("{}{script}", preamble())).unwrap();
     std::os::unix::fs::symlink(root().join("schemas"), home.join("schemas")).unwrap();
     home
 }
@@ -182,7 +182,7 @@ fn c_code_writing_to_fd_1_cannot_corrupt_the_protocol() {
         "import ctypes, runpy\nlibc = ctypes.CDLL(None)\n_send = protocol.Writer.send\n\
          def noisy_send(self, stream, header):\n    libc.printf(b'noise from C printf\\n'); libc.fflush(None)\n    os.write(1, b'raw noise on fd 1\\n')\n    _send(self, stream, header)\n\
          protocol.Writer.send = noisy_send\nrunpy.run_path({:?}, run_name='__main__')\n",
-        root().join("python_bridge/usdstereo_bridge.py").to_string_lossy()
+        root().join("python_bridge/start_bridge.py").to_string_lossy()
     );
     let dir = tempdir();
     let home = fake_home(dir.path(), &noisy);
