@@ -28,7 +28,7 @@ This module knows nothing of stereo and nothing of the protocol's framing.
 import os
 import re
 
-from pxr import Ar, Pcp, Sdf, Usd, UsdGeom, UsdLux, UsdRender, UsdShade
+from pxr import Ar, Pcp, Sdf, Usd, UsdGeom
 
 NOTE = "note"
 WARNING = "warning"
@@ -130,7 +130,10 @@ def check_variants(stage):
 
 
 def _is_look(prim):
-    """A prim that holds nothing drawn: a look, a light, render settings."""
+    """A prim that holds nothing drawn: a look, a light, render settings.
+    (Their schema modules load here, on a composition error only: they add
+    6 MB to every bridge otherwise.)"""
+    from pxr import UsdLux, UsdRender, UsdShade
     if prim.IsA(UsdShade.Material) or prim.IsA(UsdShade.Shader) or prim.IsA(UsdShade.NodeGraph):
         return True
     if prim.IsA(UsdLux.BoundableLightBase) or prim.IsA(UsdLux.NonboundableLightBase) or prim.HasAPI(UsdLux.LightAPI):

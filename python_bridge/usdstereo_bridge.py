@@ -33,7 +33,10 @@ from layers_used import used_layers  # noqa: E402
 # module leaves stdio alone.
 PROTOCOL_STREAMS = protocol.claim_stdio() if __name__ == "__main__" else None
 
-from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdRender, UsdShade, UsdSkel, Vt  # noqa: E402
+from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt  # noqa: E402
+
+# UsdShade and UsdRender (with UsdLux, which they load) add 6 MB to the
+# bridge: they are imported by the review requests that use them.
 
 import drawn  # noqa: E402
 import skinning  # noqa: E402
@@ -1539,6 +1542,7 @@ def display_color(prim):
     """The colour a simple review render gives a gprim: its displayColor
     primvar (inherited too; the mean when it is not constant), else the
     diffuseColor of its bound UsdPreviewSurface, else grey."""
+    from pxr import UsdShade
     try:
         pv = UsdGeom.PrimvarsAPI(prim).FindPrimvarWithInheritance("displayColor")
         if pv and pv.HasAuthoredValue():
@@ -1595,6 +1599,7 @@ def compose_with_layers(base, path, layers):
 def render_settings(out, request):
     """The stage's render resolution: the RenderSettings prim named by the
     stage's renderSettingsPrimPath, else the first one found."""
+    from pxr import UsdRender
     path = request["stage"]
     stage = open_stage(path)
     settings = UsdRender.Settings.GetStageRenderSettings(stage)
