@@ -26,7 +26,7 @@ use glam::{DAffine3, DVec3};
 use rayon::prelude::*;
 
 use crate::clip::{Aabb, Clipper, HalfSpace, Tolerances};
-use crate::frustum::{ConvexVolume, Side};
+use crate::frustum::{ConvexVolume, RivalryFrusta, Side};
 use crate::rig::StereoRig;
 use crate::bvh::{self, RefitBox, TriangleBvh};
 use crate::scene::{Scene, Track};
@@ -368,28 +368,79 @@ pub fn detect_side(
     culling: Culling,
     tol: &Tolerances,
 ) -> SideResult {
-    let world_to_rig = rig.world_to_rig();
+    let rf_world = (culling == Culling::On && index.accelerate).then(|| rf_world_box(rig, volume));
+    let violations = violations_in(scene, index, frame, &rig.world_to_rig(), volume, rf_world.as_ref(), culling, tol);
+    let d_min = violations.iter().map(|v| v.d_min).reduce(f64::min);
+    SideResult { d_min, violations }
+}
+
+/// RF−'s world box: a static placement whose world box misses it cannot
+/// meet RF− (the box contains RF−, so the test is conservative).
+fn rf_world_box(rig: &StereoRig, volume: &ConvexVolume) -> Aabb {
+    let reach = 4.0 * rig.far.max(1.0);
+    let faces = volume.faces_within(&Aabb { min: DVec3::splat(-reach), max: DVec3::splat(reach) });
+    Aabb::from_points(faces.iter().flatten().map(|p| rig.rig_to_world.transform_point3(*p)))
+}
+
+/// Every placement's violation of `volume` on frame `frame`, in placement
+/// order; placements whose static world box misses `rf_world` are skipped.
+#[allow(clippy::too_many_arguments)]
+fn violations_in(
+    scene: &Scene,
+    index: &DetectIndex<'_>,
+    frame: usize,
+    world_to_rig: &DAffine3,
+    volume: &ConvexVolume,
+    rf_world: Option<&Aabb>,
+    culling: Culling,
+    tol: &Tolerances,
+) -> Vec<Violation> {
     let mut clipper = Clipper::default();
     let mut violations = Vec::new();
-    // RF−'s world box: a static placement whose world box misses it cannot
-    // meet RF− (the box contains RF−, so the test is conservative).
-    let rf_world = (culling == Culling::On && index.accelerate).then(|| {
-        let reach = 4.0 * rig.far.max(1.0);
-        let faces = volume.faces_within(&Aabb { min: DVec3::splat(-reach), max: DVec3::splat(reach) });
-        Aabb::from_points(faces.iter().flatten().map(|p| rig.rig_to_world.transform_point3(*p)))
-    });
     for i in 0..scene.placements.len() {
-        if let (Some(rf), Some(Some(b))) = (&rf_world, index.world_bounds.get(i)) {
+        if let (Some(rf), Some(Some(b))) = (rf_world, index.world_bounds.get(i)) {
             if !b.overlaps(rf) {
                 continue;
             }
         }
-        if let Some(d) = placement_d_min(scene, index, i, frame, &world_to_rig, volume, culling, tol, &mut clipper) {
+        if let Some(d) = placement_d_min(scene, index, i, frame, world_to_rig, volume, culling, tol, &mut clipper) {
             violations.push(Violation { placement: i as u32, d_min: d });
         }
     }
-    let d_min = violations.iter().map(|v| v.d_min).reduce(f64::min);
-    SideResult { d_min, violations }
+    violations
+}
+
+/// What detection on one frame needs of its rig whatever the placements:
+/// the world → rig map and, per side, RF− and its world box. Made once per
+/// frame for a run that detects its placements in batches as they arrive
+/// ([`detect_batch`]), where each frame's rivalry volumes would otherwise
+/// be built again for every batch.
+pub struct FrameVolumes {
+    world_to_rig: DAffine3,
+    frusta: RivalryFrusta,
+    rf_world: [Aabb; 2],
+}
+
+impl FrameVolumes {
+    pub fn of(rig: &StereoRig) -> FrameVolumes {
+        let frusta = rig.frusta();
+        let rf_world = [rf_world_box(rig, &frusta.negative_left), rf_world_box(rig, &frusta.negative_right)];
+        FrameVolumes { world_to_rig: rig.world_to_rig(), frusta, rf_world }
+    }
+}
+
+/// [`detect`] (culling on) with each frame's volumes made beforehand: per
+/// frame, `[left, right]` violations, exactly those [`detect`] finds.
+pub fn detect_batch(scene: &Scene, volumes: &[FrameVolumes], tol: &Tolerances) -> Vec<[Vec<Violation>; 2]> {
+    let index = DetectIndex::new(scene);
+    volumes
+        .par_iter()
+        .enumerate()
+        .map(|(frame, v)| {
+            let side = |volume, rf_world| violations_in(scene, &index, frame, &v.world_to_rig, volume, Some(rf_world), Culling::On, tol);
+            [side(&v.frusta.negative_left, &v.rf_world[0]), side(&v.frusta.negative_right, &v.rf_world[1])]
+        })
+        .collect()
 }
 
 /// The nearest depth of what either eye sees on frame `frame`: the smallest
@@ -634,6 +685,31 @@ mod tests {
         let left: Vec<Option<f64>> = on.iter().map(|r| r.left.d_min).collect();
         assert!(left.iter().all(Option::is_some), "the grid crosses the left wedge on every frame: {left:?}");
         assert_ne!(left[0], left[2], "the grid moved");
+    }
+
+    #[test]
+    fn a_batch_detected_with_each_frames_volumes_made_once_finds_what_detect_finds() {
+        // The 40 instances above, on three frames whose rigs differ (the
+        // volumes of a frame are made once and shared by its batches).
+        let tri = [Vec3::new(-0.5, -0.5, 0.0), Vec3::new(0.5, -0.5, 0.0), Vec3::new(0.0, 0.5, 0.0)];
+        let placements: Vec<DAffine3> = (0..40)
+            .map(|i| DAffine3::from_scale_rotation_translation(DVec3::splat(0.3), glam::DQuat::from_rotation_y(i as f64), DVec3::new(-4.0 + 0.2 * i as f64, 0.0, -1.0 - 0.25 * i as f64)))
+            .collect();
+        let mut scene = scene_with(vec![tri], placements);
+        scene.frames = vec![1.0, 2.0, 3.0];
+        let rigs: Vec<StereoRig> = [0.1, 0.2, 0.4]
+            .iter()
+            .map(|&t| crate::rig::test_rig(PinholeCamera::centred(18.0, 36.0, 24.0, 0.5, 1000.0), t, 10.0))
+            .collect();
+        let tol = Tolerances::default();
+        let whole = detect(&scene, &rigs, Culling::On, &tol);
+        let volumes: Vec<FrameVolumes> = rigs.iter().map(FrameVolumes::of).collect();
+        let batch = detect_batch(&scene, &volumes, &tol);
+        for (r, b) in whole.iter().zip(&batch) {
+            assert_eq!([r.left.violations.clone(), r.right.violations.clone()], *b);
+        }
+        assert!(whole.iter().all(|r| !r.left.violations.is_empty()), "{whole:?}");
+        assert_ne!(whole[0].left.violations, whole[2].left.violations, "the interaxial changes what violates");
     }
 
     #[test]

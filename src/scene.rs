@@ -264,9 +264,18 @@ impl Mesh {
     /// streamed read detected on it): no points, no triangles, empty
     /// bounds, so it meets nothing afterwards.
     pub fn drop_geometry(&mut self) {
-        self.points = Track::Static(vec![]);
-        self.triangles = vec![];
-        self.bounds = Track::Static(Aabb::EMPTY);
+        self.take_geometry();
+    }
+
+    /// Moves the geometry out into a mesh of its own (with no source),
+    /// leaving this one as [`Mesh::drop_geometry`] leaves it.
+    pub fn take_geometry(&mut self) -> Mesh {
+        Mesh {
+            source: String::new(),
+            points: std::mem::replace(&mut self.points, Track::Static(vec![])),
+            triangles: std::mem::take(&mut self.triangles),
+            bounds: std::mem::replace(&mut self.bounds, Track::Static(Aabb::EMPTY)),
+        }
     }
 
     /// The triangle `t` on frame `frame`, widened to f64 and mapped by `map`.

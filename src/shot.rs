@@ -17,6 +17,7 @@ use std::time::Instant;
 use serde_json::Value as Json;
 
 use glam::Vec3;
+use rayon::prelude::*;
 
 use crate::bridge::{Arrivals, Bridge, BridgeError, Environment, ReadStats, SceneOptions, SceneRequest};
 use crate::bvh::TriangleBvh;
@@ -81,7 +82,10 @@ pub enum Read {
     /// drawn by one placement and holding at least [`STREAM_MIN_BYTES`]
     /// (a skinned character, a frame of an FX cache) is detected as it
     /// arrives and its geometry dropped, so the run never holds all of
-    /// them. [`Shot::detect`] gives the same results either way.
+    /// them; smaller meshes drawn once are detected together as they
+    /// arrive, [`SMALL_BATCH_TRIANGLES`] at a time, and dropped too (a set
+    /// of 10^5 small props). [`Shot::detect`] gives the same results
+    /// either way.
     Detection,
 }
 
@@ -89,6 +93,20 @@ pub enum Read {
 /// [`Read::Detection`] detects on arrival instead of keeping: below it,
 /// keeping costs less than the per-mesh work.
 pub const STREAM_MIN_BYTES: usize = 1 << 20;
+
+/// The triangles of smaller meshes drawn once that [`Read::Detection`]
+/// gathers before it detects them together ([`DetectedInBatches`]): enough
+/// that a batch's detection costs little beside its meshes' reading, few
+/// enough that the batch waiting is a few MB (a mesh of 12 triangles held
+/// costs about 1 KB with its placement; detected and dropped, its
+/// placement alone stays).
+pub const SMALL_BATCH_TRIANGLES: usize = 1 << 16;
+
+/// `USDSTEREO_DETECT_ON_ARRIVAL=0` keeps every mesh [`Read::Detection`]
+/// reads and detects them all with the scene, as [`Read::Geometry`] would
+/// (to compare, or to measure what holding them costs); the layer is the
+/// same bytes either way.
+pub const DETECT_ON_ARRIVAL_VARIABLE: &str = "USDSTEREO_DETECT_ON_ARRIVAL";
 
 /// Why a shot could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -119,6 +137,25 @@ pub struct Shot {
     /// [`Read::Detection`]: the placements detected as they arrived (their
     /// meshes' geometry dropped), in placement order.
     pub detected: Vec<DetectedOnArrival>,
+    /// [`Read::Detection`]: the small meshes drawn once detected together
+    /// as they arrived (their geometry dropped).
+    pub batched: DetectedInBatches,
+}
+
+/// Meshes below [`STREAM_MIN_BYTES`] drawn by one placement each, detected
+/// together as they arrived ([`SMALL_BATCH_TRIANGLES`] at a time, in a
+/// scene of their own: [`detect::detect`] finds each placement's
+/// violations whatever else the scene holds) and their geometry dropped.
+#[derive(Clone, Debug, Default)]
+pub struct DetectedInBatches {
+    /// Per frame, `[left, right]`: the violations found (placement indices
+    /// of the shot's scene), in placement order.
+    pub violations: Vec<[Vec<Violation>; 2]>,
+    /// The placements so detected.
+    pub placements: usize,
+    /// Their meshes' triangles (the scene no longer holds them).
+    pub triangles: usize,
+    pub batches: usize,
 }
 
 /// A placement [`Read::Detection`] detected as it arrived.
@@ -149,21 +186,71 @@ struct DetectOnArrival<'a> {
     /// Per placement whose frames are arriving: its mesh's tree (built on
     /// the first frame) and what is detected so far.
     streaming: std::collections::HashMap<usize, (Option<std::sync::Arc<TriangleBvh>>, DetectedOnArrival)>,
+    /// The small meshes' placements waiting to be detected together, and
+    /// their triangles.
+    small: Vec<usize>,
+    small_triangles: usize,
+    batched: &'a mut DetectedInBatches,
+    /// Each frame's rivalry volumes, made for the first batch.
+    volumes: Vec<detect::FrameVolumes>,
+    /// Turned off ([`DETECT_ON_ARRIVAL_VARIABLE`]).
+    off: bool,
 }
 
 impl DetectOnArrival<'_> {
-    /// Whether placement `j`'s mesh is detected on arrival: big enough that
-    /// keeping it costs more than the per-mesh work, and a rig to detect with.
+    /// Whether placement `j`'s mesh is detected on arrival by itself: big
+    /// enough that keeping it costs more than the per-mesh work, and a rig
+    /// to detect with.
     fn detects(&mut self, scene: &Scene, j: usize, moving: bool) -> bool {
         let mesh = &scene.meshes[scene.placements[j].mesh as usize];
         let frames = if moving { scene.frames.len() } else { 1 };
-        // With the floating windows read too, placement indices shift when
-        // they are set apart: nothing is streamed.
-        if self.options.include_generated || frames * mesh.points.at(0).len() * 12 + mesh.triangles.len() * 12 < STREAM_MIN_BYTES {
+        frames * mesh.points.at(0).len() * 12 + mesh.triangles.len() * 12 >= STREAM_MIN_BYTES && self.detects_any(scene)
+    }
+
+    /// Whether anything is detected on arrival: not turned off
+    /// ([`DETECT_ON_ARRIVAL_VARIABLE`]), a rig to detect with, and the
+    /// floating windows not read too (placement indices shift when they are
+    /// set apart).
+    fn detects_any(&mut self, scene: &Scene) -> bool {
+        if self.off || self.options.include_generated {
             return false;
         }
         let screen = &self.options.screen;
         self.rigs.get_or_insert_with(|| rig::build_rigs(&scene.rig, &scene.frames, screen).ok()).is_some()
+    }
+
+    /// Detects the waiting small meshes in a scene of their own (their
+    /// geometry moved there, so the shot's scene no longer holds it).
+    fn detect_small(&mut self, scene: &mut Scene) {
+        let placements = std::mem::take(&mut self.small);
+        self.small_triangles = 0;
+        let mut batch = Scene {
+            stage: scene.stage.clone(),
+            frames: scene.frames.clone(),
+            rig: scene.rig.clone(),
+            meshes: Vec::with_capacity(placements.len()),
+            placements: Vec::with_capacity(placements.len()),
+        };
+        for &j in &placements {
+            let p = &scene.placements[j];
+            let mesh = scene.meshes[p.mesh as usize].take_geometry();
+            self.batched.triangles += mesh.triangles.len();
+            batch.placements.push(Placement { label: String::new(), mesh: batch.meshes.len() as u32, local_to_world: p.local_to_world.clone(), visibility: p.visibility.clone() });
+            batch.meshes.push(mesh);
+        }
+        if self.volumes.is_empty() {
+            self.volumes = self.rigs().par_iter().map(detect::FrameVolumes::of).collect();
+        }
+        let results = detect::detect_batch(&batch, &self.volumes, &Tolerances::default());
+        let found = &mut self.batched.violations;
+        found.resize_with(results.len(), Default::default);
+        for (frame, sides) in results.into_iter().enumerate() {
+            for (side, violations) in sides.into_iter().enumerate() {
+                found[frame][side].extend(violations.into_iter().map(|v| Violation { placement: placements[v.placement as usize] as u32, d_min: v.d_min }));
+            }
+        }
+        self.batched.placements += placements.len();
+        self.batched.batches += 1;
     }
 
     fn rigs(&self) -> &[StereoRig] {
@@ -175,6 +262,13 @@ impl Arrivals for DetectOnArrival<'_> {
     fn placed_once(&mut self, scene: &mut Scene, j: usize) {
         let moving = !scene.meshes[scene.placements[j].mesh as usize].points.is_static();
         if !self.detects(scene, j, moving) {
+            if self.detects_any(scene) {
+                self.small.push(j);
+                self.small_triangles += scene.meshes[scene.placements[j].mesh as usize].triangles.len();
+                if self.small_triangles >= SMALL_BATCH_TRIANGLES {
+                    self.detect_small(scene);
+                }
+            }
             return;
         }
         let d_min = detect::detect_placement(scene, j, self.rigs(), &Tolerances::default());
@@ -241,13 +335,26 @@ impl Shot {
         let scene_options =
             SceneOptions { layers: options.absolute_layers(), include_generated: options.include_generated, without_colors: read == Read::Detection };
         let mut detected = Vec::new();
+        let mut batched = DetectedInBatches::default();
         let (mut scene, colors, read_stats) = match read {
             Read::Geometry => {
                 let (scene, extras, stats) = bridge.read_scene_with(&request, &scene_options)?;
                 (scene, extras.mesh_colors, stats)
             }
             Read::Detection => {
-                let mut arrivals = DetectOnArrival { options: &options, rigs: None, detected: &mut detected, streaming: Default::default() };
+                // The last small meshes, fewer than a batch, stay in the
+                // scene and are detected with it.
+                let mut arrivals = DetectOnArrival {
+                    options: &options,
+                    rigs: None,
+                    detected: &mut detected,
+                    streaming: Default::default(),
+                    small: vec![],
+                    small_triangles: 0,
+                    batched: &mut batched,
+                    volumes: vec![],
+                    off: std::env::var_os(DETECT_ON_ARRIVAL_VARIABLE).is_some_and(|v| v == "0"),
+                };
                 let (scene, extras, stats) = bridge.read_scene_streamed(&request, &scene_options, &mut arrivals)?;
                 (scene, extras.mesh_colors, stats)
             }
@@ -257,9 +364,16 @@ impl Shot {
         let stage = options.stage.display().to_string();
         let rigs = rig::build_rigs(&scene.rig, &scene.frames, &options.screen).map_err(|source| ShotError::Rig { stage, source })?;
         let prefix = floating_window_prefix(scene.rig.anchor_path());
-        let (generated, counted): (Vec<Placement>, Vec<Placement>) = std::mem::take(&mut scene.placements).into_iter().partition(|p| p.label.starts_with(&prefix));
-        scene.placements = counted;
-        Ok(Shot { options, bridge, scene, rigs, generated, colors, read_stats, read_seconds: t0.elapsed().as_secs_f64(), detected })
+        // Set apart only when read (a partition copies every placement: on a
+        // set of 10^5 props, the run's peak).
+        let generated = if scene.placements.iter().any(|p| p.label.starts_with(&prefix)) {
+            let (generated, counted): (Vec<Placement>, Vec<Placement>) = std::mem::take(&mut scene.placements).into_iter().partition(|p| p.label.starts_with(&prefix));
+            scene.placements = counted;
+            generated
+        } else {
+            vec![]
+        };
+        Ok(Shot { options, bridge, scene, rigs, generated, colors, read_stats, read_seconds: t0.elapsed().as_secs_f64(), detected, batched })
     }
 
     pub fn stage(&self) -> &Path {
@@ -275,11 +389,12 @@ impl Shot {
     /// `on_frame` is called once per frame done, from any thread.
     pub fn detect(&self, on_frame: &(dyn Fn() + Sync)) -> Vec<FrameResult> {
         let mut results = detect::detect_with_progress(&self.scene, &self.rigs, Culling::On, &Tolerances::default(), on_frame);
-        if !self.detected.is_empty() {
+        if !self.detected.is_empty() || !self.batched.violations.is_empty() {
             for (frame, result) in results.iter_mut().enumerate() {
                 for (side, sided) in [&mut result.left, &mut result.right].into_iter().enumerate() {
                     let more = self.detected.iter().filter_map(|d| d.d_min[frame][side].map(|d_min| Violation { placement: d.placement, d_min }));
                     sided.violations.extend(more);
+                    sided.violations.extend(self.batched.violations.get(frame).into_iter().flat_map(|f| f[side].iter().cloned()));
                     sided.violations.sort_by_key(|v| v.placement);
                     sided.d_min = sided.violations.iter().map(|v| v.d_min).reduce(f64::min);
                 }
@@ -292,7 +407,7 @@ impl Shot {
     /// detected on arrival ([`Scene::placed_triangle_count`] no longer
     /// sees those).
     pub fn placed_triangle_count(&self) -> usize {
-        self.scene.placed_triangle_count() + self.detected.iter().map(|d| d.triangles).sum::<usize>()
+        self.scene.placed_triangle_count() + self.detected.iter().map(|d| d.triangles).sum::<usize>() + self.batched.triangles
     }
 
     /// The shot's file name without its extension (`shot` for `shot.usda`),

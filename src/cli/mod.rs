@@ -360,6 +360,13 @@ pub fn print_read(args: &ShotArgs, shot: &crate::shot::Shot) {
             };
             eprintln!("usdstereo: {} big meshes drawn once were detected as they arrived (their geometry not kept{moving})", shot.detected.len());
         }
+        let batched = &shot.batched;
+        if batched.batches > 0 {
+            eprintln!(
+                "usdstereo: {} small meshes drawn once ({} triangles) were detected as they arrived, in {} batches (their geometry not kept)",
+                batched.placements, batched.triangles, batched.batches
+            );
+        }
     }
 }
 

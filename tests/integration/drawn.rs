@@ -116,6 +116,30 @@ fn a_point_instancers_skinned_prototypes_are_drawn_deformed() {
     assert!(prims.iter().any(|p| p.starts_with("/World/Herd[")), "{prims:?}");
 }
 
+/// A set of small props drawn once (6,400 boxes, 76,800 triangles) is
+/// detected as it arrives, a batch of 65,536 triangles and the rest with the
+/// scene: the reference's violations on every frame, and the layer byte for
+/// byte the one written with every mesh kept (`USDSTEREO_DETECT_ON_ARRIVAL=0`).
+#[test]
+fn small_props_are_detected_in_batches_as_they_arrive() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "props", 3);
+    let depths = agrees(&stage, EXACT);
+    assert_eq!(depths.len(), 3, "the props at the left edge violate on every frame: {depths:?}");
+    let layer = |name: &str, vars: &[(&str, &str)]| {
+        let out = dir.path().join(name);
+        let run = usdstereo_env(["annotate", &s(&stage), "-o", &s(&out), "-v"], vars);
+        (std::fs::read(&out).unwrap_or_else(|e| panic!("{name}: {e}: {}", run.stderr)), run.stderr)
+    };
+    let (batched, said) = layer("batched.usda", &[]);
+    assert!(said.contains("5462 small meshes drawn once (65544 triangles) were detected as they arrived, in 1 batches"), "{said}");
+    let (kept, said_kept) = layer("kept.usda", &[("USDSTEREO_DETECT_ON_ARRIVAL", "0")]);
+    assert!(!said_kept.contains("detected as they arrived"), "{said_kept}");
+    assert!(batched == kept, "detecting the props as they arrive changed the layer");
+    let prims = prims_seen(&detection(&stage));
+    assert!(prims.contains(&"/World/Props/B0004".to_string()) && prims.contains(&"/World/Props/B6324".to_string()), "a batched prop and one detected with the scene: {prims:?}");
+}
+
 #[test]
 fn skinned_points_are_those_of_bake_skinning() {
     let dir = tempdir();

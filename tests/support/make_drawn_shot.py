@@ -2,7 +2,7 @@
 """Builds shots of what a renderer draws beyond static polygon meshes, for
 the integration tests of issue 13 (`tests/integration/drawn.rs`).
 
-    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv,crowd,clips,herd] [--frames N]
+    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv,crowd,clips,props,herd] [--frames N]
 
 One off-axis stereo camera at the origin looking down -Z (metres,
 convergence 6 m, interaxial 0.065 m, 35 mm lens on a 36 mm aperture), so
@@ -30,6 +30,10 @@ and moves so that its nearest violating point changes frame by frame:
   mesh itself (whose points and topology no layer of the shot holds), and
   one on a group above a second mesh (clipPrimPath), whose clips also
   animate its visibility (hidden on the second frame).
+- props (only when asked for): 6,400 boxes of 12 triangles, static, in
+  rows from 1.5 m to 3.9 m deep, each row from 0.1 m outside the left
+  frame edge to 1.5 m inside it (a set of small props: more triangles
+  than the tool detects in one batch as they arrive).
 - herd (only when asked for): the skel character drawn by a
   PointInstancer only, through a prototype of plain prims (twice) and
   one that is an instance of it (once).
@@ -262,6 +266,22 @@ def clips(stage, frames):
     clip_set(group, "debris", "/Group", debris)
 
 
+def props(stage, frames):
+    """The `props` part (see the module docs)."""
+    UsdGeom.Scope.Define(stage, "/World/Props")
+    h = 0.008
+    corners = [Gf.Vec3f(x, y, z) for z in (-h, h) for y in (-h, h) for x in (-h, h)]
+    quads = [0, 2, 3, 1, 4, 5, 7, 6, 0, 1, 5, 4, 2, 6, 7, 3, 0, 4, 6, 2, 1, 3, 7, 5]
+    for k in range(6400):
+        d = 1.5 + (k // 80) * 0.03
+        x = -d * EDGE - 0.1 + (k % 80) * 0.02
+        y = ((k * 7) % 11) * 0.03 - 0.15
+        m = UsdGeom.Mesh.Define(stage, f"/World/Props/B{k:04d}")
+        m.CreatePointsAttr([c + Gf.Vec3f(x, y, -d) for c in corners])
+        m.CreateFaceVertexCountsAttr([4] * 6)
+        m.CreateFaceVertexIndicesAttr(quads)
+
+
 def curves(stage, frames):
     xform(stage, "/World/Cables", at_edge(2.0, 0.05))
     specs = [
@@ -346,9 +366,9 @@ def subdiv(stage, frames):
 
 
 PARTS = {"skel": skel, "fx": fx, "curves": curves, "points": points, "shapes": shapes, "nurbs": nurbs, "subdiv": subdiv}
-# Not in the default: the skel part again, instanced, and the fx part as
-# value clips.
-PARTS_ALSO = {"crowd": crowd, "clips": clips, "herd": herd}
+# Not in the default: the skel part again, instanced, the fx part as value
+# clips, and a set of small props.
+PARTS_ALSO = {"crowd": crowd, "clips": clips, "props": props, "herd": herd}
 
 
 def main():
