@@ -7,8 +7,18 @@ value clips. pxr knows which layers composition consumed
 with no file of its own (anonymous, or inside a .usdz package) is hashed
 here, from its text.
 """
-import hashlib
 import os
+
+# CPython's own SHA-256 (`_sha2` from 3.12, `_sha256` before): hashlib
+# loads OpenSSL's libcrypto on import, 3.8 MB resident in every bridge, to
+# hash a session layer's few bytes. The digest is the same.
+try:
+    from _sha2 import sha256
+except ImportError:
+    try:
+        from _sha256 import sha256
+    except ImportError:
+        from hashlib import sha256
 
 
 def used_layers(stage):
@@ -24,6 +34,6 @@ def used_layers(stage):
         # An anonymous layer's identifier holds a memory address; its
         # display name (e.g. "shot-session.usda") is stable.
         name = f"anonymous {layer.GetDisplayName()}" if layer.anonymous else layer.identifier
-        digest = hashlib.sha256(layer.ExportToString().encode("utf-8")).hexdigest()
+        digest = sha256(layer.ExportToString().encode("utf-8")).hexdigest()
         out.append({"path": name, "sha256": digest})
     return out
