@@ -639,13 +639,19 @@ mod tests {
         assert!((left.d_min.unwrap() - 2.9 / 0.99).abs() < 1e-9, "{:?}", left.d_min);
     }
 
-    #[test]
-    fn instances_are_tested_in_their_own_space_and_culling_changes_nothing() {
+    /// One triangle drawn by 40 instances, scaled, turned and spread from
+    /// the left of the frame into it.
+    fn forty_instances_scene() -> Scene {
         let tri = [Vec3::new(-0.5, -0.5, 0.0), Vec3::new(0.5, -0.5, 0.0), Vec3::new(0.0, 0.5, 0.0)];
         let placements: Vec<DAffine3> = (0..40)
             .map(|i| DAffine3::from_scale_rotation_translation(DVec3::splat(0.3), glam::DQuat::from_rotation_y(i as f64), DVec3::new(-4.0 + 0.2 * i as f64, 0.0, -1.0 - 0.25 * i as f64)))
             .collect();
-        let scene = scene_with(vec![tri], placements);
+        scene_with(vec![tri], placements)
+    }
+
+    #[test]
+    fn instances_are_tested_in_their_own_space_and_culling_changes_nothing() {
+        let scene = forty_instances_scene();
         let r = rig();
         let tol = Tolerances::default();
         let on = detect(&scene, std::slice::from_ref(&r), Culling::On, &tol);
@@ -689,13 +695,9 @@ mod tests {
 
     #[test]
     fn a_batch_detected_with_each_frames_volumes_made_once_finds_what_detect_finds() {
-        // The 40 instances above, on three frames whose rigs differ (the
-        // volumes of a frame are made once and shared by its batches).
-        let tri = [Vec3::new(-0.5, -0.5, 0.0), Vec3::new(0.5, -0.5, 0.0), Vec3::new(0.0, 0.5, 0.0)];
-        let placements: Vec<DAffine3> = (0..40)
-            .map(|i| DAffine3::from_scale_rotation_translation(DVec3::splat(0.3), glam::DQuat::from_rotation_y(i as f64), DVec3::new(-4.0 + 0.2 * i as f64, 0.0, -1.0 - 0.25 * i as f64)))
-            .collect();
-        let mut scene = scene_with(vec![tri], placements);
+        // The 40 instances, on three frames whose rigs differ (the volumes
+        // of a frame are made once and shared by its batches).
+        let mut scene = forty_instances_scene();
         scene.frames = vec![1.0, 2.0, 3.0];
         let rigs: Vec<StereoRig> = [0.1, 0.2, 0.4]
             .iter()

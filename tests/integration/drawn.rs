@@ -91,14 +91,22 @@ fn varies(depths: &[f64]) -> bool {
 /// a prototype, the crowd stood in its bind pose.)
 #[test]
 fn instanced_skinned_characters_are_skinned_per_instance() {
-    let dir = tempdir();
-    let stage = shot(dir.path(), "crowd", 6);
-    let depths = agrees(&stage, EXACT);
-    assert!(varies(&depths), "the crowd's nearest point should move: {depths:?}");
-    let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join("crowd.stereo.usda")), "-v"]);
-    assert!(run.ok().stderr.contains("\"skinned\":8"), "both instances' four prims are skinned: {}", run.stderr);
-    let prims = prims_seen(&detection(&stage));
+    let prims = skinned_copies_agree("crowd");
     assert!(prims.iter().any(|p| p.starts_with("/World/CrowdA/")) && prims.iter().any(|p| p.starts_with("/World/CrowdB/Char/Root/")), "{prims:?}");
+}
+
+/// The skel character drawn twice by the `part`'s copies (instances, a
+/// point instancer's prototypes): the reference's depths on every frame
+/// and side, moving, with both copies' four prims skinned; the prims seen
+/// violating.
+fn skinned_copies_agree(part: &str) -> Vec<String> {
+    let dir = tempdir();
+    let stage = shot(dir.path(), part, 6);
+    let depths = agrees(&stage, EXACT);
+    assert!(varies(&depths), "the {part}'s nearest point should move: {depths:?}");
+    let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join("copies.stereo.usda")), "-v"]);
+    assert!(run.ok().stderr.contains("\"skinned\":8"), "both copies' four prims are skinned: {}", run.stderr);
+    prims_seen(&detection(&stage))
 }
 
 /// A point instancer's prototypes are stage prims, which UsdSkel skins: a
@@ -106,13 +114,7 @@ fn instanced_skinned_characters_are_skinned_per_instance() {
 /// every instance, as `BakeSkinning` leaves it, not in its bind pose.
 #[test]
 fn a_point_instancers_skinned_prototypes_are_drawn_deformed() {
-    let dir = tempdir();
-    let stage = shot(dir.path(), "herd", 6);
-    let depths = agrees(&stage, EXACT);
-    assert!(varies(&depths), "the herd's nearest point should move: {depths:?}");
-    let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join("herd.stereo.usda")), "-v"]);
-    assert!(run.ok().stderr.contains("\"skinned\":8"), "both prototypes' four prims are skinned: {}", run.stderr);
-    let prims = prims_seen(&detection(&stage));
+    let prims = skinned_copies_agree("herd");
     assert!(prims.iter().any(|p| p.starts_with("/World/Herd[")), "{prims:?}");
 }
 
