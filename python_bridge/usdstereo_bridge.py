@@ -664,22 +664,22 @@ class SceneReader:
         in a prototype, visible and not moving from the prototype root down
         (what is above a point instancer's prototype, such as a hidden
         container, does not hide it) with the purpose authored above it,
-        and under value clips if a clip set is authored above it (above an
-        instance's prototype: above its first instance, or on it)."""
-        purpose, found_purpose, clipped = UsdGeom.Tokens.default_, False, False
+        and under value clips when a point instancer's prototype has a clip
+        set authored above it (its prims are stage prims; pxr resolves no
+        clips authored above an instance inside its prototype)."""
+        purpose, clipped = UsdGeom.Tokens.default_, False
         if in_prototype:
-            above = root
-            if root.IsPrototype():
-                instances = root.GetInstances()
-                above = instances[0] if instances else None
-                clipped = bool(above) and above.HasAuthoredMetadata("clips")
-            p = above.GetParent() if above else None
-            while p and not p.IsPseudoRoot() and not (found_purpose and clipped):
-                if not found_purpose and self.kind(p).imageable:
+            p = root.GetParent()
+            while p and not p.IsPseudoRoot():
+                if self.kind(p).imageable:
                     attr = p.GetAttribute("purpose")
                     if attr.HasAuthoredValue():
-                        purpose, found_purpose = attr.Get(), True
-                clipped = clipped or p.HasAuthoredMetadata("clips")
+                        purpose = attr.Get()
+                        break
+                p = p.GetParent()
+            p = root.GetParent()
+            while p and not p.IsPseudoRoot() and not clipped:
+                clipped = p.HasAuthoredMetadata("clips")
                 p = p.GetParent()
         return purpose, Track(True), False, clipped
 
