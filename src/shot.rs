@@ -144,8 +144,9 @@ pub struct Shot {
 
 /// Meshes below [`STREAM_MIN_BYTES`] drawn by one placement each, detected
 /// together as they arrived ([`SMALL_BATCH_TRIANGLES`] at a time, in a
-/// scene of their own: [`detect::detect`] finds each placement's
-/// violations whatever else the scene holds) and their geometry dropped.
+/// scene of their own, by [`detect::detect_batch`]: a placement's
+/// violations do not depend on what else the scene holds) and their
+/// geometry dropped.
 #[derive(Clone, Debug, Default)]
 pub struct DetectedInBatches {
     /// Per frame, `[left, right]`: the violations found (placement indices
@@ -155,6 +156,7 @@ pub struct DetectedInBatches {
     pub placements: usize,
     /// Their meshes' triangles (the scene no longer holds them).
     pub triangles: usize,
+    /// The batches they were detected in.
     pub batches: usize,
 }
 
