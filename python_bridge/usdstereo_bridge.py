@@ -1087,8 +1087,9 @@ class SceneReader:
     def add_gprim(self, prim, root, path, names, is_mesh):
         """The meshes a gprim draws, as [(mesh id, transform Track or None
         for the prim's own, frames Track or None for every frame)]; `root`
-        is the prototype's root prim (None on the stage), `names` its
-        authored property names, `is_mesh` whether it is a Mesh.
+        is the prototype's root prim (None on the stage), `names` the
+        names of its properties that may hold opinions (`opinion_names`),
+        `is_mesh` whether it is a Mesh.
 
         A skinned prim (UsdSkel) is drawn in its skeleton's space: its
         deformed points, or its own geometry moved by its rigid skinning
