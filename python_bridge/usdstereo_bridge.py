@@ -1126,7 +1126,7 @@ class SceneReader:
         `attrs` or the given points vary, else the first only."""
         if points is not None and (isinstance(points, list) or points.ndim == 3):
             return list(range(len(self.times)))
-        if any(a and a.ValueMightBeTimeVarying() for a in attrs):
+        if _any_varies([a for a in attrs if a]):  # some may not exist (drawn.varying_attributes)
             return list(range(len(self.times)))
         return [0]
 
@@ -1174,7 +1174,7 @@ class SceneReader:
                 return None
             return (np.asarray(pts, dtype=np.float32).reshape(-1, 3),) + topo
         if isinstance(points, skinning.SkinnedFrames):
-            if points.shape is not None and not any(a and a.ValueMightBeTimeVarying() for a in attrs[1:]):
+            if points.shape is not None and not _any_varies(attrs[1:]):
                 # Skinned points over a fixed topology: the topology is read
                 # once and the points streamed frame by frame.
                 topo = topology(0)

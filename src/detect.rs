@@ -369,9 +369,14 @@ pub fn detect_side(
     tol: &Tolerances,
 ) -> SideResult {
     let rf_world = (culling == Culling::On && index.accelerate).then(|| rf_world_box(rig, volume));
-    let violations = violations_in(scene, index, frame, &rig.world_to_rig(), volume, rf_world.as_ref(), culling, tol);
-    let d_min = violations.iter().map(|v| v.d_min).reduce(f64::min);
-    SideResult { d_min, violations }
+    SideResult::of(violations_in(scene, index, frame, &rig.world_to_rig(), volume, rf_world.as_ref(), culling, tol))
+}
+
+impl SideResult {
+    /// The side whose violations are `violations` (in placement order).
+    fn of(violations: Vec<Violation>) -> SideResult {
+        SideResult { d_min: violations.iter().map(|v| v.d_min).reduce(f64::min), violations }
+    }
 }
 
 /// RF−'s world box: a static placement whose world box misses it cannot
@@ -411,10 +416,9 @@ fn violations_in(
 }
 
 /// What detection on one frame needs of its rig whatever the placements:
-/// the world → rig map and, per side, RF− and its world box. Made once per
-/// frame for a run that detects its placements in batches as they arrive
-/// ([`detect_batch`]), where each frame's rivalry volumes would otherwise
-/// be built again for every batch.
+/// the world → rig map and, per side, RF− and its world box. [`detect`]
+/// makes them per frame; a run that detects its placements in batches as
+/// they arrive makes them once ([`detect_batch`]), not for every batch.
 pub struct FrameVolumes {
     world_to_rig: DAffine3,
     frusta: RivalryFrusta,
@@ -429,18 +433,19 @@ impl FrameVolumes {
     }
 }
 
+/// Frame `frame`'s `[left, right]` violations (RF−'s world box culls only
+/// with culling on and an accelerated index).
+fn frame_violations(scene: &Scene, index: &DetectIndex<'_>, frame: usize, v: &FrameVolumes, culling: Culling, tol: &Tolerances) -> [Vec<Violation>; 2] {
+    let cull = culling == Culling::On && index.accelerate;
+    let side = |volume, rf_world| violations_in(scene, index, frame, &v.world_to_rig, volume, cull.then_some(rf_world), culling, tol);
+    [side(&v.frusta.negative_left, &v.rf_world[0]), side(&v.frusta.negative_right, &v.rf_world[1])]
+}
+
 /// [`detect`] (culling on) with each frame's volumes made beforehand: per
 /// frame, `[left, right]` violations, exactly those [`detect`] finds.
 pub fn detect_batch(scene: &Scene, volumes: &[FrameVolumes], tol: &Tolerances) -> Vec<[Vec<Violation>; 2]> {
     let index = DetectIndex::new(scene);
-    volumes
-        .par_iter()
-        .enumerate()
-        .map(|(frame, v)| {
-            let side = |volume, rf_world| violations_in(scene, &index, frame, &v.world_to_rig, volume, Some(rf_world), Culling::On, tol);
-            [side(&v.frusta.negative_left, &v.rf_world[0]), side(&v.frusta.negative_right, &v.rf_world[1])]
-        })
-        .collect()
+    volumes.par_iter().enumerate().map(|(frame, v)| frame_violations(scene, &index, frame, v, Culling::On, tol)).collect()
 }
 
 /// The nearest depth of what either eye sees on frame `frame`: the smallest
@@ -541,14 +546,9 @@ pub fn detect_with_progress(scene: &Scene, rigs: &[StereoRig], culling: Culling,
     rigs.par_iter()
         .enumerate()
         .map(|(frame, rig)| {
-            let frusta = rig.frusta();
-            let result = FrameResult {
-                time: rig.time,
-                left: detect_side(scene, &index, frame, rig, &frusta.negative_left, culling, tol),
-                right: detect_side(scene, &index, frame, rig, &frusta.negative_right, culling, tol),
-            };
+            let [left, right] = frame_violations(scene, &index, frame, &FrameVolumes::of(rig), culling, tol);
             frame_done();
-            result
+            FrameResult { time: rig.time, left: SideResult::of(left), right: SideResult::of(right) }
         })
         .collect()
 }

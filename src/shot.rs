@@ -204,9 +204,14 @@ impl DetectOnArrival<'_> {
     /// enough that keeping it costs more than the per-mesh work, and a rig
     /// to detect with.
     fn detects(&mut self, scene: &Scene, j: usize, moving: bool) -> bool {
+        Self::is_big(scene, j, moving) && self.detects_any(scene)
+    }
+
+    /// Whether placement `j`'s mesh holds at least [`STREAM_MIN_BYTES`].
+    fn is_big(scene: &Scene, j: usize, moving: bool) -> bool {
         let mesh = &scene.meshes[scene.placements[j].mesh as usize];
         let frames = if moving { scene.frames.len() } else { 1 };
-        frames * mesh.points.at(0).len() * 12 + mesh.triangles.len() * 12 >= STREAM_MIN_BYTES && self.detects_any(scene)
+        frames * mesh.points.at(0).len() * 12 + mesh.triangles.len() * 12 >= STREAM_MIN_BYTES
     }
 
     /// Whether anything is detected on arrival: not turned off
@@ -263,13 +268,14 @@ impl DetectOnArrival<'_> {
 impl Arrivals for DetectOnArrival<'_> {
     fn placed_once(&mut self, scene: &mut Scene, j: usize) {
         let moving = !scene.meshes[scene.placements[j].mesh as usize].points.is_static();
-        if !self.detects(scene, j, moving) {
-            if self.detects_any(scene) {
-                self.small.push(j);
-                self.small_triangles += scene.meshes[scene.placements[j].mesh as usize].triangles.len();
-                if self.small_triangles >= SMALL_BATCH_TRIANGLES {
-                    self.detect_small(scene);
-                }
+        if !self.detects_any(scene) {
+            return;
+        }
+        if !Self::is_big(scene, j, moving) {
+            self.small.push(j);
+            self.small_triangles += scene.meshes[scene.placements[j].mesh as usize].triangles.len();
+            if self.small_triangles >= SMALL_BATCH_TRIANGLES {
+                self.detect_small(scene);
             }
             return;
         }
