@@ -13,6 +13,7 @@ description it is given.
 Every failure becomes one `error` message whose text names the file, prim
 or attribute; a Python traceback never reaches the user.
 """
+import itertools
 import os
 import sys
 import time
@@ -280,51 +281,73 @@ def find_rig(stage, path, camera):
             f"{camera}: not a stereo camera (a Camera with stereo:interaxial and stereo:convergenceDistance, "
             "or the parent of a stereoRole left/right camera pair)",
         )
-    # One light pass: per prim only its type info (its type, cached per
-    # type name, and off cameras its applied API schemas, authored or not
-    # registered: 3.3 µs a prim against 5.2 for the type name and an
-    # apiSchemas lookup, bench e's 250,000 prims). Generated prims (and all
-    # below them) are left out afterwards, for the few prims found.
-    found, role_parents, camera_types = [], set(), {}
+    search = RigSearch()
     for prim in Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate):
+        search.visit(prim)
+    return search.result(path)
+
+
+class RigSearch:
+    """`find_rig`'s search of a stage without `--camera`, a prim at a time:
+    `visit` every prim of `Usd.PrimRange.Stage` (default predicate), then
+    `result`. `SceneReader.plan_stage` visits them in its own walk, so a
+    read of the geometry walks the stage once, not twice (0.55 s of bench
+    e's 250,000 prims)."""
+
+    __slots__ = ("found", "role_parents", "camera_types")
+
+    def __init__(self):
+        self.found, self.role_parents, self.camera_types = [], set(), {}
+
+    def visit(self, prim):
+        # Per prim only its type info (its type, cached per type name, and
+        # off cameras its applied API schemas, authored or not registered:
+        # 3.3 µs a prim against 5.2 for the type name and an apiSchemas
+        # lookup, bench e's 250,000 prims). Generated prims (and all below
+        # them) are left out in `result`, for the few prims found.
         info = prim.GetPrimTypeInfo()
         name = info.GetTypeName()
-        is_camera = camera_types.get(name)
+        is_camera = self.camera_types.get(name)
         if is_camera is None:
-            is_camera = camera_types[name] = prim.IsA(UsdGeom.Camera)
+            is_camera = self.camera_types[name] = prim.IsA(UsdGeom.Camera)
         if is_camera:
             if _has_stereo_attrs(prim):
-                found.append(("api", prim))
+                self.found.append(("api", prim))
             if _role(prim) in ("left", "right"):
                 parent = prim.GetParent()
-                if parent.GetPath() not in role_parents:
-                    role_parents.add(parent.GetPath())
-                    found.append(("pair", parent))
+                if parent.GetPath() not in self.role_parents:
+                    self.role_parents.add(parent.GetPath())
+                    self.found.append(("pair", parent))
         elif "StereoCameraAPI" in info.GetAppliedAPISchemas():
-            found.append(("misapplied", prim))
-    api, pairs = [], []
-    for what, prim in found:
-        if _under_generated(prim):
-            continue
-        if what == "api":
-            api.append(prim)
-        elif what == "misapplied":
-            raise BridgeError("camera", f"{prim.GetPath()}: StereoCameraAPI is on a {prim.GetTypeName() or 'typeless'} prim; it applies to Camera prims only")
-        else:
-            pair = _pair_under(prim)
-            if pair and not (prim.IsA(UsdGeom.Camera) and _has_stereo_attrs(prim)):
-                pairs.append((prim,) + pair)
-    candidates = [("api", p) for p in api] + [("pair",) + p for p in pairs]
-    if not candidates:
-        raise BridgeError(
-            "camera",
-            f"{path}: no stereo camera (no Camera with stereo:interaxial/stereo:convergenceDistance "
-            "and no stereoRole left/right camera pair)",
-        )
-    if len(candidates) > 1:
-        names = ", ".join(str(c[1].GetPath()) for c in candidates)
-        raise BridgeError("camera", f"{path}: several stereo cameras ({names}); choose one with --camera")
-    return candidates[0]
+            self.found.append(("misapplied", prim))
+
+    def result(self, path):
+        """("api", camera_prim) or ("pair", parent, left, right): the one
+        stereo camera found; a BridgeError when there is none, several, or
+        a StereoCameraAPI on a prim that is not a Camera."""
+        api, pairs = [], []
+        for what, prim in self.found:
+            if _under_generated(prim):
+                continue
+            if what == "api":
+                api.append(prim)
+            elif what == "misapplied":
+                raise BridgeError("camera", f"{prim.GetPath()}: StereoCameraAPI is on a {prim.GetTypeName() or 'typeless'} prim; it applies to Camera prims only")
+            else:
+                pair = _pair_under(prim)
+                if pair and not (prim.IsA(UsdGeom.Camera) and _has_stereo_attrs(prim)):
+                    pairs.append((prim,) + pair)
+        candidates = [("api", p) for p in api] + [("pair",) + p for p in pairs]
+        if not candidates:
+            raise BridgeError(
+                "camera",
+                f"{path}: no stereo camera (no Camera with stereo:interaxial/stereo:convergenceDistance "
+                "and no stereoRole left/right camera pair)",
+            )
+        if len(candidates) > 1:
+            names = ", ".join(str(c[1].GetPath()) for c in candidates)
+            raise BridgeError("camera", f"{path}: several stereo cameras ({names}); choose one with --camera")
+        return candidates[0]
 
 
 def _under_generated(prim):
@@ -413,7 +436,13 @@ def _float(attr, t, prim, name):
 
 
 def read_rig(w, stage, path, camera, times):
-    found = find_rig(stage, path, camera)
+    """The `rig` message of the stage's stereo camera and the rig's prims
+    (which the geometry read leaves out)."""
+    return rig_message(w, find_rig(stage, path, camera), times)
+
+
+def rig_message(w, found, times):
+    """`read_rig` for a camera `find_rig` found."""
     if found[0] == "api":
         prim = found[1]
         return {"type": "rig", "kind": "api", "camera": camera_samples(w, prim, times),
@@ -444,6 +473,50 @@ HIDDEN_PURPOSES = (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy)
 # processes share a stage of a few thousand meshes (a stage of fewer than
 # two chunks is read by this process alone).
 SHARD_UNITS = 256
+
+
+class Chunk:
+    """A chunk of `SceneReader.plan_stage`: up to SHARD_UNITS units, held
+    as runs of consecutive siblings (first prim, kind, parent's state,
+    count), the units made again when the chunk is read (`__iter__`).
+
+    Why runs: a Usd.Prim and its Unit held per gprim cost 214 bytes of
+    Python objects, 53 MB for the plan of 250,000 small meshes, kept while
+    the whole stage is read and shared with the forked workers, which copy
+    the pages they touch; a stage's gprims mostly come as long runs of
+    siblings (a group of props), so a chunk holds a few runs. Walking a run
+    costs a `GetFilteredNextSibling` per unit (1.7 µs), with the predicate
+    the plan's `Usd.PrimRange` walks with, so it meets the same prims."""
+
+    __slots__ = ("runs", "units")
+
+    def __init__(self):
+        self.runs, self.units = [], 0
+
+    def add(self, unit, follows):
+        """Appends `unit`; `follows`: it is the next sibling, under the
+        predicate, of the unit added last."""
+        last = self.runs[-1] if self.runs else None
+        if follows and last is not None and last[1] is unit.kind and last[2] is unit.parent_state:
+            self.runs[-1] = (last[0], last[1], last[2], last[3] + 1)
+        else:
+            self.runs.append((unit.prim, unit.kind, unit.parent_state, 1))
+        self.units += 1
+
+    def __len__(self):
+        return self.units
+
+    def __iter__(self):
+        for first, kind, parent, count in self.runs:
+            prim = first
+            for k in range(count):
+                if k:
+                    prim = prim.GetFilteredNextSibling(Usd.PrimDefaultPredicate)
+                yield Unit(prim, kind, parent)
+
+    def unit(self, k):
+        """The chunk's unit `k` (counted from 0)."""
+        return next(itertools.islice(iter(self), k, None))
 
 
 class Captured:
@@ -881,9 +954,11 @@ class SceneReader:
                 own = own or self.transform(prim, root, varies)
             items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
 
-    def read_stage(self):
+    def read_stage(self, jobs=None):
         """The stage's items, appended to `self.placed` (sent as batches
         flush): those `collect` finds, in its order.
+
+        `jobs`: the stage's `plan_stage`, when made already.
 
         A gprim's own opinions, geometry and transform cost about 100 µs
         of pxr per mesh, on one core (pxr holds the GIL), so the pass is
@@ -901,12 +976,14 @@ class SceneReader:
         if self.include_generated:
             self.collect(self.stage.GetPseudoRoot(), False, self.placed)
             return
-        jobs = self.plan_stage()
-        chunks = [j for j in jobs if isinstance(j, list)]
+        if jobs is None:
+            jobs = self.plan_stage()
+        chunks = [j for j in jobs if isinstance(j, Chunk)]
+        protocol.send(self.out, {"type": "expect", "gprims": sum(map(len, chunks)) + len(jobs) - len(chunks)})
         captured = workers.in_order(lambda k: self.read_units(chunks[k]), len(chunks))
         try:
             for job in jobs:
-                if isinstance(job, list):
+                if isinstance(job, Chunk):
                     self.replay(next(captured), job)
                 else:
                     prim, path, kind, state, names = job
@@ -914,15 +991,23 @@ class SceneReader:
         finally:
             captured.close()
 
-    def plan_stage(self):
+    def plan_stage(self, search=None):
         """One Usd.PrimRange pass (pre- and post-visits) over the stage: the
-        jobs of `read_stage`. A chunk is a list of units (prim, kind, its
+        jobs of `read_stage`. A chunk is a `Chunk` of units (prim, kind, its
         parent's state); a job of its own is (prim, path, kind, state,
         authored names), its filters passed. A plain gprim's own opinions
         and path are left to the chunk's reader; should a child of one be
-        met (a gprim under a gprim), the gprim's state is found then."""
-        jobs, chunk = [], []
+        met (a gprim under a gprim), the gprim's state is found then.
+
+        `search`, a `RigSearch`, visits every prim `find_rig`'s walk would:
+        the walk then goes on below what it prunes (hidden subtrees, a
+        point instancer's prototypes), planning nothing there."""
+        jobs, chunk = [], Chunk()
         root = self.stage.GetPseudoRoot()
+        # Pre-visits so far, and the count and depth at the last unit met: a
+        # unit met at the next pre-visit at the same depth is its next
+        # sibling (the last one had no child visited, nothing came between).
+        visits, last_unit = 0, None
         # Per open prim, ancestors first: (state, under a SkelRoot, pruned),
         # or the unit tuple of a plain gprim whose state is not read yet.
         stack = [(self.state_above(root, False), False, False)]
@@ -931,6 +1016,9 @@ class SceneReader:
             if it.IsPostVisit():
                 stack.pop()
                 continue
+            visits += 1
+            if search is not None:
+                search.visit(prim)
             top = stack[-1]
             if isinstance(top, Unit):
                 # A child of a plain gprim (never under a SkelRoot): its
@@ -941,32 +1029,60 @@ class SceneReader:
             parent_state, under_skel, pruned = top
             if pruned:
                 stack.append(top)
-                it.PruneChildren()
+                if search is None:
+                    it.PruneChildren()
                 continue
             kind = self.kind(prim)
             if kind.gprim and not under_skel and not prim.IsInstance():
                 unit = Unit(prim, kind, parent_state)
-                chunk.append(unit)
+                chunk.add(unit, last_unit == (visits - 1, len(stack)))
+                last_unit = (visits, len(stack))
                 stack.append(unit)
                 if len(chunk) == SHARD_UNITS:
                     jobs.append(chunk)
-                    chunk = []
+                    chunk = Chunk()
                 continue
             path = prim.GetPath().pathString
             state, verdict, names = self._filter(prim, path, kind, parent_state, None)
-            stack.append((state, under_skel or kind.skel_root, verdict is PRUNE))
-            if verdict is PRUNE:
+            own_job = verdict is VISIT and (kind.gprim or kind.point_instancer or kind.skel_root or prim.IsInstance())
+            # Nothing below is planned: hidden, or read with the job (a
+            # point instancer's prototypes, an instance's prototype).
+            closed = verdict is PRUNE or (own_job and (kind.point_instancer or prim.IsInstance()))
+            stack.append((state, under_skel or kind.skel_root, closed))
+            if closed and search is None:
                 it.PruneChildren()
-            elif verdict is VISIT and (kind.gprim or kind.point_instancer or kind.skel_root or prim.IsInstance()):
+            if own_job:
                 if chunk:
                     jobs.append(chunk)
-                    chunk = []
+                    chunk = Chunk()
                 jobs.append((prim, path, kind, state, names))
-                if kind.point_instancer or prim.IsInstance():
-                    it.PruneChildren()
         if chunk:
             jobs.append(chunk)
         return jobs
+
+    @staticmethod
+    def without(jobs, paths):
+        """`jobs` without what lies at or below the prims `paths` (the rig's,
+        left out as `_filter` leaves out `exclude`, when the rig was found
+        by the same walk). A run of a chunk is siblings, so its first prim
+        says for all of them."""
+        roots = [Sdf.Path(p) for p in paths]
+
+        def under(prim):
+            path = prim.GetPath()
+            return any(path.HasPrefix(r) for r in roots)
+        kept = []
+        for job in jobs:
+            if isinstance(job, Chunk):
+                runs = [run for run in job.runs if not under(run[0])]
+                if len(runs) < len(job.runs):
+                    job = Chunk()
+                    job.runs, job.units = runs, sum(run[3] for run in runs)
+                if job.units:
+                    kept.append(job)
+            elif not under(job[0]):
+                kept.append(job)
+        return kept
 
     def read_units(self, units):
         """Reads a chunk of plain gprims (`plan_stage`) into a `Captured`:
@@ -1014,13 +1130,17 @@ class SceneReader:
         ids = []  # the id of each captured mesh and shape, in order
         for record in captured.records:
             if isinstance(record, int):
-                self.read_unit(units[record], self.placed)
+                self.read_unit(units.unit(record), self.placed)
             elif "paths" in record:
-                first = self.add_batch(record)
+                first = self.add_batch(record, flush=False)
                 ids.extend(range(first, first + len(record["paths"])))
             else:
                 ids.append(self._emit_shape(record))
         self.placed.append(captured.placements.with_ids(np.asarray(ids, dtype=np.int64)))
+        # Sent with their placements: a reader then has every placement of
+        # the meshes it holds, and may detect them and let them go.
+        if self.batch["bytes"] > MESH_BATCH_BYTES:
+            self.flush_batch()
         for k, n in captured.stats.items():
             self.stats[k] = self.stats.get(k, 0) + n
 
@@ -1449,9 +1569,10 @@ class SceneReader:
         for name, length in MESH_BLOCK_FIELDS:
             self.batch[name], self.batch[length] = [], []
 
-    def add_batch(self, batch):
+    def add_batch(self, batch, flush=True):
         """Appends a captured chunk's meshes (`Captured.take_batch`) to the
-        pending ones, as `_emit_mesh` would one by one; returns the first id."""
+        pending ones, as `_emit_mesh` would one by one; returns the first id.
+        `flush`: send the batch when it is full (else the caller does)."""
         if self.shapes:
             self.flush_batch()
         b = self.batch
@@ -1464,7 +1585,7 @@ class SceneReader:
         b["bytes"] += batch["bytes"]
         first = self.mesh_count
         self.mesh_count += len(batch["paths"])
-        if b["bytes"] > MESH_BATCH_BYTES:
+        if flush and b["bytes"] > MESH_BATCH_BYTES:
             self.flush_batch()
         return first
 
@@ -1526,8 +1647,10 @@ class SceneReader:
         self.stats["placements"] += len(p.labels)
         return len(p.labels)
 
-    def run(self):
-        self.read_stage()
+    def run(self, jobs=None):
+        """Reads the stage (its `plan_stage` jobs, when planned already) and
+        sends the last batches."""
+        self.read_stage(jobs)
         self.flush_batch()
         if not self.placed_sent:
             self.send_placements([])
@@ -1658,19 +1781,37 @@ def read_scene(out, request):
         "used_layers": used_layers(stage),
     }
     w = protocol.Writer()
-    rig, rig_prims = read_rig(w, stage, path, request.get("camera"), times)
-    protocol.send(out, info)
-    w.send(out, rig)
+    camera = request.get("camera")
     if request.get("geometry", True) is False:
         # Stage info and rig only (usdstereo finalize).
+        rig, _ = read_rig(w, stage, path, camera, times)
+        protocol.send(out, info)
+        w.send(out, rig)
         protocol.send(out, {"type": "done", "stats": {"geometry": False, "seconds": time.perf_counter() - t_start}})
         return
-    reader = SceneReader(stage, times, out, rig_prims)
+    reader = SceneReader(stage, times, out, [])
     shared_before = protocol.shared_blobs_sent()
     reader.include_generated = bool(request.get("include_generated"))
     reader.colors = request.get("display_colors", True) is not False
+
+    def read():
+        # The rig comes before any geometry. Without --camera it is searched
+        # for in the walk that plans the read (one walk of the stage, not
+        # two), and what lies below it is left out of the plan.
+        jobs = None
+        if camera is None and not reader.include_generated:
+            search = RigSearch()
+            jobs = reader.plan_stage(search)
+            rig, rig_prims = rig_message(w, search.result(path), times)
+            jobs = reader.without(jobs, rig_prims)
+        else:
+            rig, rig_prims = read_rig(w, stage, path, camera, times)
+        reader.exclude = set(rig_prims)
+        protocol.send(out, info)
+        w.send(out, rig)
+        reader.run(jobs)
     try:
-        reader.run()
+        workers.in_own_arena(read)
     except drawn.BadGeometry as e:
         raise BridgeError("geometry", f"{path}: {e}") from None
     reader.stats["seconds"] = time.perf_counter() - t_start

@@ -30,6 +30,7 @@ import gc
 import mmap
 import os
 import pickle
+import threading
 
 import numpy as np
 
@@ -186,6 +187,35 @@ def _unpack(value, slot, borrowed):
     return value
 
 
+def in_own_arena(work):
+    """`work()`'s result (or its exception), computed in a new thread,
+    which glibc's malloc serves from an arena other than the main one.
+
+    Why: a forked worker shares every page of the bridge until one of the
+    two processes writes it, and the main arena (the heap) of a stage just
+    composed is full of small free chunks. Served from there, each
+    allocation either process makes writes one of those scattered pages
+    and so copies it: reading 125,000 small meshes in a worker copied
+    150 MB of the bridge's heap this way, and 19 MB when both processes
+    read from arenas of their own (docs/PLATFORM.md, "Forked workers and
+    the heap"). So the bridge reads a stage in a thread of its own
+    (`read_scene`), and a worker computes its items in another."""
+    outcome = []
+
+    def run():
+        try:
+            outcome.append((True, work()))
+        except BaseException as e:  # noqa: B036 - raised again in the caller's thread
+            outcome.append((False, e))
+    thread = threading.Thread(target=run, name="usdstereo-read")
+    thread.start()
+    thread.join()
+    ok, value = outcome[0]
+    if not ok:
+        raise value
+    return value
+
+
 class _Worker:
     def __init__(self, compute, items, earlier_pipes, borrowed):
         # Two slots: the worker fills one while this process empties the
@@ -204,32 +234,7 @@ class _Worker:
             # one's: held open here, they would not break when it stops.
             for pipe in earlier_pipes:
                 pipe.close()
-            code = 0
-            try:
-                with os.fdopen(write_end, "wb", buffering=1 << 16) as out:
-                    for n, i in enumerate(items):
-                        if not os.read(freed_read, 1):
-                            raise BrokenPipeError
-                        slot = self.slots[n % len(self.slots)]
-                        try:
-                            item = compute(i)
-                        except Exception as e:
-                            # Raised again where the bridge asks for the item,
-                            # so the user reads what one process would report.
-                            _send_raised(e, out)
-                            code = 1
-                            break
-                        pickle.dump(_pack(item, slot), out, protocol=pickle.HIGHEST_PROTOCOL)
-                        # Now, not when the next item fills the buffer: the bridge is
-                        # waiting for this one's last bytes.
-                        out.flush()
-            except BrokenPipeError:
-                code = 1  # the bridge stopped reading (it failed or ended early)
-            except BaseException:  # noqa: B036 - a worker never returns into the bridge
-                import traceback
-                traceback.print_exc()
-                code = 1
-            os._exit(code)
+            os._exit(in_own_arena(lambda: self._serve(compute, items, write_end, freed_read)))
         os.close(write_end)
         os.close(freed_read)
         self.pipe = os.fdopen(read_end, "rb", buffering=1 << 16)
@@ -238,6 +243,36 @@ class _Worker:
         # Borrowed: the slot of the item last handed out, freed when the
         # next one is asked for.
         self.borrowed, self.lent = borrowed, False
+
+    def _serve(self, compute, items, write_end, freed_read):
+        """The worker's loop: computes its items in order, each into the next
+        free slot, and sends them; its exit code."""
+        code = 0
+        try:
+            with os.fdopen(write_end, "wb", buffering=1 << 16) as out:
+                for n, i in enumerate(items):
+                    if not os.read(freed_read, 1):
+                        raise BrokenPipeError
+                    slot = self.slots[n % len(self.slots)]
+                    try:
+                        item = compute(i)
+                    except Exception as e:
+                        # Raised again where the bridge asks for the item,
+                        # so the user reads what one process would report.
+                        _send_raised(e, out)
+                        code = 1
+                        break
+                    pickle.dump(_pack(item, slot), out, protocol=pickle.HIGHEST_PROTOCOL)
+                    # Now, not when the next item fills the buffer: the bridge is
+                    # waiting for this one's last bytes.
+                    out.flush()
+        except BrokenPipeError:
+            code = 1  # the bridge stopped reading (it failed or ended early)
+        except BaseException:  # noqa: B036 - a worker never returns into the bridge
+            import traceback
+            traceback.print_exc()
+            code = 1
+        return code
 
     def next(self):
         if self.lent:

@@ -260,6 +260,12 @@ impl Mesh {
         self.bounds = Track::PerFrame(boxes);
     }
 
+    /// A mesh with no geometry and no source: it meets nothing (what
+    /// [`Mesh::drop_geometry`] leaves).
+    pub fn empty() -> Mesh {
+        Mesh { source: String::new(), points: Track::Static(vec![]), triangles: vec![], bounds: Track::Static(Aabb::EMPTY) }
+    }
+
     /// Drops the geometry of a mesh whose placements are done with it (a
     /// streamed read detected on it): no points, no triangles, empty
     /// bounds, so it meets nothing afterwards.
@@ -270,12 +276,10 @@ impl Mesh {
     /// Moves the geometry out into a mesh of its own (with no source),
     /// leaving this one as [`Mesh::drop_geometry`] leaves it.
     pub fn take_geometry(&mut self) -> Mesh {
-        Mesh {
-            source: String::new(),
-            points: std::mem::replace(&mut self.points, Track::Static(vec![])),
-            triangles: std::mem::take(&mut self.triangles),
-            bounds: std::mem::replace(&mut self.bounds, Track::Static(Aabb::EMPTY)),
-        }
+        let source = std::mem::take(&mut self.source);
+        let geometry = std::mem::replace(self, Mesh::empty());
+        self.source = source;
+        geometry
     }
 
     /// The triangle `t` on frame `frame`, widened to f64 and mapped by `map`.

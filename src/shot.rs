@@ -26,7 +26,7 @@ use crate::composition::StageOptions;
 use crate::layer::LayerMetadata;
 use crate::detect::{self, Culling, FrameResult, Violation};
 use crate::rig::{self, RigError, ScreenOverrides, StereoRig};
-use crate::scene::{Placement, Scene};
+use crate::scene::{Mesh, Placement, Scene};
 
 /// What to read, and the screen overrides that change the rig.
 #[derive(Clone, Debug)]
@@ -158,6 +158,10 @@ pub struct DetectedInBatches {
     pub triangles: usize,
     /// The batches they were detected in.
     pub batches: usize,
+    /// Meshes and placements of theirs that left the scene (net of the
+    /// empty mesh and the violating placements that came back).
+    pub removed_meshes: usize,
+    pub removed_placements: usize,
 }
 
 /// A placement [`Read::Detection`] detected as it arrived.
@@ -192,6 +196,9 @@ struct DetectOnArrival<'a> {
     /// their triangles.
     small: Vec<usize>,
     small_triangles: usize,
+    /// When `small_triangles` reach this, they are detected
+    /// ([`SMALL_BATCH_TRIANGLES`]).
+    batch_triangles: usize,
     batched: &'a mut DetectedInBatches,
     /// Each frame's rivalry volumes, made for the first batch.
     volumes: Vec<detect::FrameVolumes>,
@@ -226,11 +233,22 @@ impl DetectOnArrival<'_> {
         self.rigs.get_or_insert_with(|| rig::build_rigs(&scene.rig, &scene.frames, screen).ok()).is_some()
     }
 
-    /// Detects the waiting small meshes in a scene of their own (their
-    /// geometry moved there, so the shot's scene no longer holds it).
-    fn detect_small(&mut self, scene: &mut Scene) {
+    /// Detects the waiting small meshes in a scene of their own, their
+    /// geometry moved there. When they and their placements are the
+    /// scene's last (a set of props, nothing else between them), they
+    /// leave the scene: the placements that violate on some frame come
+    /// back, drawing one empty mesh, so their labels stay; the others are
+    /// gone, and so is the memory they held (about 300 bytes a prop).
+    /// Otherwise their placements stay, drawing their meshes left empty.
+    /// Returns the index of the first mesh removed.
+    fn detect_small(&mut self, scene: &mut Scene) -> Option<usize> {
         let placements = std::mem::take(&mut self.small);
         self.small_triangles = 0;
+        let first_placement = *placements.first()?;
+        let first_mesh = placements.iter().map(|&j| scene.placements[j].mesh as usize).min().expect("one at least");
+        // Each draws a mesh of its own, so with as many placements and
+        // meshes from the first on, those are all theirs.
+        let last = scene.placements.len() - first_placement == placements.len() && scene.meshes.len() - first_mesh == placements.len();
         let mut batch = Scene {
             stage: scene.stage.clone(),
             frames: scene.frames.clone(),
@@ -238,26 +256,54 @@ impl DetectOnArrival<'_> {
             meshes: Vec::with_capacity(placements.len()),
             placements: Vec::with_capacity(placements.len()),
         };
-        for &j in &placements {
-            let p = &scene.placements[j];
-            let mesh = scene.meshes[p.mesh as usize].take_geometry();
-            self.batched.triangles += mesh.triangles.len();
-            batch.placements.push(Placement { label: String::new(), mesh: batch.meshes.len() as u32, local_to_world: p.local_to_world.clone(), visibility: p.visibility.clone() });
-            batch.meshes.push(mesh);
+        if last {
+            batch.meshes = scene.meshes.drain(first_mesh..).collect();
+            batch.placements = scene.placements.drain(first_placement..).collect();
+            for p in &mut batch.placements {
+                p.mesh -= first_mesh as u32;
+            }
+        } else {
+            for &j in &placements {
+                let p = &scene.placements[j];
+                batch.placements.push(Placement { label: String::new(), mesh: batch.meshes.len() as u32, local_to_world: p.local_to_world.clone(), visibility: p.visibility.clone() });
+                batch.meshes.push(scene.meshes[p.mesh as usize].take_geometry());
+            }
         }
+        self.batched.triangles += batch.meshes.iter().map(|m| m.triangles.len()).sum::<usize>();
         if self.volumes.is_empty() {
             self.volumes = self.rigs().par_iter().map(detect::FrameVolumes::of).collect();
         }
         let results = detect::detect_batch(&batch, &self.volumes, &Tolerances::default());
+        // Each batch placement's index in the shot's scene.
+        let mut index: Vec<u32> = placements.iter().map(|&j| j as u32).collect();
+        if last {
+            let mut violating = vec![false; placements.len()];
+            for v in results.iter().flatten().flatten() {
+                violating[v.placement as usize] = true;
+            }
+            self.batched.removed_meshes += placements.len();
+            self.batched.removed_placements += placements.len();
+            if violating.contains(&true) {
+                let empty = scene.meshes.len() as u32;
+                scene.meshes.push(Mesh::empty());
+                self.batched.removed_meshes -= 1;
+                for (b, p) in batch.placements.drain(..).enumerate().filter(|(b, _)| violating[*b]) {
+                    index[b] = scene.placements.len() as u32;
+                    scene.placements.push(Placement { mesh: empty, ..p });
+                    self.batched.removed_placements -= 1;
+                }
+            }
+        }
         let found = &mut self.batched.violations;
         found.resize_with(results.len(), Default::default);
         for (frame, sides) in results.into_iter().enumerate() {
             for (side, violations) in sides.into_iter().enumerate() {
-                found[frame][side].extend(violations.into_iter().map(|v| Violation { placement: placements[v.placement as usize] as u32, d_min: v.d_min }));
+                found[frame][side].extend(violations.into_iter().map(|v| Violation { placement: index[v.placement as usize], d_min: v.d_min }));
             }
         }
         self.batched.placements += placements.len();
         self.batched.batches += 1;
+        last.then_some(first_mesh)
     }
 
     fn rigs(&self) -> &[StereoRig] {
@@ -272,11 +318,10 @@ impl Arrivals for DetectOnArrival<'_> {
             return;
         }
         if !Self::is_big(scene, j, moving) {
+            // Detected when the message's placements are all in
+            // (`settle`), so that the batch is more often the scene's last.
             self.small.push(j);
             self.small_triangles += scene.meshes[scene.placements[j].mesh as usize].triangles.len();
-            if self.small_triangles >= SMALL_BATCH_TRIANGLES {
-                self.detect_small(scene);
-            }
             return;
         }
         let d_min = detect::detect_placement(scene, j, self.rigs(), &Tolerances::default());
@@ -310,6 +355,13 @@ impl Arrivals for DetectOnArrival<'_> {
             self.detected.push(found);
             scene.meshes[mesh].drop_geometry();
         }
+    }
+
+    fn settle(&mut self, scene: &mut Scene) -> Option<usize> {
+        if self.small_triangles < self.batch_triangles {
+            return None;
+        }
+        self.detect_small(scene)
     }
 }
 
@@ -359,6 +411,7 @@ impl Shot {
                     streaming: Default::default(),
                     small: vec![],
                     small_triangles: 0,
+                    batch_triangles: SMALL_BATCH_TRIANGLES,
                     batched: &mut batched,
                     volumes: vec![],
                     off: std::env::var_os(DETECT_ON_ARRIVAL_VARIABLE).is_some_and(|v| v == "0"),
@@ -418,6 +471,12 @@ impl Shot {
         self.scene.placed_triangle_count() + self.detected.iter().map(|d| d.triangles).sum::<usize>() + self.batched.triangles
     }
 
+    /// Meshes and placements read, counting those that left the scene once
+    /// detected ([`DetectedInBatches`]).
+    pub fn read_counts(&self) -> (usize, usize) {
+        (self.scene.meshes.len() + self.batched.removed_meshes, self.scene.placements.len() + self.batched.removed_placements)
+    }
+
     /// The shot's file name without its extension (`shot` for `shot.usda`),
     /// for the names of files written next to it or into a folder.
     pub fn stem(&self) -> String {
@@ -467,10 +526,97 @@ pub fn default_output(stage: &Path, suffix: &str) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bridge::Arrivals;
+    use crate::frustum::PinholeCamera;
+    use crate::scene::Track;
+    use glam::{DAffine3, DQuat, DVec3, Vec3};
 
     #[test]
     fn default_output_is_next_to_the_stage() {
         assert_eq!(default_output(Path::new("/shots/a/shot.usdc"), "stereo"), PathBuf::from("/shots/a/shot.stereo.usda"));
         assert_eq!(stage_stem(Path::new("/")), "shot");
+    }
+
+    /// Forty one-triangle props, each drawing a mesh of its own, spread
+    /// from outside the left frame edge inwards and deeper (some violate),
+    /// and the rig of one frame.
+    fn props() -> (Scene, Vec<StereoRig>) {
+        let tri = vec![Vec3::new(-0.5, -0.5, 0.0), Vec3::new(0.5, -0.5, 0.0), Vec3::new(0.0, 0.5, 0.0)];
+        let at = |i: usize| DAffine3::from_scale_rotation_translation(DVec3::splat(0.3), DQuat::from_rotation_y(i as f64), DVec3::new(-4.0 + 0.2 * i as f64, 0.0, -1.0 - 0.25 * i as f64));
+        let mesh = Mesh::from_triangles("/m".into(), Track::Static(tri), vec![[0, 1, 2]]).unwrap();
+        let mut scene = crate::scene::test_scene(mesh, (0..40).map(at).collect());
+        scene.meshes = (0..40).map(|i| Mesh { source: format!("/m{i}"), ..scene.meshes[0].clone() }).collect();
+        for (i, p) in scene.placements.iter_mut().enumerate() {
+            p.mesh = i as u32;
+        }
+        (scene, vec![crate::rig::test_rig(PinholeCamera::centred(18.0, 36.0, 24.0, 0.5, 1000.0), 0.2, 10.0)])
+    }
+
+    /// Hands every placement to a [`DetectOnArrival`] detecting in batches
+    /// of 40 triangles, then settles it: what it returned, and the labels
+    /// of the violations it found, per side.
+    fn arrive(scene: &mut Scene, rigs: &[StereoRig]) -> (Option<usize>, DetectedInBatches) {
+        let options = ShotOptions::default();
+        let (mut detected, mut batched) = (vec![], DetectedInBatches::default());
+        let mut arrivals = DetectOnArrival {
+            options: &options,
+            rigs: Some(Some(rigs.to_vec())),
+            detected: &mut detected,
+            streaming: Default::default(),
+            small: vec![],
+            small_triangles: 0,
+            batch_triangles: 40,
+            batched: &mut batched,
+            volumes: vec![],
+            off: false,
+        };
+        for j in 0..40 {
+            arrivals.placed_once(scene, j);
+        }
+        let removed = arrivals.settle(scene);
+        assert!(detected.is_empty(), "no prop is big enough to be detected alone");
+        (removed, batched)
+    }
+
+    fn labels(scene: &Scene, violations: &[Violation]) -> Vec<String> {
+        let mut l: Vec<String> = violations.iter().map(|v| scene.placements[v.placement as usize].label.clone()).collect();
+        l.sort();
+        l
+    }
+
+    #[test]
+    fn props_last_in_the_scene_leave_it_once_detected_but_their_violations_keep_their_labels() {
+        let (mut scene, rigs) = props();
+        let whole = detect::detect(&scene, &rigs, detect::Culling::On, &Tolerances::default());
+        let expected = [labels(&scene, &whole[0].left.violations), labels(&scene, &whole[0].right.violations)];
+        assert!(!expected[0].is_empty() && expected[0].len() < 40, "some props violate, not all: {expected:?}");
+        let (removed, batched) = arrive(&mut scene, &rigs);
+        assert_eq!(removed, Some(0), "every mesh was the props'");
+        let violating: std::collections::BTreeSet<&String> = expected.iter().flatten().collect();
+        assert_eq!(scene.placements.len(), violating.len(), "only the violating placements came back");
+        assert_eq!(scene.meshes.len(), 1, "drawing one empty mesh");
+        assert!(scene.meshes[0].triangles.is_empty() && scene.placements.iter().all(|p| p.mesh == 0));
+        assert_eq!([labels(&scene, &batched.violations[0][0]), labels(&scene, &batched.violations[0][1])], expected);
+        assert_eq!((batched.placements, batched.triangles, batched.batches), (40, 40, 1));
+        assert_eq!((batched.removed_placements, batched.removed_meshes), (40 - violating.len(), 39));
+    }
+
+    #[test]
+    fn props_followed_by_another_placement_stay_in_the_scene_without_their_geometry() {
+        let (mut scene, rigs) = props();
+        // A placement not drawn once (a second copy of the first mesh) after
+        // them: the props are no longer the scene's last.
+        let copy = Placement { label: "/copy".into(), ..scene.placements[0].clone() };
+        scene.placements.push(copy);
+        let whole = detect::detect(&scene, &rigs, detect::Culling::On, &Tolerances::default());
+        let (removed, batched) = arrive(&mut scene, &rigs);
+        assert_eq!(removed, None);
+        assert_eq!((scene.placements.len(), scene.meshes.len()), (41, 40), "nothing left the scene");
+        assert!(scene.meshes.iter().all(|m| m.triangles.is_empty()), "the props' geometry is dropped");
+        assert_eq!(scene.meshes[7].source, "/m7", "a mesh keeps its source");
+        let props_only = |v: &[Violation]| v.iter().filter(|v| v.placement < 40).cloned().collect::<Vec<_>>();
+        assert_eq!(batched.violations[0][0], props_only(&whole[0].left.violations));
+        assert_eq!(batched.violations[0][1], props_only(&whole[0].right.violations));
+        assert_eq!((batched.removed_placements, batched.removed_meshes), (0, 0));
     }
 }

@@ -108,6 +108,13 @@ pub fn keep_freed_memory() {
     }
 }
 
+/// A mesh id whose mesh an [`Arrivals::settle`] removed.
+const REMOVED: u32 = u32::MAX;
+
+/// The most gprims an `expect` message makes the reader reserve room for
+/// (a larger count is still read, the lists growing as they go).
+const MAX_EXPECTED_GPRIMS: u64 = 1 << 24;
+
 const BRIDGE_SCRIPT: &str = "python_bridge/start_bridge.py";
 const SCHEMA_PLUGIN: &str = "schemas/StereoCameraAPI";
 
@@ -422,15 +429,28 @@ impl Bridge {
         // Per mesh: drawn by one placement only; its per-frame points still
         // arriving in `mesh_points`.
         let mut once: Vec<bool> = Vec::new();
+        // Per mesh id of the bridge, its index in `scene.meshes` (an
+        // [`Arrivals::settle`] may remove the last meshes; `REMOVED` then).
+        let mut mesh_index: Vec<u32> = Vec::new();
         let mut pending: std::collections::HashMap<usize, PendingPoints> = Default::default();
         let stats;
         loop {
             let m = self.receive()?;
             match m.kind() {
+                "expect" => {
+                    // Sized once: grown by doubling, the lists' old copies
+                    // stay in the heap (a third of the peak on 10^5 props).
+                    let n = m.get("gprims").as_u64().map_or(0, |n| n.min(MAX_EXPECTED_GPRIMS) as usize);
+                    scene.meshes.reserve(n.saturating_sub(scene.meshes.len()));
+                    scene.placements.reserve(n.saturating_sub(scene.placements.len()));
+                    once.reserve(n);
+                    colors.reserve(n);
+                }
                 "meshes" => {
                     let first = scene.meshes.len();
                     let (meshes, placed_once_flags, streamed) = decode_meshes(&m, nf, &stage_name)?;
                     scene.meshes.extend(meshes);
+                    mesh_index.extend(first as u32..scene.meshes.len() as u32);
                     once.extend(placed_once_flags);
                     for i in streamed {
                         let n_points = scene.meshes[first + i].points.at(0).len();
@@ -439,7 +459,13 @@ impl Bridge {
                     colors.extend(decode_colors(&m, scene.meshes.len() - colors.len())?);
                 }
                 "mesh_points" => {
-                    let mesh = m.get("mesh").as_u64().map(|i| i as usize).filter(|i| pending.contains_key(i)).ok_or_else(|| perr("mesh_points for a mesh that expects none"))?;
+                    let mesh = m
+                        .get("mesh")
+                        .as_u64()
+                        .and_then(|i| mesh_index.get(i as usize))
+                        .map(|&i| i as usize)
+                        .filter(|i| pending.contains_key(i))
+                        .ok_or_else(|| perr("mesh_points for a mesh that expects none"))?;
                     let state = pending.get_mut(&mesh).expect("checked above");
                     let (v, shape) = m.f32_slice(m.get("points"))?;
                     let (n, first) = (state.n_points, state.received);
@@ -470,14 +496,23 @@ impl Bridge {
                     }
                 }
                 "shapes" => {
+                    let first = scene.meshes.len();
                     scene.meshes.extend(decode_shapes(&m, &stage_name)?);
+                    mesh_index.extend(first as u32..scene.meshes.len() as u32);
                     once.resize(scene.meshes.len(), false);
                     let list = m.get("shapes").as_array().cloned().unwrap_or_default();
                     colors.extend(list.iter().map(|s| color_json(&s["display_color"])));
                 }
                 "placements" => {
                     let first = scene.placements.len();
-                    scene.placements.extend(decode_placements(&m, nf, scene.meshes.len())?);
+                    let mut placements = decode_placements(&m, nf, mesh_index.len())?;
+                    for p in &mut placements {
+                        p.mesh = mesh_index[p.mesh as usize];
+                        if p.mesh == REMOVED {
+                            return Err(perr("a placement of a mesh already drawn once"));
+                        }
+                    }
+                    scene.placements.extend(placements);
                     for j in first..scene.placements.len() {
                         let mesh = scene.placements[j].mesh as usize;
                         if once[mesh] {
@@ -487,6 +522,17 @@ impl Bridge {
                                 None => arrivals.placed_once(&mut scene, j),
                             }
                         }
+                    }
+                    if let Some(from) = arrivals.settle(&mut scene) {
+                        // The ids of the meshes removed (the last ones) name
+                        // nothing now.
+                        for i in mesh_index.iter_mut().rev().take_while(|i| **i != REMOVED && **i as usize >= from) {
+                            *i = REMOVED;
+                        }
+                        once.truncate(from);
+                        once.resize(scene.meshes.len(), false);
+                        colors.truncate(from);
+                        colors.resize(scene.meshes.len(), GREY);
                     }
                 }
                 "done" => {
@@ -744,6 +790,16 @@ pub trait Arrivals {
     /// (their point count, finite: `bounds` are theirs), in order until the
     /// last frame; the mesh is the receiver's to keep or drop.
     fn frames(&mut self, scene: &mut Scene, placement: usize, first: usize, frames: Vec<Vec<Vec3>>, bounds: Vec<Aabb>);
+
+    /// Called once each placement of a message is handed on: the receiver
+    /// may remove the scene's last meshes and placements when none of them
+    /// can be named again (meshes drawn once whose placement has come, and
+    /// those placements: the bridge names a placement only in its own
+    /// message), and append others in their place. Returns the index of
+    /// the first mesh removed (`None`: nothing was).
+    fn settle(&mut self, _scene: &mut Scene) -> Option<usize> {
+        None
+    }
 }
 
 /// [`Arrivals`] that keeps every mesh whole (a read for `check` or review).

@@ -349,8 +349,8 @@ pub fn load_shot(args: &ShotArgs, options: crate::shot::ShotOptions, read: crate
 /// `--verbose`: what the read brought.
 pub fn print_read(args: &ShotArgs, shot: &crate::shot::Shot) {
     if args.verbose && !shot.read_stats.bridge.is_null() {
-        let scene = &shot.scene;
-        eprintln!("usdstereo: read {} meshes, {} placements ({} triangles placed): {}", scene.meshes.len(), scene.placements.len(), shot.placed_triangle_count(), shot.read_stats.bridge);
+        let (meshes, placements) = shot.read_counts();
+        eprintln!("usdstereo: read {meshes} meshes, {placements} placements ({} triangles placed): {}", shot.placed_triangle_count(), shot.read_stats.bridge);
         if !shot.detected.is_empty() {
             let in_blocks: Vec<_> = shot.detected.iter().filter(|d| d.blocks > 0).collect();
             let moving = if in_blocks.is_empty() {
@@ -363,8 +363,8 @@ pub fn print_read(args: &ShotArgs, shot: &crate::shot::Shot) {
         let batched = &shot.batched;
         if batched.batches > 0 {
             eprintln!(
-                "usdstereo: {} small meshes drawn once ({} triangles) were detected as they arrived, in {} batches (their geometry not kept)",
-                batched.placements, batched.triangles, batched.batches
+                "usdstereo: {} small meshes drawn once ({} triangles) were detected as they arrived, in {} batches (their geometry not kept; {} of them left the scene)",
+                batched.placements, batched.triangles, batched.batches, batched.removed_placements
             );
         }
     }

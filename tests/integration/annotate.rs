@@ -325,3 +325,39 @@ fn timings_are_written_for_every_command_that_reads_a_stage() {
         assert!(t["read_s"].as_f64().unwrap() <= total && t["peak_rss_mb"].as_f64().unwrap() > 10.0, "{cmd}: {t}");
     }
 }
+
+/// A stage with a stereo camera two prims below /World/Rig (its
+/// `visibility` as given), a quad child of the camera at the left frame
+/// edge, and a box at the left frame edge in front of the screen.
+fn rig_under(dir: &Path, name: &str, visibility: &str) -> std::path::PathBuf {
+    let quad = |x0: f64, x1: f64, z: f64| {
+        format!("int[] faceVertexCounts = [4]\n        int[] faceVertexIndices = [0, 1, 2, 3]\n        point3f[] points = [({x0}, -0.1, {z}), ({x1}, -0.1, {z}), ({x1}, 0.1, {z}), ({x0}, 0.1, {z})]")
+    };
+    let text = format!(
+        "#usda 1.0\n(\n    startTimeCode = 1\n    endTimeCode = 2\n    upAxis = \"Y\"\n    metersPerUnit = 1\n)\n\ndef Xform \"World\"\n{{\n    def Xform \"Rig\"\n    {{\n        token visibility = \"{visibility}\"\n        def Xform \"Mount\"\n        {{\n        def Camera \"Cam\" (\n            prepend apiSchemas = [\"StereoCameraAPI\"]\n        )\n        {{\n            float focalLength = 35\n            float horizontalAperture = 36\n            float verticalAperture = 20.25\n            float2 clippingRange = (0.1, 1000)\n            float stereo:interaxial = 0.065\n            float stereo:convergenceDistance = 5\n            def Mesh \"Lens\"\n            {{\n        {}\n            }}\n        }}\n        }}\n    }}\n    def Mesh \"Box\"\n    {{\n        {}\n    }}\n}}\n",
+        quad(-0.3, -0.2, -0.5),
+        quad(-1.2, -0.9, -2.0)
+    );
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Without `--camera` the rig is found in the walk that plans the read: a
+/// camera below a hidden prim is found, what lies below the rig is left out
+/// (its own geometry draws nothing), and the layer is the one `--camera`
+/// gives (found by a walk of its own there).
+#[test]
+fn the_rig_found_while_planning_is_the_one_named() {
+    let dir = tempdir();
+    for (name, visibility) in [("visible.usda", "inherited"), ("hidden.usda", "invisible")] {
+        let stage = rig_under(dir.path(), name, visibility);
+        let found = annotate(&stage, &[]);
+        let named = annotate(&stage, &["--camera", "/World/Rig/Mount/Cam"]);
+        assert_eq!(found.report["camera"], "/World/Rig/Mount/Cam", "{name}");
+        assert!(std::fs::read(&found.layer).unwrap() == std::fs::read(&named.layer).unwrap(), "{name}: the found rig's layer differs from the named rig's");
+        let prims: Vec<&str> = found.report["frames"].as_array().unwrap().iter().flat_map(|f| ["left", "right"].map(|s| f[s]["prims"].as_array().unwrap().iter().filter_map(Value::as_str))).flatten().collect();
+        assert!(prims.contains(&"/World/Box"), "{name}: the box at the frame edge violates: {prims:?}");
+        assert!(!prims.contains(&"/World/Rig/Mount/Cam/Lens"), "{name}: the rig's own geometry counted: {prims:?}");
+    }
+}

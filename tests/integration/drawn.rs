@@ -134,12 +134,16 @@ fn small_props_are_detected_in_batches_as_they_arrive() {
         (std::fs::read(&out).unwrap_or_else(|e| panic!("{name}: {e}: {}", run.stderr)), run.stderr)
     };
     let (batched, said) = layer("batched.usda", &[]);
-    assert!(said.contains("5462 small meshes drawn once (65544 triangles) were detected as they arrived, in 1 batches"), "{said}");
+    // Every prop arrives in one message, then is detected; all but the 240
+    // violating ones leave the scene (the count read stays the stage's).
+    assert!(said.contains("6400 small meshes drawn once (76800 triangles) were detected as they arrived, in 1 batches (their geometry not kept; 6160 of them left the scene)"), "{said}");
     let (kept, said_kept) = layer("kept.usda", &[("USDSTEREO_DETECT_ON_ARRIVAL", "0")]);
     assert!(!said_kept.contains("detected as they arrived"), "{said_kept}");
     assert!(batched == kept, "detecting the props as they arrive changed the layer");
+    let counts = |said: &str| said.lines().find(|l| l.starts_with("usdstereo: read ") && l.contains(" placements (")).map(|l| l.split(':').nth(1).unwrap().to_string());
+    assert!(counts(&said).is_some() && counts(&said) == counts(&said_kept), "the meshes and placements read are counted whatever left the scene:\n{said}\n{said_kept}");
     let prims = prims_seen(&detection(&stage));
-    assert!(prims.contains(&"/World/Props/B0004".to_string()) && prims.contains(&"/World/Props/B6324".to_string()), "a batched prop and one detected with the scene: {prims:?}");
+    assert!(prims.contains(&"/World/Props/B0004".to_string()) && prims.contains(&"/World/Props/B6324".to_string()), "the first and last rows' violating props keep their labels: {prims:?}");
 }
 
 #[test]
