@@ -299,14 +299,17 @@ class RigSearch:
     def __init__(self):
         self.found, self.role_parents, self.camera_types = [], set(), {}
 
-    def visit(self, prim):
+    def visit(self, prim, info=None, name=None):
+        """`info`, `name`: the prim's type info and type name, when its
+        caller has them."""
         # Per prim only its type info (its type, cached per type name, and
         # off cameras its applied API schemas, authored or not registered:
         # 3.3 µs a prim against 5.2 for the type name and an apiSchemas
         # lookup, bench e's 250,000 prims). Generated prims (and all below
         # them) are left out in `result`, for the few prims found.
-        info = prim.GetPrimTypeInfo()
-        name = info.GetTypeName()
+        if info is None:
+            info = prim.GetPrimTypeInfo()
+            name = info.GetTypeName()
         is_camera = self.camera_types.get(name)
         if is_camera is None:
             is_camera = self.camera_types[name] = prim.IsA(UsdGeom.Camera)
@@ -689,10 +692,12 @@ class SceneReader:
 
     # -- the state a prim hands its children (one pre-order pass)
 
-    def kind(self, prim):
+    def kind(self, prim, name=None):
         """What the traversal needs of a prim's type, cached per type name
-        (IsA depends on the type name and the stage's fallback types only)."""
-        name = prim.GetTypeName()
+        (IsA depends on the type name and the stage's fallback types only);
+        `name`: the type name, when the caller has it."""
+        if name is None:
+            name = prim.GetTypeName()
         k = self.kinds.get(name)
         if k is None:
             k = PrimKind(*(prim.IsA(s) for s in (UsdGeom.Imageable, UsdGeom.Xformable, UsdGeom.Gprim, UsdGeom.Mesh,
@@ -1017,8 +1022,12 @@ class SceneReader:
                 stack.pop()
                 continue
             visits += 1
+            name = None
             if search is not None:
-                search.visit(prim)
+                # One type info for both (its type name too).
+                info = prim.GetPrimTypeInfo()
+                name = info.GetTypeName()
+                search.visit(prim, info, name)
             top = stack[-1]
             if isinstance(top, Unit):
                 # A child of a plain gprim (never under a SkelRoot): its
@@ -1032,7 +1041,7 @@ class SceneReader:
                 if search is None:
                     it.PruneChildren()
                 continue
-            kind = self.kind(prim)
+            kind = self.kind(prim, name)
             if kind.gprim and not under_skel and not prim.IsInstance():
                 unit = Unit(prim, kind, parent_state)
                 chunk.add(unit, last_unit == (visits - 1, len(stack)))
