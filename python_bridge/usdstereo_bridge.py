@@ -1141,7 +1141,7 @@ class SceneReader:
             if isinstance(record, int):
                 self.read_unit(units.unit(record), self.placed)
             elif "paths" in record:
-                first = self.add_batch(record, flush=False)
+                first = self.add_batch(record)
                 ids.extend(range(first, first + len(record["paths"])))
             else:
                 ids.append(self._emit_shape(record))
@@ -1578,10 +1578,11 @@ class SceneReader:
         for name, length in MESH_BLOCK_FIELDS:
             self.batch[name], self.batch[length] = [], []
 
-    def add_batch(self, batch, flush=True):
+    def add_batch(self, batch):
         """Appends a captured chunk's meshes (`Captured.take_batch`) to the
         pending ones, as `_emit_mesh` would one by one; returns the first id.
-        `flush`: send the batch when it is full (else the caller does)."""
+        The caller sends the batch when it is full (`replay`, once the
+        chunk's placements are in)."""
         if self.shapes:
             self.flush_batch()
         b = self.batch
@@ -1594,8 +1595,6 @@ class SceneReader:
         b["bytes"] += batch["bytes"]
         first = self.mesh_count
         self.mesh_count += len(batch["paths"])
-        if flush and b["bytes"] > MESH_BATCH_BYTES:
-            self.flush_batch()
         return first
 
     def flush_batch(self):

@@ -22,6 +22,11 @@ every page), more than decoding the frame. Arrays that do not fit a slot,
 and everything that is not an array, travel pickled. A worker holds at most
 two items (its two slots), so memory stays a few items per worker.
 
+A worker computes in a thread of its own, and the bridge reads a stage in
+another (`in_own_arena`): glibc then serves their allocations from arenas
+other than the main one, whose scattered free chunks would have each
+allocation copy a page the two processes share.
+
 Determinism: every item is computed by the same code on the same stage,
 whichever process computes it, and arrays arrive byte for byte, so the
 result does not depend on how many processes there are.

@@ -261,7 +261,7 @@ impl Mesh {
     }
 
     /// A mesh with no geometry and no source: it meets nothing (what
-    /// [`Mesh::drop_geometry`] leaves).
+    /// [`Mesh::drop_geometry`] leaves, but for the source).
     pub fn empty() -> Mesh {
         Mesh { source: String::new(), points: Track::Static(vec![]), triangles: vec![], bounds: Track::Static(Aabb::EMPTY) }
     }

@@ -98,8 +98,9 @@ pub const STREAM_MIN_BYTES: usize = 1 << 20;
 /// gathers before it detects them together ([`DetectedInBatches`]): enough
 /// that a batch's detection costs little beside its meshes' reading, few
 /// enough that the batch waiting is a few MB (a mesh of 12 triangles held
-/// costs about 1 KB with its placement; detected and dropped, its
-/// placement alone stays).
+/// costs about 1 KB with its placement; detected, it leaves the scene, or
+/// its records stay without their geometry when it was not among the
+/// scene's last).
 pub const SMALL_BATCH_TRIANGLES: usize = 1 << 16;
 
 /// `USDSTEREO_DETECT_ON_ARRIVAL=0` keeps every mesh [`Read::Detection`]
@@ -146,7 +147,9 @@ pub struct Shot {
 /// together as they arrived ([`SMALL_BATCH_TRIANGLES`] at a time, in a
 /// scene of their own, by [`detect::detect_batch`]: a placement's
 /// violations do not depend on what else the scene holds) and their
-/// geometry dropped.
+/// geometry dropped; a batch that was the scene's last left it, but for
+/// its violating placements, which came back drawing one empty mesh
+/// (`DetectOnArrival::detect_small`).
 #[derive(Clone, Debug, Default)]
 pub struct DetectedInBatches {
     /// Per frame, `[left, right]`: the violations found (placement indices
