@@ -7,6 +7,7 @@ memory instead of the pipe (`SharedBlobs`).
 import json
 import mmap
 import os
+import select
 import struct
 import sys
 
@@ -118,19 +119,34 @@ class SharedBlobs:
         index, or None when it is to go through the pipe."""
         if not self.accepted or not self.MIN_BYTES <= raw.nbytes <= self.SLOT_BYTES:
             return None
+        # The slots the tool has given back are taken back first, and the
+        # lowest free one used: a tool that keeps up then has the bridge
+        # write into the first slots only, and the pages of the others are
+        # never touched (they would count in the bridge's memory).
+        self._take_back(wait=False)
         if not self.free:
             stream.flush()  # the frames naming the slots in use reach the tool first
-            while not self.free:
-                freed = os.read(self.freed_read, self.SLOTS)
-                if not freed:
-                    raise BrokenPipeError("the tool closed the freed-slot pipe")
-                if any(k >= self.SLOTS or k in self.free for k in freed):
-                    raise ProtocolError(f"the tool gave back slots {list(freed)} it does not hold")
-                self.free.extend(freed)
-        slot = self.free.pop(0)
+            self._take_back(wait=True)
+        slot = min(self.free)
+        self.free.remove(slot)
         self.sent += 1
         np.frombuffer(self.memory, np.uint8, raw.nbytes, slot * self.SLOT_BYTES)[...] = np.frombuffer(raw, np.uint8)
         return slot
+
+    def _take_back(self, wait):
+        """Adds the slots the tool has given back to `free`; with `wait`,
+        waits until there is one."""
+        while True:
+            if not wait and not select.select([self.freed_read], [], [], 0)[0]:
+                return
+            freed = os.read(self.freed_read, self.SLOTS)
+            if not freed:
+                raise BrokenPipeError("the tool closed the freed-slot pipe")
+            if any(k >= self.SLOTS or k in self.free for k in freed):
+                raise ProtocolError(f"the tool gave back slots {list(freed)} it does not hold")
+            self.free.extend(freed)
+            if self.free:
+                wait = False
 
 
 # The bridge's SharedBlobs, set by `share_blobs` (its replies only; requests

@@ -281,23 +281,40 @@ def find_rig(stage, path, camera):
             f"{camera}: not a stereo camera (a Camera with stereo:interaxial and stereo:convergenceDistance, "
             "or the parent of a stereoRole left/right camera pair)",
         )
-    search = RigSearch()
-    for prim in Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate):
-        search.visit(prim)
-    return search.result(path)
+    return RigSearch.of(stage).result(path)
 
 
 class RigSearch:
     """`find_rig`'s search of a stage without `--camera`, a prim at a time:
     `visit` every prim of `Usd.PrimRange.Stage` (default predicate), then
-    `result`. `SceneReader.plan_stage` visits them in its own walk, so a
-    read of the geometry walks the stage once, not twice (0.55 s of bench
-    e's 250,000 prims)."""
+    `result`. In one process `SceneReader.plan_stage` visits them in its
+    own walk, so a read of the geometry walks the stage once, not twice
+    (0.55 s of bench e's 250,000 prims); with workers one of them walks
+    (`SearchAside`)."""
 
     __slots__ = ("found", "role_parents", "camera_types")
 
     def __init__(self):
         self.found, self.role_parents, self.camera_types = [], set(), {}
+
+    @staticmethod
+    def of(stage):
+        """The search of every prim of `stage`."""
+        search = RigSearch()
+        for prim in Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate):
+            search.visit(prim)
+        return search
+
+    def paths(self):
+        """What was found, with prim paths (what crosses from a worker)."""
+        return [(what, prim.GetPath().pathString) for what, prim in self.found]
+
+    @staticmethod
+    def from_paths(stage, found):
+        """The search whose `paths()` were `found`, on `stage`."""
+        search = RigSearch()
+        search.found = [(what, stage.GetPrimAtPath(path)) for what, path in found]
+        return search
 
     def visit(self, prim, info=None, name=None):
         """`info`, `name`: the prim's type info and type name, when its
@@ -351,6 +368,37 @@ class RigSearch:
             names = ", ".join(str(c[1].GetPath()) for c in candidates)
             raise BridgeError("camera", f"{path}: several stereo cameras ({names}); choose one with --camera")
         return candidates[0]
+
+
+class SearchAside:
+    """The rig search of a stage whose read is shared with workers: a forked
+    worker searches the stage (`RigSearch.of`) while this process plans its
+    read (`SceneReader.plan_stage(search_aside=...)`), so the plan asks for
+    no type info and no applied schemas per prim (2 to 3 µs of the plan's
+    serial 5 to 8 µs a prim). The worker is forked once the plan has met
+    `FORK_PRIMS` prims: a smaller stage is searched here, after its plan,
+    in less time than a fork costs."""
+
+    FORK_PRIMS = 2000
+
+    def __init__(self, stage):
+        self.stage, self.pending = stage, None
+
+    def start(self):
+        stage = self.stage
+        self.pending = workers.InBackground(lambda: RigSearch.of(stage).paths())
+
+    def result(self, path):
+        """`RigSearch.result` of the whole stage's search."""
+        if self.pending is None:
+            return RigSearch.of(self.stage).result(path)
+        return RigSearch.from_paths(self.stage, self.pending.result()).result(path)
+
+    def close(self):
+        """Ends the worker, if one was started (once `result` is known, or
+        when the plan failed)."""
+        if self.pending is not None:
+            self.pending.close()
 
 
 def _under_generated(prim):
@@ -468,6 +516,26 @@ PrimKind = namedtuple("PrimKind", "imageable xformable gprim mesh point_instance
 # A plain gprim in SceneReader.plan_stage's chunks: its opinions are read
 # by the chunk's reader, from its parent's state.
 Unit = namedtuple("Unit", "prim kind parent_state")
+# The plan's mark for a prim that is not Imageable below a plain gprim (a
+# mesh's GeomSubset): it draws nothing, and its state is found only if one
+# of its descendants is met (SceneReader.plan_stage).
+DEFERRED = ("deferred",)
+
+
+class Pending:
+    """A prim of the plan that only groups others (an Xform, a Scope, a
+    typeless prim: no gprim, instance, point instancer or SkelRoot) whose
+    state is not read by the plan: `parent` is its parent's plan entry
+    ((state, under a SkelRoot, pruned), never under one) or Pending. The
+    reader of a chunk whose units lie below it reads it, once per process
+    (`SceneReader.pending_state`, kept in `resolved`): an asset's
+    transform prims (a Maya export has one above every mesh) are then read
+    on every core, not in the plan's one walk."""
+
+    __slots__ = ("prim", "kind", "parent", "resolved")
+
+    def __init__(self, prim, kind, parent):
+        self.prim, self.kind, self.parent, self.resolved = prim, kind, parent, None
 # What SceneReader._filter says the pass does with a prim.
 VISIT, PASS, PRUNE = "visit", "pass", "prune"
 HIDDEN_PURPOSES = (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy)
@@ -662,6 +730,9 @@ class SceneReader:
         self.time_codes = [Usd.TimeCode(t) for t in times]
         self.caches = [UsdGeom.XformCache(t) for t in self.time_codes]
         self.transforms = 0
+        # (parent path, root path) and the Track `placed_transform` found
+        # for it last (shared, never modified).
+        self.parent_transform = (None, None)
         self.kinds = {}
         self.prototypes = {}
         self.mesh_count = 0
@@ -773,6 +844,27 @@ class SceneReader:
         return False
 
     # -- tracks
+
+    def placed_transform(self, prim, path, root, varies, names):
+        """`transform` of a prim the pass visits (`path`: its path string,
+        `names`: its `opinion_names`). A prim with no xformOpOrder among its
+        opinions has no transform ops of its own (UsdGeomXformable's ops are
+        those its xformOpOrder names, and it has no fallback), so it lies
+        where its parent does: the parent's transform is computed once and
+        shared by the run of siblings that follows (a production asset's
+        meshes carry no ops of their own; an XformCache query costs about
+        20 µs a prim, a fifth of reading a small mesh)."""
+        if "xformOpOrder" in names:
+            return self.transform(prim, root, varies)
+        parent = _parent_path(path)
+        key = (parent, None if root is None else root.GetPath().pathString)
+        if self.parent_transform[0] != key:
+            up = prim.GetParent()
+            at_root = up.IsPseudoRoot() if root is None else up == root
+            # Relative to the root, the root itself does not move.
+            xf = Track(np.identity(4)) if at_root else self.transform(up, root, varies)
+            self.parent_transform = (key, xf)
+        return self.parent_transform[1]
 
     def transform(self, prim, root, varies=None):
         """prim's transform relative to `root` (None: world), per frame if it
@@ -905,7 +997,7 @@ class SceneReader:
             if (root is None or self.on_stage(root)) and self.deforms_inside(prim):
                 self.expand_instance(prim, state, items, root)
                 return True
-            xf = self.transform(prim, root, varies)
+            xf = self.placed_transform(prim, path, root, varies, names)
             for mesh, rel, v, sub in self.prototype_items(prim.GetPrototype()):
                 items.append((mesh, compose(rel, xf), both(v, vis), suffix + sub))
             return True
@@ -956,7 +1048,7 @@ class SceneReader:
         own = None
         for mesh, xf, frames in self.add_gprim(prim, root, path, names, kind.mesh):
             if xf is None:
-                own = own or self.transform(prim, root, varies)
+                own = own or self.placed_transform(prim, path, root, varies, names)
             items.append((mesh, xf if xf is not None else own, vis if frames is None else both(vis, frames), suffix))
 
     def read_stage(self, jobs=None):
@@ -996,67 +1088,133 @@ class SceneReader:
         finally:
             captured.close()
 
-    def plan_stage(self, search=None):
+    def plan_stage(self, search=None, search_aside=None):
         """One Usd.PrimRange pass (pre- and post-visits) over the stage: the
         jobs of `read_stage`. A chunk is a `Chunk` of units (prim, kind, its
         parent's state); a job of its own is (prim, path, kind, state,
         authored names), its filters passed. A plain gprim's own opinions
         and path are left to the chunk's reader; should a child of one be
-        met (a gprim under a gprim), the gprim's state is found then.
+        met that may draw (a gprim under a gprim), the gprim's state is
+        found then (a child that is not Imageable, a mesh's GeomSubset,
+        is passed over: DEFERRED). A prim that only groups others (an
+        Xform, a Scope) is not read either: it is `Pending`, read by the
+        readers of the chunks below it, or by the plan where a job of its
+        own is met below it. So the plan does not prune a hidden group;
+        its gprims are units the readers pass over.
 
         `search`, a `RigSearch`, visits every prim `find_rig`'s walk would:
         the walk then goes on below what it prunes (hidden subtrees, a
-        point instancer's prototypes), planning nothing there."""
+        point instancer's prototypes), planning nothing there. A
+        `SearchAside` is started once the walk has met its FORK_PRIMS
+        prims."""
         jobs, chunk = [], Chunk()
         root = self.stage.GetPseudoRoot()
-        # Pre-visits so far, and the count and depth at the last unit met: a
-        # unit met at the next pre-visit at the same depth is its next
-        # sibling (the last one had no child visited, nothing came between).
-        visits, last_unit = 0, None
-        # Per open prim, ancestors first: (state, under a SkelRoot, pruned),
-        # or the unit tuple of a plain gprim whose state is not read yet.
+        # The depth of the last unit met, while nothing but its descendants
+        # has been met since: a unit met next at that depth is its next
+        # sibling.
+        last_unit = None
+        # Per open prim, ancestors first: (state, under a SkelRoot, pruned);
+        # a prim that only groups, its state not read yet, as Pending; a
+        # plain gprim, its state not read yet, as its Unit, and DEFERRED for
+        # each prim below it (`resolved` reads them when needed).
         stack = [(self.state_above(root, False), False, False)]
+        kinds = self.kinds
+
+        def resolved(k, prim):
+            """stack[k] as (state, under a SkelRoot, pruned), its state read
+            now (`prim`, a descendant of it, was met), and those of the
+            Unit, Pending or DEFERRED entries above it first (never under a
+            SkelRoot)."""
+            entry = stack[k]
+            if isinstance(entry, Unit):
+                u_prim, u_kind, u_parent = entry
+                pruned = False
+                if isinstance(u_parent, Pending):
+                    u_parent, pruned = self.pending_state(u_parent)
+                if pruned:
+                    entry = stack[k] = (u_parent, False, True)
+                else:
+                    state, verdict, _ = self._filter(u_prim, u_prim.GetPath().pathString, u_kind, u_parent, None)
+                    entry = stack[k] = (state, False, verdict is PRUNE)
+            elif isinstance(entry, Pending):
+                state, pruned = self.pending_state(entry)
+                entry = stack[k] = (state, False, pruned)
+            elif entry is DEFERRED:
+                parent_state, _, pruned = resolved(k - 1, prim)
+                if not pruned:
+                    d_prim = prim
+                    for _ in range(len(stack) - k):
+                        d_prim = d_prim.GetParent()
+                    state, verdict, _ = self._filter(d_prim, d_prim.GetPath().pathString, self.kind(d_prim), parent_state, None)
+                    parent_state, pruned = state, verdict is PRUNE
+                entry = stack[k] = (parent_state, False, pruned)
+            return entry
+        fork_at = search_aside.FORK_PRIMS if search_aside is not None else -1
         it = iter(Usd.PrimRange.PreAndPostVisit(root, Usd.PrimDefaultPredicate))
         for prim in it:
             if it.IsPostVisit():
                 stack.pop()
                 continue
-            visits += 1
-            name = None
-            if search is not None:
+            fork_at -= 1
+            if fork_at == 0:
+                search_aside.start()
+            if search is None:
+                name = prim.GetTypeName()
+            else:
                 # One type info for both (its type name too).
                 info = prim.GetPrimTypeInfo()
                 name = info.GetTypeName()
                 search.visit(prim, info, name)
+            kind = kinds.get(name) or self.kind(prim, name)
+            instance = prim.IsInstance()
             top = stack[-1]
-            if isinstance(top, Unit):
-                # A child of a plain gprim (never under a SkelRoot): its
-                # state is the gprim's.
-                u_prim, u_kind, u_parent = top
-                state, verdict, _ = self._filter(u_prim, u_prim.GetPath().pathString, u_kind, u_parent, None)
-                top = stack[-1] = (state, False, verdict is PRUNE)
-            parent_state, under_skel, pruned = top
+            if top is DEFERRED or isinstance(top, Unit):
+                if not kind.imageable and not instance:
+                    # Below a plain gprim, a prim that draws nothing (a
+                    # GeomSubset): nothing is read unless a descendant is
+                    # met, and the gprim's siblings still make one run.
+                    stack.append(DEFERRED)
+                    continue
+                # Anything else below a plain gprim (never under a SkelRoot)
+                # has the gprim's state for its parent's.
+                top = resolved(len(stack) - 1, prim)
+            depth = len(stack)
+            if isinstance(top, Pending):
+                # Below a prim that only groups: a plain gprim or another
+                # grouping prim waits for the readers; anything else has
+                # the states above it read now.
+                groups = not (kind.gprim or kind.point_instancer or kind.skel_root or instance)
+                if not (groups or kind.gprim and not instance):
+                    top = resolved(depth - 1, prim)
+            if isinstance(top, Pending):
+                parent_state, under_skel, pruned = top, False, False
+            else:
+                parent_state, under_skel, pruned = top
             if pruned:
                 stack.append(top)
                 if search is None:
                     it.PruneChildren()
                 continue
-            kind = self.kind(prim, name)
-            if kind.gprim and not under_skel and not prim.IsInstance():
+            if kind.gprim and not under_skel and not instance:
                 unit = Unit(prim, kind, parent_state)
-                chunk.add(unit, last_unit == (visits - 1, len(stack)))
-                last_unit = (visits, len(stack))
+                chunk.add(unit, last_unit == depth)
+                last_unit = depth
                 stack.append(unit)
                 if len(chunk) == SHARD_UNITS:
                     jobs.append(chunk)
                     chunk = Chunk()
                 continue
+            if last_unit is not None and depth <= last_unit:
+                last_unit = None  # the last unit's next sibling is not a unit
+            if not (under_skel or kind.gprim or kind.point_instancer or kind.skel_root or instance):
+                stack.append(Pending(prim, kind, top))
+                continue
             path = prim.GetPath().pathString
             state, verdict, names = self._filter(prim, path, kind, parent_state, None)
-            own_job = verdict is VISIT and (kind.gprim or kind.point_instancer or kind.skel_root or prim.IsInstance())
+            own_job = verdict is VISIT and (kind.gprim or kind.point_instancer or kind.skel_root or instance)
             # Nothing below is planned: hidden, or read with the job (a
             # point instancer's prototypes, an instance's prototype).
-            closed = verdict is PRUNE or (own_job and (kind.point_instancer or prim.IsInstance()))
+            closed = verdict is PRUNE or (own_job and (kind.point_instancer or instance))
             stack.append((state, under_skel or kind.skel_root, closed))
             if closed and search is None:
                 it.PruneChildren()
@@ -1116,9 +1274,30 @@ class SceneReader:
             self.capture = None
             self.mesh_count, self.stats, self.batch = saved
 
+    def pending_state(self, entry):
+        """(state, pruned) of a `Pending` prim, its own opinions read over its
+        parent's state (its Pending ancestors' read first); once."""
+        if entry.resolved is None:
+            parent = entry.parent
+            if isinstance(parent, Pending):
+                parent_state, pruned = self.pending_state(parent)
+            else:
+                parent_state, _, pruned = parent
+            if pruned:
+                entry.resolved = (parent_state, True)
+            else:
+                prim = entry.prim
+                state, verdict, _ = self._filter(prim, prim.GetPath().pathString, entry.kind, parent_state, None)
+                entry.resolved = (state, verdict is PRUNE)
+        return entry.resolved
+
     def read_unit(self, unit, items):
         """One unit of a chunk: its opinions, then what it draws."""
         prim, kind, parent = unit
+        if isinstance(parent, Pending):
+            parent, pruned = self.pending_state(parent)
+            if pruned:
+                return
         path = prim.GetPath().pathString
         state, verdict, names = self._filter(prim, path, kind, parent, None)
         if verdict is VISIT:
@@ -1808,9 +1987,18 @@ def read_scene(out, request):
         # two), and what lies below it is left out of the plan.
         jobs = None
         if camera is None and not reader.include_generated:
-            search = RigSearch()
-            jobs = reader.plan_stage(search)
-            rig, rig_prims = rig_message(w, search.result(path), times)
+            if workers.processes() > 1:
+                aside = SearchAside(stage)
+                try:
+                    jobs = reader.plan_stage(search_aside=aside)
+                    found = aside.result(path)
+                finally:
+                    aside.close()
+            else:
+                search = RigSearch()
+                jobs = reader.plan_stage(search)
+                found = search.result(path)
+            rig, rig_prims = rig_message(w, found, times)
             jobs = reader.without(jobs, rig_prims)
         else:
             rig, rig_prims = read_rig(w, stage, path, camera, times)

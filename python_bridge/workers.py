@@ -1,7 +1,9 @@
 """Forked worker processes for the bridge's heavy reading: skinning a
 character's frames (`skinning.SkinnedFrames.blocks`), reading an FX
 cache's frames (`SceneReader.add_mesh`) and the chunks of a stage of many
-gprims (`SceneReader.read_stage`), spread over the cores.
+gprims (`SceneReader.read_stage`), spread over the cores; and one piece of
+work beside this process's own (`InBackground`: the rig search while the
+read is planned, `SearchAside`).
 
 pxr's Python bindings hold the GIL and the work they do per frame (UsdSkel's
 SkinPoints, a crate file's decompression) runs on one core
@@ -112,6 +114,40 @@ def in_order(compute, count, borrowed=False):
             w.wait()
         if froze:
             gc.unfreeze()
+
+
+class InBackground:
+    """`compute()` in a forked worker, started now, while this process goes
+    on (`result` waits for it, raising what it raised); with one process
+    (`processes()`), computed here when `result` asks. The result must
+    pickle. While the worker runs, what exists now is left out of the
+    collector's passes, as in `in_order`. `close` ends it (waited for),
+    whether or not its result was asked for."""
+
+    def __init__(self, compute):
+        self.compute, self.worker, self.froze = compute, None, False
+        if processes() > 1:
+            self.froze = gc.get_freeze_count() == 0
+            if self.froze:
+                gc.freeze()
+            self.worker = _Worker(lambda _: compute(), range(1), [], False)
+
+    def result(self):
+        if self.worker is None:
+            return self.compute()
+        try:
+            return self.worker.next()
+        finally:
+            self.close()
+
+    def close(self):
+        if self.worker is not None:
+            self.worker.close()
+            self.worker.wait()
+            self.worker = None
+            if self.froze:
+                gc.unfreeze()
+        self.compute = None
 
 
 def is_borrowed(array):
@@ -285,7 +321,7 @@ class _Worker:
         try:
             packed = pickle.load(self.pipe)
         except EOFError:
-            raise WorkerFailed("a per-frame worker of the bridge stopped short (see the lines above)") from None
+            raise WorkerFailed("a worker of the bridge stopped short (see the lines above)") from None
         if isinstance(packed, _Raised):
             raise packed.error
         slot = self.slots[self.received % len(self.slots)]

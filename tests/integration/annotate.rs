@@ -326,15 +326,63 @@ fn timings_are_written_for_every_command_that_reads_a_stage() {
     }
 }
 
+/// With workers the rig is searched for in a forked worker while the read
+/// is planned (`SearchAside`, on stages of 2,000 prims or more). Behind a
+/// crowd of 2,500 prims, the rig it finds and its refusals (two stereo
+/// cameras, a StereoCameraAPI on an Xform) are those of one process.
+#[test]
+fn the_rig_searched_aside_is_the_one_a_single_process_finds() {
+    let dir = tempdir();
+    let second = "def Camera \"Other\" (\n        prepend apiSchemas = [\"StereoCameraAPI\"]\n    )\n    {\n        float stereo:interaxial = 0.065\n        float stereo:convergenceDistance = 5\n    }\n";
+    let misapplied = "def Xform \"Wrong\" (\n        prepend apiSchemas = [\"StereoCameraAPI\"]\n    )\n    {\n    }\n";
+    for (name, extra, refusal) in [
+        ("crowded.usda", "", None),
+        ("two_rigs.usda", second, Some("several stereo cameras (/World/Rig/Mount/Cam, /World/Other)")),
+        ("misapplied.usda", misapplied, Some("/World/Wrong: StereoCameraAPI is on a Xform prim")),
+    ] {
+        let stage = rig_with(dir.path(), name, "inherited", 2500, extra);
+        let runs: Vec<(Run, Vec<u8>)> = ["1", "2"]
+            .iter()
+            .map(|processes| {
+                let layer = dir.path().join(format!("{name}.{processes}.stereo.usda"));
+                let mut r = usdstereo_env(["annotate", stage.to_str().unwrap(), "-o", layer.to_str().unwrap()], &[("USDSTEREO_BRIDGE_PROCESSES", processes)]);
+                r.stdout = r.stdout.replace(layer.to_str().unwrap(), "LAYER");
+                let bytes = std::fs::read(&layer).unwrap_or_default();
+                (r, bytes)
+            })
+            .collect();
+        let ((one, one_layer), (two, two_layer)) = (&runs[0], &runs[1]);
+        assert_eq!((one.code, &one.stdout, &one.stderr), (two.code, &two.stdout, &two.stderr), "{name}: two processes answered otherwise than one");
+        match refusal {
+            None => {
+                one.ok();
+                assert!(!one_layer.is_empty() && one_layer == two_layer, "{name}: two processes wrote another layer than one");
+                assert!(one.stdout.contains("camera /World/Rig/Mount/Cam"), "{name}: {}", one.stdout);
+            }
+            Some(line) => {
+                assert_eq!(one.code, 2, "{name}: {}", one.stderr);
+                assert!(one.stderr.contains(line), "{name}: {}", one.stderr);
+            }
+        }
+    }
+}
+
 /// A stage with a stereo camera two prims below /World/Rig (its
 /// `visibility` as given), a quad child of the camera at the left frame
 /// edge, and a box at the left frame edge in front of the screen.
 fn rig_under(dir: &Path, name: &str, visibility: &str) -> std::path::PathBuf {
+    rig_with(dir, name, visibility, 0, "")
+}
+
+/// [`rig_under`] with `crowd` empty Xforms under /World/Crowd before the
+/// rig, and `extra` prims of /World after the box.
+fn rig_with(dir: &Path, name: &str, visibility: &str, crowd: usize, extra: &str) -> std::path::PathBuf {
     let quad = |x0: f64, x1: f64, z: f64| {
         format!("int[] faceVertexCounts = [4]\n        int[] faceVertexIndices = [0, 1, 2, 3]\n        point3f[] points = [({x0}, -0.1, {z}), ({x1}, -0.1, {z}), ({x1}, 0.1, {z}), ({x0}, 0.1, {z})]")
     };
+    let crowd: String = (0..crowd).map(|k| format!("        def Xform \"C{k}\" {{}}\n")).collect();
     let text = format!(
-        "#usda 1.0\n(\n    startTimeCode = 1\n    endTimeCode = 2\n    upAxis = \"Y\"\n    metersPerUnit = 1\n)\n\ndef Xform \"World\"\n{{\n    def Xform \"Rig\"\n    {{\n        token visibility = \"{visibility}\"\n        def Xform \"Mount\"\n        {{\n        def Camera \"Cam\" (\n            prepend apiSchemas = [\"StereoCameraAPI\"]\n        )\n        {{\n            float focalLength = 35\n            float horizontalAperture = 36\n            float verticalAperture = 20.25\n            float2 clippingRange = (0.1, 1000)\n            float stereo:interaxial = 0.065\n            float stereo:convergenceDistance = 5\n            def Mesh \"Lens\"\n            {{\n        {}\n            }}\n        }}\n        }}\n    }}\n    def Mesh \"Box\"\n    {{\n        {}\n    }}\n}}\n",
+        "#usda 1.0\n(\n    startTimeCode = 1\n    endTimeCode = 2\n    upAxis = \"Y\"\n    metersPerUnit = 1\n)\n\ndef Xform \"World\"\n{{\n    def Scope \"Crowd\"\n    {{\n{crowd}    }}\n    def Xform \"Rig\"\n    {{\n        token visibility = \"{visibility}\"\n        def Xform \"Mount\"\n        {{\n        def Camera \"Cam\" (\n            prepend apiSchemas = [\"StereoCameraAPI\"]\n        )\n        {{\n            float focalLength = 35\n            float horizontalAperture = 36\n            float verticalAperture = 20.25\n            float2 clippingRange = (0.1, 1000)\n            float stereo:interaxial = 0.065\n            float stereo:convergenceDistance = 5\n            def Mesh \"Lens\"\n            {{\n        {}\n            }}\n        }}\n        }}\n    }}\n    def Mesh \"Box\"\n    {{\n        {}\n    }}\n    {extra}}}\n",
         quad(-0.3, -0.2, -0.5),
         quad(-1.2, -0.9, -2.0)
     );

@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """Writes a shot whose drawn prims depend on what ancestors hand down:
 purpose, visibility and transform, through typeless prims, blocked and
-ignored opinions, animated visibility and unused animated ops.
+ignored opinions, animated visibility and unused animated ops, meshes
+with no transform ops of their own beside one with its own, and meshes
+with GeomSubsets and meshes below them, and a mesh below a prim the tool
+marks as its own.
 
     .venv/bin/python tests/support/make_inherited_shot.py OUT_DIR [--crowd N [--bad-curve]]
 
@@ -130,6 +133,34 @@ def main():
     drawn.append(copy(stage, "/World/Pass/Slide/Typeless/Van", VAN))
     # A gprim under a gprim: its parent's transform, then its own.
     drawn.append(copy(stage, "/World/Pass/Slide/Typeless/Van/Van", VAN))
+    # A run of siblings under a moving parent: a mesh with no transform ops
+    # of its own lies where its parent does, the one between them with its
+    # own animated translate does not.
+    x = UsdGeom.Xform.Define(stage, "/World/Pass/Row")
+    op = x.AddTranslateOp()
+    op.Set((0.0, 0.0, 0.0), first)
+    op.Set((-50.0, 0.0, 200.0), first + 40)
+    for name, source in (("Van", VAN), ("Truck", TRUCK), ("VanAfter", VAN)):
+        drawn.append(copy(stage, f"/World/Pass/Row/{name}", source))
+    # A mesh's GeomSubsets draw nothing. A mesh below a typeless prim below
+    # a mesh has both meshes' states (the typeless prim's purpose is no
+    # opinion): drawn below a drawn mesh, hidden below a hidden one.
+    UsdGeom.Scope.Define(stage, "/World/Pass/Subsets")
+    for name, visible in (("Van", True), ("HiddenVan", False)):
+        van = copy(stage, f"/World/Pass/Subsets/{name}", VAN)
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(van))
+        if not visible:
+            mesh.CreateVisibilityAttr("invisible")
+        for k in range(2):
+            UsdGeom.Subset.Define(stage, f"{van}/Part{k}").CreateIndicesAttr(list(range(k, 12, 2)))
+        loose = stage.DefinePrim(f"{van}/Loose")
+        loose.CreateAttribute("purpose", Sdf.ValueTypeNames.Token).Set("guide")
+        (drawn if visible else hidden).extend([van, copy(stage, f"{van}/Loose/Van", VAN)])
+    # What the tool generated (its customData mark) is never drawn, nor
+    # anything below it.
+    x = UsdGeom.Xform.Define(stage, "/World/Pass/Generated")
+    x.GetPrim().SetCustomData({"usdstereo:generated": True})
+    hidden.append(copy(stage, "/World/Pass/Generated/Van", VAN))
     # Points and topology animated, as an FX cache's: read on every frame
     # (and, in a crowd, left out of its chunk and streamed).
     drawn.append(morphing_copy(stage, "/World/Pass/Morph", first))

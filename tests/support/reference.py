@@ -500,8 +500,9 @@ def _skip(prim):
         return True
     q = prim
     while q and not q.IsPseudoRoot():
-        cd = q.GetCustomDataByKey("usdstereo:generated")
-        if cd is True:
+        # The key holds a ':', which GetCustomDataByKey reads as a key path
+        # (a nested dictionary): the tool writes it as one flat key.
+        if q.GetCustomData().get("usdstereo:generated") is True or q.GetCustomDataByKey("usdstereo:generated") is True:
             return True
         q = q.GetParent()
     return False
