@@ -34,6 +34,18 @@ scene_d.usdc, scene_e.usdc (issue 16)
     Written with Sdf directly (the Usd API would take minutes). `--count`
     scales them for bench/scaling.py.
 
+scene_f.usdc, f_assets/asset00.usdc .. asset49.usdc (issue 16)
+    A set made as a studio's is: 2,500 Xforms, each placed by its own
+    translate, referencing one of 50 asset files (not instanced); an asset
+    is an Xform holding a `geo` Scope of 10 meshes (boxes of 192 triangles,
+    their own heights, side by side) with no transform ops of their own and
+    two GeomSubsets each (alternate faces). 25,000 meshes, 4.8 M triangles,
+    80,000 prims.
+scene_g.usdc, g_assets/asset00.usdc .. asset49.usdc (issue 16)
+    The same set as a Maya export writes it: each mesh below an Xform of
+    its own that carries the mesh's translate (Maya's transform and shape
+    nodes). 25,000 meshes, 105,000 prims.
+
 The numbers that matter (buildings, triangles) are printed by the tool.
 """
 import argparse
@@ -347,12 +359,87 @@ def write_many_prims(path, shot_name, count, cuts, group):
 
 
 MANY_PRIMS = {"d": (25_000, 4, None), "e": (250_000, 1, 1000)}
+# Scenes f and g: asset files, placements, meshes per asset, GeomSubsets per mesh.
+PRODUCTION_SET = (50, 2_500, 10, 2)
+
+
+def write_production_set(path, shot_name, assets, placements, meshes, subsets, transform_per_mesh=False):
+    """Scene f (see the module docs): `placements` Xforms over the shot's
+    area referencing `assets` asset files (written into f_assets/ beside
+    `path`, g_assets/ with `transform_per_mesh`) of `meshes` meshes, each
+    with `subsets` GeomSubsets; with `transform_per_mesh` (scene g) each
+    mesh is the child of an Xform that carries its place."""
+    rng = np.random.default_rng(6)
+    base, counts, indices = box_mesh(4)
+    folder = os.path.join(os.path.dirname(path), "g_assets" if transform_per_mesh else "f_assets")
+    os.makedirs(folder, exist_ok=True)
+    faces = np.arange(len(counts), dtype=np.int32)
+    for a in range(assets):
+        layer = Sdf.Layer.CreateNew(os.path.join(folder, f"asset{a:02d}.usdc"))
+        with Sdf.ChangeBlock():
+            for prim_path, type_name in (("/Asset", "Xform"), ("/Asset/geo", "Scope")):
+                spec = Sdf.CreatePrimInLayer(layer, prim_path)
+                spec.specifier, spec.typeName = Sdf.SpecifierDef, type_name
+            for m in range(meshes):
+                offset = np.array([m - meshes / 2, 0, 0], np.float32)
+                mesh_path = f"/Asset/geo/part{m}"
+                if transform_per_mesh:
+                    xform = Sdf.CreatePrimInLayer(layer, mesh_path)
+                    xform.specifier, xform.typeName = Sdf.SpecifierDef, "Xform"
+                    Sdf.AttributeSpec(xform, "xformOp:translate", Sdf.ValueTypeNames.Double3).default = Gf.Vec3d(*map(float, offset))
+                    Sdf.AttributeSpec(xform, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Sdf.VariabilityUniform).default = \
+                        Vt.TokenArray(["xformOp:translate"])
+                    mesh_path, offset = f"{mesh_path}/part{m}Shape", np.zeros(3, np.float32)
+                mesh = Sdf.CreatePrimInLayer(layer, mesh_path)
+                mesh.specifier, mesh.typeName = Sdf.SpecifierDef, "Mesh"
+                pts = base * np.array([0.8, rng.uniform(0.5, 4.0), 0.8], np.float32) + offset
+                Sdf.AttributeSpec(mesh, "points", Sdf.ValueTypeNames.Point3fArray).default = Vt.Vec3fArray.FromNumpy(pts)
+                Sdf.AttributeSpec(mesh, "faceVertexCounts", Sdf.ValueTypeNames.IntArray).default = Vt.IntArray.FromNumpy(counts)
+                Sdf.AttributeSpec(mesh, "faceVertexIndices", Sdf.ValueTypeNames.IntArray).default = Vt.IntArray.FromNumpy(indices)
+                for k in range(subsets):
+                    sub = Sdf.CreatePrimInLayer(layer, f"{mesh_path}/subset{k}")
+                    sub.specifier, sub.typeName = Sdf.SpecifierDef, "GeomSubset"
+                    Sdf.AttributeSpec(sub, "indices", Sdf.ValueTypeNames.IntArray).default = Vt.IntArray.FromNumpy(faces[k::subsets])
+                    Sdf.AttributeSpec(sub, "elementType", Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform).default = "face"
+        layer.defaultPrim = "Asset"
+        layer.Save()
+    layer = Sdf.Layer.CreateNew(path)
+    layer.subLayerPaths.append("./" + shot_name)
+    layer.startTimeCode, layer.endTimeCode, layer.timeCodesPerSecond = F0, F1, FPS
+    side = int(math.ceil(math.sqrt(placements)))
+    pitch = 240.0 / side
+    with Sdf.ChangeBlock():
+        Sdf.CreatePrimInLayer(layer, "/World").specifier = Sdf.SpecifierOver
+        spec = Sdf.CreatePrimInLayer(layer, "/World/Set")
+        spec.specifier, spec.typeName = Sdf.SpecifierDef, "Xform"
+        for k in range(placements):
+            spec = Sdf.CreatePrimInLayer(layer, f"/World/Set/A{k:05d}")
+            spec.specifier, spec.typeName = Sdf.SpecifierDef, "Xform"
+            spec.referenceList.Prepend(Sdf.Reference(f"./{os.path.basename(folder)}/asset{k % assets:02d}.usdc"))
+            Sdf.AttributeSpec(spec, "xformOp:translate", Sdf.ValueTypeNames.Double3).default = \
+                Gf.Vec3d(-120.0 + pitch * (k % side + 0.5), 0.0, -300.0 + pitch * (k // side + 0.5))
+            Sdf.AttributeSpec(spec, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Sdf.VariabilityUniform).default = \
+                Vt.TokenArray(["xformOp:translate"])
+    layer.Save()
+    return placements * meshes, placements * meshes * 2 * len(counts)
+
+
+MANY_PRIM_SCENES = ("d", "e", "f", "g")
+
+
+def write_many_prim_scene(out, scene):
+    """Writes scene d, e, f or g (the module docs) into `out`, beside
+    shot_camera.usda; returns its meshes and triangles."""
+    path = os.path.join(out, f"scene_{scene}.usdc")
+    if scene in MANY_PRIMS:
+        return write_many_prims(path, "shot_camera.usda", *MANY_PRIMS[scene])
+    return write_production_set(path, "shot_camera.usda", *PRODUCTION_SET, transform_per_mesh=scene == "g")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(HERE, "out"))
-    ap.add_argument("--only", default="shot,a,b,c,d,e", help="comma list of shot, a, b, c, d, e")
+    ap.add_argument("--only", default="shot,a,b,c,d,e,f,g", help="comma list of shot, a, b, c, d, e, f, g")
     ap.add_argument("--force", action="store_true", help="rewrite existing files")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
@@ -376,9 +463,9 @@ def main():
         if need("scene_c.usdc"):
             write_scene_c(p("scene_c.usdc"), "proto_rock.usdc", "shot_camera.usda")
             print(f"wrote {p('scene_c.usdc')}: 5000 PointInstancer + 500 native instances")
-    for scene, (count, cuts, group) in MANY_PRIMS.items():
+    for scene in MANY_PRIM_SCENES:
         if scene in want and need(f"scene_{scene}.usdc"):
-            n, t = write_many_prims(p(f"scene_{scene}.usdc"), "shot_camera.usda", count, cuts, group)
+            n, t = write_many_prim_scene(a.out, scene)
             print(f"wrote {p(f'scene_{scene}.usdc')}: {n} meshes, {t} triangles")
     return 0
 
