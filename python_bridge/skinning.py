@@ -165,7 +165,7 @@ class SkinnedFrames:
         """Frames `start ..` as consecutive f32 [c, n, 3] blocks of
         `per_block` frames (the last may be shorter), in order; needs
         `shape` (a fixed point count). The blocks are skinned by this
-        process and forked workers in turn (`workers.in_order`), each by
+        process and forked workers, whichever is free (`workers.in_order`), each by
         pxr's UsdSkel as `frame` does: the binding holds the GIL and runs
         on one core, so processes are what spread it. A block is valid
         until the next is asked for (a worker's is a view of its shared

@@ -54,7 +54,7 @@ STEREO_ATTRS = {
 # Batches of mesh data are flushed at about this size, so memory stays flat.
 BATCH_BYTES = 16 << 20
 # A mesh read on every frame with at least this many points (on the first
-# frame) is read by forked workers in turn (`workers.in_order`): below it,
+# frame) is read by forked workers too (`workers.in_order`): below it,
 # a fork costs more than the frames' decoding.
 PARALLEL_MIN_POINTS = 20_000
 # A `meshes` batch of small meshes is sent at about this size: the tool holds
@@ -1063,8 +1063,9 @@ class SceneReader:
         lists its jobs: a run of up to SHARD_UNITS plain gprims (no
         instance, none under a SkelRoot) is a chunk; anything else that
         draws (an instance, a point instancer, a skinned character) is a job
-        of its own. Chunks are read by this process and forked workers in
-        turn (`workers.in_order`), each into a `Captured` record of the
+        of its own. Chunks are read by this process and forked workers,
+        each taking the next when it is free (`workers.in_order`), each
+        into a `Captured` record of the
         meshes and placements it found, which this process replays; it does
         the other jobs itself, in the walk's order, and reads in its place
         a unit a chunk left to it (one read on more than one frame, whose
@@ -1506,7 +1507,7 @@ class SceneReader:
             return frame(first if k == 0 else attrs[0].Get(self.time_codes[i]) if attrs[0] else None, topology(i))
         if len(frames) > 1 and len(first or []) >= PARALLEL_MIN_POINTS:
             # A big mesh read on every frame (an FX cache): pxr decodes each
-            # frame on one core, so forked workers read frames in turn.
+            # frame on one core, so forked workers read frames too.
             return self.emit_frames(path, color, left_handed, workers.in_order(read, len(frames), borrowed=True))
         return self.emit_frames(path, color, left_handed, (read(k) for k in range(len(frames))))
 

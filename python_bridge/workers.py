@@ -9,8 +9,9 @@ pxr's Python bindings hold the GIL and the work they do per frame (UsdSkel's
 SkinPoints, a crate file's decompression) runs on one core
 (docs/PLATFORM.md), so threads do not pay: processes do. A worker is a
 fork of the bridge taken when the work starts, so it has the composed stage
-and every query already made; it computes its share of the items, in order,
-and hands each to this process. It never writes to the protocol stream and
+and every query already made; whenever it is free it claims the next item
+no process has claimed (`_Claims`), computes it and hands it to this
+process, which yields the items in order. It never writes to the protocol stream and
 ends with `os._exit` (nothing of the bridge's runs in it after its work).
 
 How an item travels: its numpy arrays are copied into one of the worker's
@@ -33,10 +34,14 @@ Determinism: every item is computed by the same code on the same stage,
 whichever process computes it, and arrays arrive byte for byte, so the
 result does not depend on how many processes there are.
 """
+import fcntl
 import gc
+import itertools
 import mmap
 import os
 import pickle
+import select
+import struct
 import threading
 
 import numpy as np
@@ -82,38 +87,178 @@ class WorkerFailed(Exception):
 
 
 def in_order(compute, count, borrowed=False):
-    """Yields `compute(i)` for i in 0 .. count-1, in order; item i is
-    computed by process `i % P` of P (`processes()`, fewer when there are
-    fewer items), this one doing items 0, P, 2P, ... Items must pickle; the
-    numpy arrays in them (as they are, or inside tuples and lists) arrive as
-    arrays of this process. With `borrowed`, a worker's arrays are
-    read-only views of its shared slot instead of copies, valid only until
-    the next item is asked for (a caller that sends each item on before
-    the next saves a copy). An exception `compute` raises in a worker is
-    raised here when its item is asked for (as a `WorkerFailed` naming it
-    if it does not pickle); a worker that dies is a `WorkerFailed`."""
+    """Yields `compute(i)` for i in 0 .. count-1, in order, computed by
+    this process and up to P - 1 forked workers (P: `processes()`, fewer
+    when there are fewer items). Items must pickle; the numpy arrays in
+    them (as they are, or inside tuples and lists) arrive as arrays of this
+    process. With `borrowed`, a worker's arrays are read-only views of its
+    shared slot instead of copies, valid only until the next item is asked
+    for (a caller that sends each item on before the next saves a copy).
+    An exception `compute` raises is raised here when its item is asked
+    for (as a `WorkerFailed` naming it if it does not pickle, in a
+    worker); a worker that dies is a `WorkerFailed`.
+
+    Who computes what (`_Claims`): each process claims the lowest item not
+    yet claimed, when it is free to compute one, so a process that also
+    does other work between items (this one sends each item on) computes
+    fewer of them, and none waits for another while items are left. When
+    the item this process needs next is being computed by a worker, it
+    computes a later one meanwhile, and between items it takes what the
+    workers have sent, so their slots are free again (`HELD` items at
+    most; when `borrowed`, one computed here and none taken early: those
+    are large frames, each sent on before the next is asked for)."""
     p = min(processes(), count)
-    workers = []
+    if p <= 1:
+        for i in range(count):
+            yield compute(i)
+        return
+    claims = _Claims(count)
+    workers = {}  # claimer number -> _Worker, while it has items to hand over
+    finished = []  # the others, waited for at the end
     # The collector would write to every object the workers inherit (and
     # so copy each page of them into each worker): what exists now is left
     # out of its passes, here and in the workers (once, for nested calls).
-    froze = p > 1 and gc.get_freeze_count() == 0
+    froze = gc.get_freeze_count() == 0
     if froze:
         gc.freeze()
-    for k in range(1, p):
-        workers.append(_Worker(compute, range(k, count, p), [w.pipe for w in workers] + [w.freed for w in workers], borrowed))
+
+    # Items computed here early, or received early from a worker: item ->
+    # (computed, value or exception); at most HELD (borrowed: one computed
+    # here, none received early, since each borrowed item is sent on
+    # before the next is asked for).
+    got = {}
+
+    def receive(worker):
+        """The worker's next frame (its lowest item not received) into `got`;
+        a worker that has handed over every item it will claim is done."""
+        frame = worker.next(at_end=None)
+        if frame is None:
+            # It ended: it found no item left to claim after its last one.
+            if worker.received < claims.claimed_by(worker.who):
+                raise WorkerFailed("a worker of the bridge stopped short (see the lines above)")
+        else:
+            j, ok, value = frame
+            got[j] = (ok, value)
+        if frame is None or (not claims.left() and worker.received == claims.claimed_by(worker.who)):
+            workers.pop(worker.who).close()
+            finished.append(worker)
+
+    def drain():
+        # What the workers have sent is taken as soon as this process is
+        # between items, freeing their slots: a worker then never waits
+        # for this one to finish an item of its own.
+        if borrowed:
+            return
+        for w in list(workers.values()):
+            while len(got) < HELD and w.who in workers and w.ready():
+                receive(w)
+
+    for who in range(1, p):
+        open_pipes = [f for w in workers.values() for f in (w.pipe, w.freed)]
+        workers[who] = _Worker(compute, claims.for_worker(who), open_pipes, borrowed)
+        workers[who].who = who
     try:
         for i in range(count):
-            yield compute(i) if i % p == 0 else workers[i % p - 1].next()
+            while i not in got:
+                owner = claims.claim(i)
+                if owner == _Claims.HERE:
+                    got[i] = (True, compute(i))
+                    break
+                worker = workers[owner]
+                if len(got) < (1 if borrowed else HELD) and not worker.ready():
+                    # Item i is being computed: a later one is, here, meanwhile.
+                    j = claims.claim()
+                    if j is not None:
+                        try:
+                            got[j] = (True, compute(j))
+                        except Exception as e:
+                            got[j] = (False, e)
+                        drain()
+                        continue
+                receive(worker)
+            ok, value = got.pop(i)
+            if not ok:
+                raise value
+            yield value
+            drain()
     finally:
         # Every pipe first, then the waits: a worker blocked on a full pipe
         # ends (broken pipe) once its reader is gone.
-        for w in workers:
+        for w in workers.values():
             w.close()
-        for w in workers:
+        for w in list(workers.values()) + finished:
             w.wait()
+        claims.close()
         if froze:
             gc.unfreeze()
+
+
+# Items `in_order` holds before they are due: computed here while a
+# worker computes the one due, or received from a worker early.
+HELD = 4
+
+
+class _Claims:
+    """Which process computes each item of `in_order`: the lowest item not
+    yet claimed and each item's claimer, in a mapping the bridge and its
+    workers share; a claim holds a POSIX record lock on its file, which the
+    kernel gives up if its holder dies. This process is claimer HERE."""
+
+    HERE = 0
+
+    def __init__(self, count):
+        self.count = count
+        self.file = os.memfd_create("usdstereo-claims") if hasattr(os, "memfd_create") else _temporary_fd()
+        size = 8 + 4 * count
+        os.ftruncate(self.file, size)
+        self.memory = mmap.mmap(self.file, size)
+        self.next_item = np.frombuffer(self.memory, np.int64, 1, 0)
+        self.owners = np.frombuffer(self.memory, np.int32, count, 8)
+
+    def claim(self, i=None, who=HERE):
+        """With `i` (the next item this process needs): claims it for `who`
+        if it is not claimed yet and returns `who`, else returns its
+        claimer. Without: claims the lowest item not claimed for `who`
+        and returns it (None when none is left)."""
+        fcntl.lockf(self.file, fcntl.LOCK_EX)
+        try:
+            n = int(self.next_item[0])
+            if i is not None and i < n:
+                return int(self.owners[i])
+            if n >= self.count:
+                return None
+            self.owners[n], self.next_item[0] = who, n + 1
+            return who if i is not None else n
+        finally:
+            fcntl.lockf(self.file, fcntl.LOCK_UN)
+
+    def left(self):
+        return int(self.next_item[0]) < self.count
+
+    def close(self):
+        self.next_item = self.owners = None  # the views first: a mapping with views cannot close
+        self.memory.close()
+        os.close(self.file)
+
+    def claimed_by(self, who):
+        """How many items `who` has claimed."""
+        return int(np.count_nonzero(self.owners[:int(self.next_item[0])] == who))
+
+    def for_worker(self, who):
+        """The items worker `who` claims, one each time it is free."""
+        while True:
+            i = self.claim(who=who)
+            if i is None:
+                return
+            yield i
+
+
+def _temporary_fd():
+    import tempfile
+    f = tempfile.TemporaryFile()
+    fd = os.dup(f.fileno())
+    f.close()
+    return fd
 
 
 class InBackground:
@@ -136,9 +281,12 @@ class InBackground:
         if self.worker is None:
             return self.compute()
         try:
-            return self.worker.next()
+            _, ok, value = self.worker.next()
         finally:
             self.close()
+        if not ok:
+            raise value
+        return value
 
     def close(self):
         if self.worker is not None:
@@ -168,16 +316,23 @@ class _Raised:
         self.error = error
 
 
-def _send_raised(error, out):
-    """Sends `error` to the bridge: itself if it pickles, else a
-    WorkerFailed naming it (its traceback on stderr)."""
+def _send_raised(i, error, out):
+    """Sends `error`, raised computing item `i`, to the bridge: itself if it
+    pickles, else a WorkerFailed naming it (its traceback on stderr)."""
     try:
-        data = pickle.dumps(_Raised(error), protocol=pickle.HIGHEST_PROTOCOL)
+        data = pickle.dumps((i, _Raised(error)), protocol=pickle.HIGHEST_PROTOCOL)
         pickle.loads(data)  # an exception with its own arguments may not come back
     except Exception:
         import traceback
         traceback.print_exception(error)
-        data = pickle.dumps(_Raised(WorkerFailed(f"{type(error).__name__}: {error}")), protocol=pickle.HIGHEST_PROTOCOL)
+        data = pickle.dumps((i, _Raised(WorkerFailed(f"{type(error).__name__}: {error}"))), protocol=pickle.HIGHEST_PROTOCOL)
+    _send_frame(data, out)
+
+
+def _send_frame(data, out):
+    """One frame to the bridge (`_Worker`), flushed at once: the bridge is
+    waiting for its last bytes."""
+    out.write(struct.pack("<Q", len(data)))
     out.write(data)
     out.flush()
 
@@ -258,6 +413,11 @@ def in_own_arena(work):
 
 
 class _Worker:
+    """One forked worker: computes the items `items` yields (claimed as it
+    is free to compute each, `_Claims.for_worker`), in that order, each into
+    the next of its two slots, and sends each as a frame: its pickled size
+    (8 bytes, little-endian), then the pickle."""
+
     def __init__(self, compute, items, earlier_pipes, borrowed):
         # Two slots: the worker fills one while this process empties the
         # other. A token on `freed` gives a slot back, in turn.
@@ -278,7 +438,7 @@ class _Worker:
             os._exit(in_own_arena(lambda: self._serve(compute, items, write_end, freed_read)))
         os.close(write_end)
         os.close(freed_read)
-        self.pipe = os.fdopen(read_end, "rb", buffering=1 << 16)
+        self.pipe = os.fdopen(read_end, "rb", buffering=0)
         self.freed = os.fdopen(freed_write, "wb", buffering=0)
         self.received = 0
         # Borrowed: the slot of the item last handed out, freed when the
@@ -286,27 +446,28 @@ class _Worker:
         self.borrowed, self.lent = borrowed, False
 
     def _serve(self, compute, items, write_end, freed_read):
-        """The worker's loop: computes its items in order, each into the next
-        free slot, and sends them; its exit code."""
+        """The worker's loop: waits for a free slot, takes its next item,
+        computes it into the slot and sends it; its exit code."""
         code = 0
+        items = iter(items)
         try:
             with os.fdopen(write_end, "wb", buffering=1 << 16) as out:
-                for n, i in enumerate(items):
+                for n in itertools.count():
                     if not os.read(freed_read, 1):
                         raise BrokenPipeError
+                    i = next(items, None)
+                    if i is None:
+                        break
                     slot = self.slots[n % len(self.slots)]
                     try:
                         item = compute(i)
                     except Exception as e:
                         # Raised again where the bridge asks for the item,
                         # so the user reads what one process would report.
-                        _send_raised(e, out)
+                        _send_raised(i, e, out)
                         code = 1
                         break
-                    pickle.dump(_pack(item, slot), out, protocol=pickle.HIGHEST_PROTOCOL)
-                    # Now, not when the next item fills the buffer: the bridge is
-                    # waiting for this one's last bytes.
-                    out.flush()
+                    _send_frame(pickle.dumps((i, _pack(item, slot)), protocol=pickle.HIGHEST_PROTOCOL), out)
         except BrokenPipeError:
             code = 1  # the bridge stopped reading (it failed or ended early)
         except BaseException:  # noqa: B036 - a worker never returns into the bridge
@@ -315,15 +476,27 @@ class _Worker:
             code = 1
         return code
 
-    def next(self):
+    def ready(self):
+        """Whether the next item has begun to arrive (`next` would not wait
+        for the worker to compute it)."""
+        return bool(select.select([self.pipe], [], [], 0)[0])
+
+    def next(self, at_end=WorkerFailed):
+        """(item number, computed, its value or the exception it raised)
+        of the next frame, waited for. When the worker has ended instead:
+        raises `at_end` (a worker that stopped short), or returns it if it
+        is not an exception class."""
         if self.lent:
             self._free()
-        try:
-            packed = pickle.load(self.pipe)
-        except EOFError:
-            raise WorkerFailed("a worker of the bridge stopped short (see the lines above)") from None
+        frame = self._frame()
+        if frame is None:
+            if isinstance(at_end, type) and issubclass(at_end, BaseException):
+                raise at_end("a worker of the bridge stopped short (see the lines above)")
+            return at_end
+        i, packed = pickle.loads(frame)
         if isinstance(packed, _Raised):
-            raise packed.error
+            self.received += 1  # its last frame: it used no slot
+            return i, False, packed.error
         slot = self.slots[self.received % len(self.slots)]
         self.received += 1
         item = _unpack(packed, slot, self.borrowed)
@@ -331,7 +504,24 @@ class _Worker:
             self.lent = True
         else:
             self._free()
-        return item
+        return i, True, item
+
+    def _frame(self):
+        """The next frame's pickle; None when the worker ended before it."""
+        head = self._exactly(8, may_end=True)
+        return None if head is None else self._exactly(struct.unpack("<Q", head)[0])
+
+    def _exactly(self, n, may_end=False):
+        data = bytearray(n)
+        view, got = memoryview(data), 0
+        while got < n:
+            k = self.pipe.readinto(view[got:])
+            if not k:
+                if may_end and got == 0:
+                    return None
+                raise WorkerFailed("a worker of the bridge stopped short (see the lines above)")
+            got += k
+        return data
 
     def _free(self):
         """Gives the worker back the slot of the item last received."""

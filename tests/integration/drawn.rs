@@ -348,7 +348,9 @@ fn streamed_detection_agrees_with_the_reference() {
 
 /// The bridge's forked workers hand back every item as computed, in order,
 /// through their shared slots (copied, or borrowed as views), and an array
-/// too big for a slot travels pickled.
+/// too big for a slot travels pickled. Items go to whichever process is
+/// free (`workers::_Claims`): the first error in item order is raised at
+/// its item whoever met it, and a worker that dies is reported as one.
 #[test]
 fn workers_hand_back_every_item_as_computed() {
     let v = py_json("tests/support/check_workers.py", Vec::<String>::new());
@@ -357,10 +359,18 @@ fn workers_hand_back_every_item_as_computed() {
     assert_eq!(v["borrowed_equal"], true, "borrowed items differ from the serial ones: {v}");
     assert_eq!(v["copied_views"], 0, "a copied item is still a view of a slot: {v}");
     assert_eq!(v["too_big_borrowed"], false, "an array bigger than a slot cannot be in one: {v}");
+    for run in v["first_error"].as_array().unwrap() {
+        assert_eq!(run, &serde_json::json!([[0, 1, 2, 3], "item 4 failed"]), "not the first error in order: {v}");
+    }
     if v["processes"].as_u64().unwrap() >= 2 {
-        // Items 1, 5 and 7 are workers' on any number of processes (item
-        // 3 does not fit a slot, 6 has no arrays, the even ones are this
-        // process's on 2).
-        assert!(v["borrowed_views"].as_u64().unwrap() >= 3, "the workers' items that fit a slot come as views: {v}");
+        // Each item takes 20 ms: a worker claims some of them whatever
+        // the machine's load; those that fit a slot come borrowed as views.
+        assert!(v["by_workers"].as_u64().unwrap() >= 1, "no worker computed an item: {v}");
+        let borrowed_by_workers = v["borrowed_by_workers"].as_u64().unwrap();
+        assert!(borrowed_by_workers >= 1, "no worker computed a borrowed item: {v}");
+        // Item 3 does not fit a slot and 6 has no arrays: at most those two
+        // of the workers' items are not views.
+        assert!(v["borrowed_views"].as_u64().unwrap() + 2 >= borrowed_by_workers, "the workers' items that fit a slot come as views: {v}");
+        assert!(v["worker_death"].as_str().unwrap().starts_with("WorkerFailed"), "a worker's death went unreported: {v}");
     }
 }

@@ -19,7 +19,7 @@ that must be drawn on some frame and those never drawn.
 
 --crowd N adds N small static meshes far behind the street, half before
 the cases and half after: a stage of that many gprims is read by several
-processes in turn (the bridge's SceneReader.read_stage), with the cases in
+processes (the bridge's SceneReader.read_stage), with the cases in
 different chunks. --bad-curve ends the crowd with a BasisCurves whose
 curveVertexCounts do not add up to its points (a bad input met in a
 worker's chunk).
