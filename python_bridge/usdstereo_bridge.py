@@ -516,10 +516,9 @@ PrimKind = namedtuple("PrimKind", "imageable xformable gprim mesh point_instance
 # A plain gprim in SceneReader.plan_stage's chunks: its opinions are read
 # by the chunk's reader, from its parent's state.
 Unit = namedtuple("Unit", "prim kind parent_state")
-# The plan's mark for a prim that is not Imageable below a plain gprim (a
-# mesh's GeomSubset): it draws nothing, and its state is found only if one
-# of its descendants is met (SceneReader.plan_stage).
-DEFERRED = ("deferred",)
+# The plan's entry for a unit (a plain gprim) and each prim below it:
+# nothing there is planned (SceneReader.plan_stage).
+BELOW_UNIT = (None, False, True)
 
 
 class Pending:
@@ -559,19 +558,24 @@ class Chunk:
     costs a `GetFilteredNextSibling` per unit (1.7 µs), with the predicate
     the plan's `Usd.PrimRange` walks with, so it meets the same prims."""
 
-    __slots__ = ("runs", "units")
+    __slots__ = ("runs", "units", "below")
 
     def __init__(self):
-        self.runs, self.units = [], 0
+        # `below`: the prims of the units below which something may draw
+        # (`SceneReader.plan_stage`; rare).
+        self.runs, self.units, self.below = [], 0, set()
 
-    def add(self, unit, follows):
-        """Appends `unit`; `follows`: it is the next sibling, under the
-        predicate, of the unit added last."""
-        last = self.runs[-1] if self.runs else None
-        if follows and last is not None and last[1] is unit.kind and last[2] is unit.parent_state:
-            self.runs[-1] = (last[0], last[1], last[2], last[3] + 1)
-        else:
-            self.runs.append((unit.prim, unit.kind, unit.parent_state, 1))
+    def add(self, prim, kind, parent_state, follows):
+        """Appends the unit of `prim`; `follows`: it is the next sibling,
+        under the predicate, of the unit added last."""
+        runs = self.runs
+        if follows and runs:
+            last = runs[-1]
+            if last[1] is kind and last[2] is parent_state:
+                runs[-1] = (last[0], kind, parent_state, last[3] + 1)
+                self.units += 1
+                return
+        runs.append((prim, kind, parent_state, 1))
         self.units += 1
 
     def __len__(self):
@@ -752,6 +756,9 @@ class SceneReader:
         self.placed, self.placed_sent = [], 0
         self.placing_once = False
         self.capture = None  # a Captured while read_units reads a chunk
+        # No prim of a stage without prototypes is an instance: the walks
+        # ask none (0.8 µs a prim).
+        self.has_instances = bool(stage.GetPrototypes())
         self._new_batch()
 
     def display_color(self, prim):
@@ -1094,20 +1101,24 @@ class SceneReader:
         jobs of `read_stage`. A chunk is a `Chunk` of units (prim, kind, its
         parent's state); a job of its own is (prim, path, kind, state,
         authored names), its filters passed. A plain gprim's own opinions
-        and path are left to the chunk's reader; should a child of one be
-        met that may draw (a gprim under a gprim), the gprim's state is
-        found then (a child that is not Imageable, a mesh's GeomSubset,
-        is passed over: DEFERRED). A prim that only groups others (an
-        Xform, a Scope) is not read either: it is `Pending`, read by the
-        readers of the chunks below it, or by the plan where a job of its
-        own is met below it. So the plan does not prune a hidden group;
+        and path are left to the chunk's reader, and nothing below it is
+        planned: the walk asks each prim below it only its type, and a
+        unit below which something may draw (an Imageable prim or an
+        instance: a gprim below a gprim, a point instancer, a camera) is
+        put in its chunk's `below`, to be read by the bridge (`read_unit`).
+        A production mesh's children are its GeomSubsets, which draw
+        nothing: 2 µs each in the walk, against 5 for a prim the plan
+        reads. A prim that only groups others
+        (an Xform, a Scope) is not read either: it is `Pending`, read by
+        the readers of the chunks below it, or by the plan where a job of
+        its own is met below it. So the plan does not prune a hidden group;
         its gprims are units the readers pass over.
 
         `search`, a `RigSearch`, visits every prim `find_rig`'s walk would:
         the walk then goes on below what it prunes (hidden subtrees, a
-        point instancer's prototypes), planning nothing there. A
-        `SearchAside` is started once the walk has met its FORK_PRIMS
-        prims."""
+        point instancer's prototypes, a unit's descendants), planning
+        nothing there. A `SearchAside` is started once the walk has met its
+        FORK_PRIMS prims."""
         jobs, chunk = [], Chunk()
         root = self.stage.GetPseudoRoot()
         # The depth of the last unit met, while nothing but its descendants
@@ -1115,46 +1126,32 @@ class SceneReader:
         # sibling.
         last_unit = None
         # Per open prim, ancestors first: (state, under a SkelRoot, pruned);
-        # a prim that only groups, its state not read yet, as Pending; a
-        # plain gprim, its state not read yet, as its Unit, and DEFERRED for
-        # each prim below it (`resolved` reads them when needed).
+        # a prim that only groups, its state not read yet, as Pending
+        # (`resolved` reads them when needed); a unit and each prim below
+        # it as BELOW_UNIT.
         stack = [(self.state_above(root, False), False, False)]
         kinds = self.kinds
+        has_instances = self.has_instances
+        # The chunk of the last unit met, and its prim, which the prims
+        # below it (met next) belong to.
+        unit_chunk = unit_prim = None
 
-        def resolved(k, prim):
+        def resolved(k):
             """stack[k] as (state, under a SkelRoot, pruned), its state read
-            now (`prim`, a descendant of it, was met), and those of the
-            Unit, Pending or DEFERRED entries above it first (never under a
-            SkelRoot)."""
+            now, and those of the Pending entries above it first (never
+            under a SkelRoot)."""
             entry = stack[k]
-            if isinstance(entry, Unit):
-                u_prim, u_kind, u_parent = entry
-                pruned = False
-                if isinstance(u_parent, Pending):
-                    u_parent, pruned = self.pending_state(u_parent)
-                if pruned:
-                    entry = stack[k] = (u_parent, False, True)
-                else:
-                    state, verdict, _ = self._filter(u_prim, u_prim.GetPath().pathString, u_kind, u_parent, None)
-                    entry = stack[k] = (state, False, verdict is PRUNE)
-            elif isinstance(entry, Pending):
+            if isinstance(entry, Pending):
                 state, pruned = self.pending_state(entry)
                 entry = stack[k] = (state, False, pruned)
-            elif entry is DEFERRED:
-                parent_state, _, pruned = resolved(k - 1, prim)
-                if not pruned:
-                    d_prim = prim
-                    for _ in range(len(stack) - k):
-                        d_prim = d_prim.GetParent()
-                    state, verdict, _ = self._filter(d_prim, d_prim.GetPath().pathString, self.kind(d_prim), parent_state, None)
-                    parent_state, pruned = state, verdict is PRUNE
-                entry = stack[k] = (parent_state, False, pruned)
             return entry
         fork_at = search_aside.FORK_PRIMS if search_aside is not None else -1
         it = iter(Usd.PrimRange.PreAndPostVisit(root, Usd.PrimDefaultPredicate))
+        # Looked up once: the loop runs two to three times a prim.
+        post_visit, push, pop = it.IsPostVisit, stack.append, stack.pop
         for prim in it:
-            if it.IsPostVisit():
-                stack.pop()
+            if post_visit():
+                pop()
                 continue
             fork_at -= 1
             if fork_at == 0:
@@ -1166,49 +1163,43 @@ class SceneReader:
                 info = prim.GetPrimTypeInfo()
                 name = info.GetTypeName()
                 search.visit(prim, info, name)
-            kind = kinds.get(name) or self.kind(prim, name)
-            instance = prim.IsInstance()
             top = stack[-1]
-            if top is DEFERRED or isinstance(top, Unit):
-                if not kind.imageable and not instance:
-                    # Below a plain gprim, a prim that draws nothing (a
-                    # GeomSubset): nothing is read unless a descendant is
-                    # met, and the gprim's siblings still make one run.
-                    stack.append(DEFERRED)
-                    continue
-                # Anything else below a plain gprim (never under a SkelRoot)
-                # has the gprim's state for its parent's.
-                top = resolved(len(stack) - 1, prim)
+            kind = kinds.get(name) or self.kind(prim, name)
+            if top is BELOW_UNIT:
+                if kind.imageable or (has_instances and prim.IsInstance()):
+                    unit_chunk.below.add(unit_prim)
+                push(top)
+                continue
+            instance = has_instances and prim.IsInstance()
             depth = len(stack)
-            if isinstance(top, Pending):
+            if top.__class__ is Pending:
                 # Below a prim that only groups: a plain gprim or another
                 # grouping prim waits for the readers; anything else has
                 # the states above it read now.
-                groups = not (kind.gprim or kind.point_instancer or kind.skel_root or instance)
-                if not (groups or kind.gprim and not instance):
-                    top = resolved(depth - 1, prim)
-            if isinstance(top, Pending):
-                parent_state, under_skel, pruned = top, False, False
+                if kind.gprim and not instance or not (kind.point_instancer or kind.skel_root or instance):
+                    parent_state, under_skel, pruned = top, False, False
+                else:
+                    parent_state, under_skel, pruned = top = resolved(depth - 1)
             else:
                 parent_state, under_skel, pruned = top
             if pruned:
-                stack.append(top)
+                push(top)
                 if search is None:
                     it.PruneChildren()
                 continue
             if kind.gprim and not under_skel and not instance:
-                unit = Unit(prim, kind, parent_state)
-                chunk.add(unit, last_unit == depth)
+                chunk.add(prim, kind, parent_state, last_unit == depth)
                 last_unit = depth
-                stack.append(unit)
-                if len(chunk) == SHARD_UNITS:
+                unit_chunk, unit_prim = chunk, prim
+                push(BELOW_UNIT)
+                if chunk.units == SHARD_UNITS:
                     jobs.append(chunk)
                     chunk = Chunk()
                 continue
             if last_unit is not None and depth <= last_unit:
                 last_unit = None  # the last unit's next sibling is not a unit
             if not (under_skel or kind.gprim or kind.point_instancer or kind.skel_root or instance):
-                stack.append(Pending(prim, kind, top))
+                push(Pending(prim, kind, top))
                 continue
             path = prim.GetPath().pathString
             state, verdict, names = self._filter(prim, path, kind, parent_state, None)
@@ -1216,7 +1207,7 @@ class SceneReader:
             # Nothing below is planned: hidden, or read with the job (a
             # point instancer's prototypes, an instance's prototype).
             closed = verdict is PRUNE or (own_job and (kind.point_instancer or instance))
-            stack.append((state, under_skel or kind.skel_root, closed))
+            push((state, under_skel or kind.skel_root, closed))
             if closed and search is None:
                 it.PruneChildren()
             if own_job:
@@ -1244,8 +1235,9 @@ class SceneReader:
             if isinstance(job, Chunk):
                 runs = [run for run in job.runs if not under(run[0])]
                 if len(runs) < len(job.runs):
+                    below = job.below
                     job = Chunk()
-                    job.runs, job.units = runs, sum(run[3] for run in runs)
+                    job.runs, job.units, job.below = runs, sum(run[3] for run in runs), below
                 if job.units:
                     kept.append(job)
             elif not under(job[0]):
@@ -1263,7 +1255,7 @@ class SceneReader:
         try:
             for k, unit in enumerate(units):
                 try:
-                    self.read_unit(unit, captured.placements)
+                    self.read_unit(unit, captured.placements, bool(units.below) and unit.prim in units.below)
                 except ReadAlone:
                     # Nothing of it was captured: the bridge reads it when
                     # it replays the chunk, streaming its frames.
@@ -1292,8 +1284,13 @@ class SceneReader:
                 entry.resolved = (state, verdict is PRUNE)
         return entry.resolved
 
-    def read_unit(self, unit, items):
-        """One unit of a chunk: its opinions, then what it draws."""
+    def read_unit(self, unit, items, below=False):
+        """One unit of a chunk: its opinions, what it draws, then, `below`
+        (the plan met a prim below it that may draw: rare), what its
+        descendants draw. A chunk leaves such a unit to the bridge
+        (ReadAlone, before anything of it is captured), which walks them as
+        the plan would have (`collect` from the unit's state: a gprim
+        read, a job of its own visited, in the walk's order)."""
         prim, kind, parent = unit
         if isinstance(parent, Pending):
             parent, pruned = self.pending_state(parent)
@@ -1301,8 +1298,14 @@ class SceneReader:
                 return
         path = prim.GetPath().pathString
         state, verdict, names = self._filter(prim, path, kind, parent, None)
+        if verdict is PRUNE:
+            return
+        if below:
+            self.read_alone()
         if verdict is VISIT:
             self.visit_gprim(prim, path, kind, state, names, None, path, items)
+        if below:
+            self.collect(prim, False, items, root_state=state)
 
     def read_alone(self):
         """Raises ReadAlone while a chunk is captured: called by the readers
@@ -1319,7 +1322,8 @@ class SceneReader:
         ids = []  # the id of each captured mesh and shape, in order
         for record in captured.records:
             if isinstance(record, int):
-                self.read_unit(units.unit(record), self.placed)
+                unit = units.unit(record)
+                self.read_unit(unit, self.placed, bool(units.below) and unit.prim in units.below)
             elif "paths" in record:
                 first = self.add_batch(record)
                 ids.extend(range(first, first + len(record["paths"])))

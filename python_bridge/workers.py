@@ -15,11 +15,14 @@ process, which yields the items in order. It never writes to the protocol stream
 ends with `os._exit` (nothing of the bridge's runs in it after its work).
 
 How an item travels: its numpy arrays are copied into one of the worker's
-two shared memory slots (`SLOT_BYTES` each, mapped before the fork) and only
-a small description (the item with each array replaced by its place in the
-slot) is pickled through a pipe, flushed at once (the bridge waits for it
-whole); this process copies the arrays out (or lends them, `borrowed`) and
-frees the slot. Pickling the arrays themselves through the pipe cost about
+two shared memory slots (`SLOT_BYTES` each, mapped before the fork) and
+the rest (the item with each array replaced by its place in the slot) is
+pickled after them in the slot; the pipe carries only the pickle's size
+and place, flushed at once (a pickle that does not fit travels in the
+pipe itself). This process copies the arrays out (or lends them,
+`borrowed`) and frees the slot. A pickle in the pipe made the worker wait:
+a chunk of small meshes pickles to some 60 KB (its paths and labels), and
+the pipe holds 64 KB. Pickling the arrays themselves through the pipe cost about
 10 ms per 4 MB item (a 64 KB pipe, both processes scheduled in turn on
 every page), more than decoding the frame. Arrays that do not fit a slot,
 and everything that is not an array, travel pickled. A worker holds at most
@@ -54,6 +57,9 @@ MAX_PROCESSES = 4
 SLOT_BYTES = 24 << 20
 # Each array's offset in a slot is a multiple of this.
 _ALIGN = 64
+# A frame's size with this bit: its pickle is in the item's slot, at the
+# offset that follows (`_Worker._frame`).
+_PICKLE_IN_SLOT = 1 << 63
 # True in a worker: its share of the work runs in it alone (a worker that
 # forked workers of its own would only oversubscribe the cores).
 _IN_WORKER = False
@@ -346,7 +352,7 @@ class _InSlot:
 
 def _pack(value, slot):
     """`value` with its arrays copied into `slot` from its start (those that
-    fit) and replaced by `_InSlot`s."""
+    fit) and replaced by `_InSlot`s, and the bytes of the slot used."""
     used = 0
 
     def walk(v):
@@ -362,7 +368,8 @@ def _pack(value, slot):
         if isinstance(v, list):
             return [walk(x) for x in v]
         return v
-    return walk(value)
+    packed = walk(value)
+    return packed, used
 
 
 def _unpack(value, slot, borrowed):
@@ -467,7 +474,18 @@ class _Worker:
                         _send_raised(i, e, out)
                         code = 1
                         break
-                    _send_frame(pickle.dumps((i, _pack(item, slot)), protocol=pickle.HIGHEST_PROTOCOL), out)
+                    packed, used = _pack(item, slot)
+                    data = pickle.dumps((i, packed), protocol=pickle.HIGHEST_PROTOCOL)
+                    if used + len(data) <= len(slot):
+                        # The pickle too goes in the slot, after the arrays:
+                        # a chunk of small meshes pickles to some 60 KB (its
+                        # paths and labels), and through the pipe the
+                        # worker would wait for the bridge to read each.
+                        slot[used:used + len(data)] = data
+                        out.write(struct.pack("<QQ", len(data) | _PICKLE_IN_SLOT, used))
+                        out.flush()
+                    else:
+                        _send_frame(data, out)
         except BrokenPipeError:
             code = 1  # the bridge stopped reading (it failed or ended early)
         except BaseException:  # noqa: B036 - a worker never returns into the bridge
@@ -494,6 +512,8 @@ class _Worker:
                 raise at_end("a worker of the bridge stopped short (see the lines above)")
             return at_end
         i, packed = pickle.loads(frame)
+        if isinstance(frame, memoryview):
+            frame.release()  # a view of the slot (the mapping closes only without one)
         if isinstance(packed, _Raised):
             self.received += 1  # its last frame: it used no slot
             return i, False, packed.error
@@ -507,9 +527,17 @@ class _Worker:
         return i, True, item
 
     def _frame(self):
-        """The next frame's pickle; None when the worker ended before it."""
+        """The next frame's pickle (in the pipe, or in the slot of the next
+        item); None when the worker ended before it."""
         head = self._exactly(8, may_end=True)
-        return None if head is None else self._exactly(struct.unpack("<Q", head)[0])
+        if head is None:
+            return None
+        size = struct.unpack("<Q", head)[0]
+        if size & _PICKLE_IN_SLOT:
+            size &= ~_PICKLE_IN_SLOT
+            offset = struct.unpack("<Q", self._exactly(8))[0]
+            return memoryview(self.slots[self.received % len(self.slots)])[offset:offset + size]
+        return self._exactly(size)
 
     def _exactly(self, n, may_end=False):
         data = bytearray(n)

@@ -3,8 +3,9 @@
 purpose, visibility and transform, through typeless prims, blocked and
 ignored opinions, animated visibility and unused animated ops, meshes
 with no transform ops of their own beside one with its own, and meshes
-with GeomSubsets and meshes below them, and a mesh below a prim the tool
-marks as its own.
+with GeomSubsets and meshes below them, a point instancer, an instance
+and a mesh below a mesh, and a mesh below a prim the tool marks as its
+own.
 
     .venv/bin/python tests/support/make_inherited_shot.py OUT_DIR [--crowd N [--bad-curve]]
 
@@ -156,6 +157,20 @@ def main():
         loose = stage.DefinePrim(f"{van}/Loose")
         loose.CreateAttribute("purpose", Sdf.ValueTypeNames.Token).Set("guide")
         (drawn if visible else hidden).extend([van, copy(stage, f"{van}/Loose/Van", VAN)])
+    # Below a mesh the plan looks no further: what may draw there is found
+    # by the bridge, in the walk's order (a point instancer, an instance,
+    # a mesh below a point instancer's sibling).
+    host = copy(stage, "/World/Pass/Below/Host", VAN)
+    scatter = UsdGeom.PointInstancer.Define(stage, f"{host}/Scatter")
+    scatter.CreatePrototypesRel().SetTargets([copy(stage, f"{host}/Scatter/Protos/Van", VAN)])
+    scatter.CreateProtoIndicesAttr([0, 0])
+    scatter.CreatePositionsAttr([(0.0, 0.0, 0.0), (0.0, 0.0, 6.0)])
+    stage.CreateClassPrim("/_KeptVan")
+    copy(stage, "/_KeptVan/Van", VAN)
+    kept = stage.DefinePrim(f"{host}/Kept", "Xform")
+    kept.GetReferences().AddInternalReference("/_KeptVan")
+    kept.SetInstanceable(True)
+    drawn.extend([host, copy(stage, f"{host}/Kept2", VAN)])
     # What the tool generated (its customData mark) is never drawn, nor
     # anything below it.
     x = UsdGeom.Xform.Define(stage, "/World/Pass/Generated")
