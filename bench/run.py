@@ -160,15 +160,17 @@ class TreeSampler(threading.Thread):
     2 cores, annotate on bench d took 4.9 to 5.8 s sampled against 4.2 to
     4.4 s alone; the FX cache of bench/drawn.py 0.6 to 1 s more). So the
     tree is sampled every `period` (50 ms: the peaks are plateaus of
-    seconds) and a worker's private pages every `private_period`, the
-    largest value seen so far standing for them between reads (a peak is
-    never under-counted for that); sampled runs now take the time of
-    unsampled ones, within the noise."""
+    seconds) and a worker's private pages when first seen and then after
+    25 times what its last read took (at least `period`: 2 ms a read of a
+    stage reader's worker, every 50 ms; 8 ms on an FX cache's, every
+    0.2 s), the largest value seen so far standing for them between reads
+    (a peak is never under-counted for that); sampled runs take the time
+    of unsampled ones, within the noise."""
 
-    def __init__(self, root, period=0.05, private_period=0.5):
+    def __init__(self, root, period=0.05):
         super().__init__(daemon=True)
-        self.root, self.period, self.private_period = root, period, private_period
-        self.private = {}  # worker pid -> (time of the last read, largest private kB seen)
+        self.root, self.period = root, period
+        self.private = {}  # worker pid -> (time of the last read, largest private kB seen, period)
         self.peak_sum_kb = 0
         self.peak_python_kb = 0
         self.peak_footprint_kb = 0  # the tool's resident set + the Python processes' footprint
@@ -200,10 +202,14 @@ class TreeSampler(threading.Thread):
 
     def _private(self, pid):
         now = time.perf_counter()
-        read_at, kb = self.private.get(pid, (None, 0))
-        if read_at is None or now - read_at >= self.private_period:
+        read_at, kb, period = self.private.get(pid, (None, 0, None))
+        if read_at is None or now - read_at >= period:
             kb = max(kb, _private_kb(pid))
-            self.private[pid] = (now, kb)
+            # Read again after 25 reads' time (at least `period` of the
+            # tree): a read then costs at most 4 % of a core, and a
+            # short-lived worker (2 ms a read: every 50 ms) is seen growing.
+            period = max(self.period, 25 * (time.perf_counter() - now))
+            self.private[pid] = (now, kb, period)
         return kb
 
 

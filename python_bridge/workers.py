@@ -11,8 +11,9 @@ SkinPoints, a crate file's decompression) runs on one core
 fork of the bridge taken when the work starts, so it has the composed stage
 and every query already made; whenever it is free it claims the next item
 no process has claimed (`_Claims`), computes it and hands it to this
-process, which yields the items in order. It never writes to the protocol stream and
-ends with `os._exit` (nothing of the bridge's runs in it after its work).
+process, which yields the items in order. It never writes to the protocol
+stream and ends with `os._exit` (nothing of the bridge's runs in it after
+its work).
 
 How an item travels: its numpy arrays are copied into one of the worker's
 two shared memory slots (`SLOT_BYTES` each, mapped before the fork) and
@@ -22,11 +23,11 @@ and place, flushed at once (a pickle that does not fit travels in the
 pipe itself). This process copies the arrays out (or lends them,
 `borrowed`) and frees the slot. A pickle in the pipe made the worker wait:
 a chunk of small meshes pickles to some 60 KB (its paths and labels), and
-the pipe holds 64 KB. Pickling the arrays themselves through the pipe cost about
-10 ms per 4 MB item (a 64 KB pipe, both processes scheduled in turn on
-every page), more than decoding the frame. Arrays that do not fit a slot,
-and everything that is not an array, travel pickled. A worker holds at most
-two items (its two slots), so memory stays a few items per worker.
+the pipe holds 64 KB. Pickling the arrays themselves through the pipe
+cost about 10 ms per 4 MB item (both processes scheduled in turn on every
+page), more than decoding the frame. Arrays that do not fit a slot travel
+pickled. A worker holds at most two items (its two slots), so memory
+stays a few items per worker.
 
 A worker computes in a thread of its own, and the bridge reads a stage in
 another (`in_own_arena`): glibc then serves their allocations from arenas
@@ -422,8 +423,10 @@ def in_own_arena(work):
 class _Worker:
     """One forked worker: computes the items `items` yields (claimed as it
     is free to compute each, `_Claims.for_worker`), in that order, each into
-    the next of its two slots, and sends each as a frame: its pickled size
-    (8 bytes, little-endian), then the pickle."""
+    the next of its two slots, and sends each as a frame of (item number,
+    the item packed): its pickle's size (8 bytes, little-endian) and then
+    the pickle, or, with `_PICKLE_IN_SLOT` in the size, the pickle's offset
+    in the slot (8 bytes)."""
 
     def __init__(self, compute, items, earlier_pipes, borrowed):
         # Two slots: the worker fills one while this process empties the
