@@ -60,10 +60,10 @@ def failing(i):
 
 def dying(i):
     """A worker dies on the first item it claims (it claims one as soon as
-    it starts: each takes this process 10 ms)."""
+    it starts: each takes this process 25 ms, 300 ms in all)."""
     if os.getpid() != MAIN:
         os._exit(3)
-    time.sleep(0.01)
+    time.sleep(0.025)
     return i
 
 
