@@ -562,8 +562,10 @@ class Chunk:
 
     def __init__(self):
         # `below`: the prims of the units below which something may draw
-        # (`SceneReader.plan_stage`; rare).
-        self.runs, self.units, self.below = [], 0, set()
+        # (`SceneReader.plan_stage`; rare), each with whether the bridge
+        # must read it (True: something below is a job of its own or not
+        # a mesh) or its chunk's reader may (False: meshes only).
+        self.runs, self.units, self.below = [], 0, {}
 
     def add(self, prim, kind, parent_state, follows):
         """Appends the unit of `prim`; `follows`: it is the next sibling,
@@ -1105,7 +1107,7 @@ class SceneReader:
         planned: the walk asks each prim below it only its type, and a
         unit below which something may draw (an Imageable prim or an
         instance: a gprim below a gprim, a point instancer, a camera) is
-        put in its chunk's `below`, to be read by the bridge (`read_unit`).
+        put in its chunk's `below` (`read_unit` reads what is below it).
         A production mesh's children are its GeomSubsets, which draw
         nothing: 2 µs each in the walk, against 5 for a prim the plan
         reads. A prim that only groups others
@@ -1166,8 +1168,10 @@ class SceneReader:
             top = stack[-1]
             kind = kinds.get(name) or self.kind(prim, name)
             if top is BELOW_UNIT:
-                if kind.imageable or (has_instances and prim.IsInstance()):
-                    unit_chunk.below.add(unit_prim)
+                instance = has_instances and prim.IsInstance()
+                if kind.imageable or instance:
+                    alone = instance or kind.point_instancer or kind.skel_root or (kind.gprim and not kind.mesh)
+                    unit_chunk.below[unit_prim] = unit_chunk.below.get(unit_prim, False) or alone
                 push(top)
                 continue
             instance = has_instances and prim.IsInstance()
@@ -1255,7 +1259,7 @@ class SceneReader:
         try:
             for k, unit in enumerate(units):
                 try:
-                    self.read_unit(unit, captured.placements, bool(units.below) and unit.prim in units.below)
+                    self.read_unit(unit, captured.placements, units.below.get(unit.prim) if units.below else None)
                 except ReadAlone:
                     # Nothing of it was captured: the bridge reads it when
                     # it replays the chunk, streaming its frames.
@@ -1284,13 +1288,17 @@ class SceneReader:
                 entry.resolved = (state, verdict is PRUNE)
         return entry.resolved
 
-    def read_unit(self, unit, items, below=False):
-        """One unit of a chunk: its opinions, what it draws, then, `below`
-        (the plan met a prim below it that may draw: rare), what its
-        descendants draw. A chunk leaves such a unit to the bridge
-        (ReadAlone, before anything of it is captured), which walks them as
-        the plan would have (`collect` from the unit's state: a gprim
-        read, a job of its own visited, in the walk's order)."""
+    def read_unit(self, unit, items, below=None):
+        """One unit of a chunk: its opinions, what it draws, then, when
+        `below` is not None (the plan met a prim below it that may draw:
+        rare), what its descendants draw, walked as the plan would have
+        (`collect` from the unit's state, in the walk's order). A chunk
+        leaves to the bridge (ReadAlone, before anything of it is captured)
+        a unit with a job of its own or a gprim that is not a mesh below it
+        (`below` True: a point instancer, an instance, a skinned character,
+        a shape or curves, which the bridge alone reads); one with meshes
+        only below it is read here, and left to the bridge, what it
+        captured taken back, if one of them must stream its frames."""
         prim, kind, parent = unit
         if isinstance(parent, Pending):
             parent, pruned = self.pending_state(parent)
@@ -1302,10 +1310,34 @@ class SceneReader:
             return
         if below:
             self.read_alone()
-        if verdict is VISIT:
-            self.visit_gprim(prim, path, kind, state, names, None, path, items)
-        if below:
-            self.collect(prim, False, items, root_state=state)
+        mark = self.capture_mark(items) if below is not None and self.capture is not None else None
+        try:
+            if verdict is VISIT:
+                self.visit_gprim(prim, path, kind, state, names, None, path, items)
+            if below is not None:
+                self.collect(prim, False, items, root_state=state)
+        except ReadAlone:
+            if mark is not None:
+                self.capture_rollback(items, mark)
+            raise
+
+    def capture_mark(self, items):
+        """Where a chunk's capture stands (`items`: its placements): what
+        `capture_rollback` goes back to. Meshes only (a shape would have
+        moved the batch into the records)."""
+        batch = self.batch
+        return (len(items), self.mesh_count, dict(self.stats), batch["bytes"],
+                {name: len(v) for name, v in batch.items() if isinstance(v, list)})
+
+    def capture_rollback(self, items, mark):
+        """Takes back what was captured since `capture_mark`."""
+        n_items, self.mesh_count, stats, batch_bytes, lengths = mark
+        del items[n_items:]
+        self.stats.clear()
+        self.stats.update(stats)
+        self.batch["bytes"] = batch_bytes
+        for name, n in lengths.items():
+            del self.batch[name][n:]
 
     def read_alone(self):
         """Raises ReadAlone while a chunk is captured: called by the readers
@@ -1323,7 +1355,7 @@ class SceneReader:
         for record in captured.records:
             if isinstance(record, int):
                 unit = units.unit(record)
-                self.read_unit(unit, self.placed, bool(units.below) and unit.prim in units.below)
+                self.read_unit(unit, self.placed, units.below.get(unit.prim) if units.below else None)
             elif "paths" in record:
                 first = self.add_batch(record)
                 ids.extend(range(first, first + len(record["paths"])))

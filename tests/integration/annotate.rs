@@ -146,10 +146,11 @@ fn inherited_purpose_visibility_and_motion_match_the_reference() {
     }
 }
 
-/// A stage of many gprims is read in chunks by several bridge processes in
-/// turn (`SceneReader.read_stage`). With the inherited cases spread over
-/// chunks between 1,300 plain gprims (a gprim under a gprim and a morphing
-/// mesh, read apart from its chunk, among them), the layer
+/// A stage of many gprims is read in chunks by several bridge processes
+/// (`SceneReader.read_stage`). With the inherited cases spread over
+/// chunks between 1,300 plain gprims (gprims under a gprim, a morphing
+/// mesh read apart from its chunk, and one below a mesh, among them), the
+/// bridge's chunked read sends what one pass finds, the layer
 /// is byte for byte the one a single process writes, and its masks and
 /// violating prims are those of the same cases without the crowd (which
 /// never violates; `inherited_purpose_visibility_and_motion_match_the_reference`
@@ -181,6 +182,12 @@ fn many_gprims_read_by_several_processes_give_one_process_answer() {
     assert!(one == three, "three bridge processes wrote another layer than one");
     assert_eq!(one_report["frames"], three_report["frames"]);
     assert_eq!(one_report["frames"], alone["frames"], "the crowd changed the masks or the violating prims");
+    // The chunked read sends what one pass of the stage finds, each thing
+    // once (a mesh below a mesh that streams its frames is taken back from
+    // its chunk's capture and read by the bridge).
+    let paths = py_json("tests/support/check_read_paths.py", [crowded]);
+    assert_eq!(paths["equal"], true, "the chunked read and one pass sent different things: {paths}");
+    assert!(paths["meshes"].as_u64().unwrap() > 1300, "{paths}");
     // A bad input met in a worker's chunk is the line one process gives.
     let bad = py_json("tests/support/make_inherited_shot.py", [dir.path().join("bad").to_str().unwrap(), "--crowd", "1300", "--bad-curve"]);
     let refusals: Vec<String> = ["1", "3"]

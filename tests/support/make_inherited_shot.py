@@ -4,8 +4,8 @@ purpose, visibility and transform, through typeless prims, blocked and
 ignored opinions, animated visibility and unused animated ops, meshes
 with no transform ops of their own beside one with its own, and meshes
 with GeomSubsets and meshes below them, a point instancer, an instance
-and a mesh below a mesh, and a mesh below a prim the tool marks as its
-own.
+and meshes below a mesh (one of them animated), and a mesh below a prim
+the tool marks as its own.
 
     .venv/bin/python tests/support/make_inherited_shot.py OUT_DIR [--crowd N [--bad-curve]]
 
@@ -171,6 +171,12 @@ def main():
     kept.GetReferences().AddInternalReference("/_KeptVan")
     kept.SetInstanceable(True)
     drawn.extend([host, copy(stage, f"{host}/Kept2", VAN)])
+    # Meshes only below a mesh are read with its chunk; one of them read on
+    # every frame sends the whole mesh back to the bridge.
+    outer = copy(stage, "/World/Pass/Below/Outer", VAN)
+    drawn.extend([outer, copy(stage, f"{outer}/Inner", VAN)])
+    outer = copy(stage, "/World/Pass/Below/OuterOfMorph", VAN)
+    drawn.extend([outer, morphing_copy(stage, f"{outer}/Morph", first)])
     # What the tool generated (its customData mark) is never drawn, nor
     # anything below it.
     x = UsdGeom.Xform.Define(stage, "/World/Pass/Generated")

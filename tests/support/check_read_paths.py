@@ -1,0 +1,89 @@
+#!/usr/bin/env python3
+"""Checks the bridge's two reads of a stage against each other: its plan
+and chunks (`SceneReader.read_stage`: forked workers when there are
+cores, a chunk's captures, what is left to the bridge) against one
+`Usd.PrimRange` pass (`SceneReader.collect` from the pseudo-root, which
+a review render uses). Both must send the same meshes, shapes and
+placements, in the same order: a capture the bridge takes back and reads
+again (a mesh below a mesh that streams its frames) sends nothing twice.
+
+    check_read_paths.py SHOT
+
+Prints {"meshes": N, "shapes": N, "placements": N, "equal": bool,
+"first_difference": [what, index, chunked, one pass] or null}: what each
+read sent: the meshes and shapes in order (their paths: their ids are
+that order) and the placements' labels, sorted."""
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "python_bridge"))
+
+import protocol  # noqa: E402
+import usdstereo_bridge as bridge  # noqa: E402
+from pxr import Usd  # noqa: E402
+
+SENT = []
+_send = protocol.Writer.send
+
+
+def recording_send(self, out, message):
+    """What a read sends, as the names it carries."""
+    kind = message.get("type")
+    if kind == "meshes":
+        SENT.extend(("mesh", p) for p in message["paths"])
+    elif kind == "shapes":
+        SENT.extend(("shape", s["path"]) for s in message["shapes"])
+    elif kind == "placements":
+        SENT.extend(("placement", label) for label in message["labels"])
+    return _send(self, out, message)
+
+
+def read(stage, times, one_pass):
+    SENT.clear()
+    with open(os.devnull, "wb") as out:
+        reader = bridge.SceneReader(stage, times, out, [])
+        reader.colors = False
+        if one_pass:
+            reader.collect(stage.GetPseudoRoot(), False, reader.placed)
+            reader.flush_batch()
+            reader.send_placements(reader.placed)
+        else:
+            reader.run()
+    return list(SENT)
+
+
+def main():
+    stage = Usd.Stage.Open(sys.argv[1])
+    times = [float(t) for t in range(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)]
+    protocol.Writer.send = recording_send
+    # The meshes and shapes in order (their ids are that order); the
+    # placements as a set with their counts: the chunked read sends a
+    # chunk's placements after its meshes, the one pass all at the end,
+    # and a unit the bridge read for a chunk has its placements sent
+    # before the chunk's others (mesh ids, not placement order, are what
+    # the tool goes by).
+    chunked, one_pass = [split(read(stage, times, one)) for one in (False, True)]
+    first = None
+    for name in ("geometry", "placements"):
+        a, b = chunked[name], one_pass[name]
+        k = next((k for k, (x, y) in enumerate(zip(a, b)) if x != y), None)
+        if k is None and len(a) != len(b):
+            k = min(len(a), len(b))
+        if k is not None and first is None:
+            first = [name, k, a[k] if k < len(a) else None, b[k] if k < len(b) else None]
+    print(json.dumps({
+        "meshes": sum(kind == "mesh" for kind, _ in chunked["geometry"]),
+        "shapes": sum(kind == "shape" for kind, _ in chunked["geometry"]),
+        "placements": len(chunked["placements"]),
+        "equal": chunked == one_pass,
+        "first_difference": first,
+    }))
+
+
+def split(sent):
+    return {"geometry": [s for s in sent if s[0] != "placement"], "placements": sorted(s[1] for s in sent if s[0] == "placement")}
+
+
+if __name__ == "__main__":
+    main()
