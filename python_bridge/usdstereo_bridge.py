@@ -535,6 +535,8 @@ class Pending:
 
     def __init__(self, prim, kind, parent):
         self.prim, self.kind, self.parent, self.resolved = prim, kind, parent, None
+
+
 # What SceneReader._filter says the pass does with a prim.
 VISIT, PASS, PRUNE = "visit", "pass", "prune"
 HIDDEN_PURPOSES = (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy)
@@ -566,6 +568,10 @@ class Chunk:
         # must read it (True: something below is a job of its own or not
         # a mesh) or its chunk's reader may (False: meshes only).
         self.runs, self.units, self.below = [], 0, {}
+
+    def below_of(self, prim):
+        """`below` of the unit of `prim`: None when nothing below it may draw."""
+        return self.below.get(prim) if self.below else None
 
     def add(self, prim, kind, parent_state, follows):
         """Appends the unit of `prim`; `follows`: it is the next sibling,
@@ -1073,9 +1079,9 @@ class SceneReader:
         instance, none under a SkelRoot) is a chunk; anything else that
         draws (an instance, a point instancer, a skinned character) is a job
         of its own. Chunks are read by this process and forked workers,
-        each taking the next when it is free (`workers.in_order`), each
-        into a `Captured` record of the
-        meshes and placements it found, which this process replays; it does
+        each taking the next when it is free (`workers.in_order`), into a
+        `Captured` record of the meshes and placements found, which this
+        process replays; it does
         the other jobs itself, in the walk's order, and reads in its place
         a unit a chunk left to it (one read on more than one frame, whose
         frames stream: `read_alone`). So the meshes, their ids and the
@@ -1110,11 +1116,11 @@ class SceneReader:
         put in its chunk's `below` (`read_unit` reads what is below it).
         A production mesh's children are its GeomSubsets, which draw
         nothing: 2 µs each in the walk, against 5 for a prim the plan
-        reads. A prim that only groups others
-        (an Xform, a Scope) is not read either: it is `Pending`, read by
-        the readers of the chunks below it, or by the plan where a job of
-        its own is met below it. So the plan does not prune a hidden group;
-        its gprims are units the readers pass over.
+        reads. A prim that only groups others (an Xform, a Scope) is not
+        read either: it is `Pending`, read by the readers of the chunks
+        below it, or by the plan where a job of its own is met below it.
+        So the plan does not prune a hidden group; its gprims are units the
+        readers pass over.
 
         `search`, a `RigSearch`, visits every prim `find_rig`'s walk would:
         the walk then goes on below what it prunes (hidden subtrees, a
@@ -1128,8 +1134,8 @@ class SceneReader:
         # sibling.
         last_unit = None
         # Per open prim, ancestors first: (state, under a SkelRoot, pruned);
-        # a prim that only groups, its state not read yet, as Pending
-        # (`resolved` reads them when needed); a unit and each prim below
+        # a prim that only groups, its state not read yet, as Pending (read
+        # when a job of its own is met below it); a unit and each prim below
         # it as BELOW_UNIT.
         stack = [(self.state_above(root, False), False, False)]
         kinds = self.kinds
@@ -1137,16 +1143,6 @@ class SceneReader:
         # The chunk of the last unit met, and its prim, which the prims
         # below it (met next) belong to.
         unit_chunk = unit_prim = None
-
-        def resolved(k):
-            """stack[k] as (state, under a SkelRoot, pruned), its state read
-            now, and those of the Pending entries above it first (never
-            under a SkelRoot)."""
-            entry = stack[k]
-            if isinstance(entry, Pending):
-                state, pruned = self.pending_state(entry)
-                entry = stack[k] = (state, False, pruned)
-            return entry
         fork_at = search_aside.FORK_PRIMS if search_aside is not None else -1
         it = iter(Usd.PrimRange.PreAndPostVisit(root, Usd.PrimDefaultPredicate))
         # Looked up once: the loop runs two to three times a prim.
@@ -1183,7 +1179,11 @@ class SceneReader:
                 if kind.gprim and not instance or not (kind.point_instancer or kind.skel_root or instance):
                     parent_state, under_skel, pruned = top, False, False
                 else:
-                    parent_state, under_skel, pruned = top = resolved(depth - 1)
+                    # Its state (and its Pending ancestors') read now, never
+                    # under a SkelRoot.
+                    parent_state, pruned = self.pending_state(top)
+                    under_skel = False
+                    top = stack[-1] = (parent_state, False, pruned)
             else:
                 parent_state, under_skel, pruned = top
             if pruned:
@@ -1259,7 +1259,7 @@ class SceneReader:
         try:
             for k, unit in enumerate(units):
                 try:
-                    self.read_unit(unit, captured.placements, units.below.get(unit.prim) if units.below else None)
+                    self.read_unit(unit, captured.placements, units.below_of(unit.prim))
                 except ReadAlone:
                     # Nothing of it was captured: the bridge reads it when
                     # it replays the chunk, streaming its frames.
@@ -1355,7 +1355,7 @@ class SceneReader:
         for record in captured.records:
             if isinstance(record, int):
                 unit = units.unit(record)
-                self.read_unit(unit, self.placed, units.below.get(unit.prim) if units.below else None)
+                self.read_unit(unit, self.placed, units.below_of(unit.prim))
             elif "paths" in record:
                 first = self.add_batch(record)
                 ids.extend(range(first, first + len(record["paths"])))
