@@ -45,6 +45,15 @@ scene_g.usdc, g_assets/asset00.usdc .. asset49.usdc (issue 16)
     The same set as a Maya export writes it: each mesh below an Xform of
     its own that carries the mesh's translate (Maya's transform and shape
     nodes). 25,000 meshes, 105,000 prims.
+scene_h.usdc, h_assets/asset00.usdc .. asset49.usdc (session 12)
+    A set as a layout department ships it: 2,500 placements in 10 district
+    Xforms, each a payload of one of 50 component assets, placed by
+    translate, rotateY and scale ops; every tenth placement moves over the
+    shot (its translate sampled on each of the 240 frames). An asset holds
+    a variant set `lod` (high: 10 meshes, selected; low: 2), a Looks Scope
+    of 4 Materials of 3 Shaders (10 inputs each), and meshes with normals,
+    faceVarying `primvars:st`, an extent, a material binding and two bound
+    GeomSubsets. 25,000 meshes, 4.8 M triangles, 122,500 prims.
 
 The numbers that matter (buildings, triangles) are printed by the tool.
 """
@@ -424,22 +433,121 @@ def write_production_set(path, shot_name, assets, placements, meshes, subsets, t
     return placements * meshes, placements * meshes * 2 * len(counts)
 
 
-MANY_PRIM_SCENES = ("d", "e", "f", "g")
+# Scene h: assets, placements, meshes per asset (lod high), every how many
+# placements one moves.
+LAYOUT_SET = (50, 2_500, 10, 10)
+
+
+def write_layout_set(path, shot_name, assets, placements, meshes, moving_every):
+    """Scene h (see the module docs): `placements` payloads of `assets`
+    component assets (written into h_assets/ beside `path`), each of
+    `meshes` meshes in its selected `lod` variant; every `moving_every`-th
+    placement's translate is sampled on every frame."""
+    rng = np.random.default_rng(12)
+    base, counts, indices = box_mesh(4)
+    folder = os.path.join(os.path.dirname(path), "h_assets")
+    os.makedirs(folder, exist_ok=True)
+    faces = np.arange(len(counts), dtype=np.int32)
+    T = Sdf.ValueTypeNames
+    normals = Vt.Vec3fArray.FromNumpy(np.tile(np.float32([0, 1, 0]), (len(indices), 1)))
+    st = Vt.Vec2fArray.FromNumpy(np.zeros((len(indices), 2), np.float32))
+
+    def define(parent, name, type_name):
+        return Sdf.PrimSpec(parent, name, Sdf.SpecifierDef, type_name)
+    for a in range(assets):
+        layer = Sdf.Layer.CreateNew(os.path.join(folder, f"asset{a:02d}.usdc"))
+        with Sdf.ChangeBlock():
+            root = define(layer.pseudoRoot, "Asset", "Xform")
+            root.SetInfo("kind", "component")
+            looks = define(root, "Looks", "Scope")
+            for m in range(4):
+                material = define(looks, f"mat{m}", "Material")
+                for k in range(3):
+                    shader = define(material, f"shader{k}", "Shader")
+                    Sdf.AttributeSpec(shader, "info:id", T.Token, Sdf.VariabilityUniform).default = "UsdPreviewSurface"
+                    for i in range(10):
+                        Sdf.AttributeSpec(shader, f"inputs:value{i}", T.Float).default = float(i)
+                    Sdf.AttributeSpec(shader, "outputs:surface", T.Token)
+                out = Sdf.AttributeSpec(material, "outputs:surface", T.Token)
+                out.connectionPathList.Prepend(Sdf.Path(f"/Asset/Looks/mat{m}/shader0.outputs:surface"))
+            lod = Sdf.VariantSetSpec(root, "lod")
+            root.variantSetNameList.Prepend("lod")
+            root.variantSelections["lod"] = "high"
+            for variant, n in (("high", meshes), ("low", 2)):
+                geo = define(Sdf.VariantSpec(lod, variant).primSpec, "geo", "Scope")
+                for m in range(n):
+                    mesh = define(geo, f"part{m}", "Mesh")
+                    mesh.SetInfo("apiSchemas", Sdf.TokenListOp.CreateExplicit(["MaterialBindingAPI"]))
+                    pts = base * np.array([0.8, rng.uniform(0.5, 4.0), 0.8], np.float32) + np.float32([m - n / 2, 0, 0])
+                    Sdf.AttributeSpec(mesh, "points", T.Point3fArray).default = Vt.Vec3fArray.FromNumpy(pts)
+                    Sdf.AttributeSpec(mesh, "faceVertexCounts", T.IntArray).default = Vt.IntArray.FromNumpy(counts)
+                    Sdf.AttributeSpec(mesh, "faceVertexIndices", T.IntArray).default = Vt.IntArray.FromNumpy(indices)
+                    Sdf.AttributeSpec(mesh, "normals", T.Normal3fArray).default = normals
+                    uv = Sdf.AttributeSpec(mesh, "primvars:st", T.TexCoord2fArray)
+                    uv.default = st
+                    uv.SetInfo("interpolation", "faceVarying")
+                    Sdf.AttributeSpec(mesh, "subdivisionScheme", T.Token, Sdf.VariabilityUniform).default = "none"
+                    Sdf.AttributeSpec(mesh, "extent", T.Float3Array).default = Vt.Vec3fArray.FromNumpy(np.stack([pts.min(0), pts.max(0)]))
+                    Sdf.RelationshipSpec(mesh, "material:binding").targetPathList.Prepend(Sdf.Path(f"/Asset/Looks/mat{m % 4}"))
+                    for k in range(2):
+                        sub = define(mesh, f"subset{k}", "GeomSubset")
+                        sub.SetInfo("apiSchemas", Sdf.TokenListOp.CreateExplicit(["MaterialBindingAPI"]))
+                        Sdf.AttributeSpec(sub, "indices", T.IntArray).default = Vt.IntArray.FromNumpy(faces[k::2])
+                        Sdf.AttributeSpec(sub, "elementType", T.Token, Sdf.VariabilityUniform).default = "face"
+                        Sdf.AttributeSpec(sub, "familyName", T.Token, Sdf.VariabilityUniform).default = "materialBind"
+                        Sdf.RelationshipSpec(sub, "material:binding").targetPathList.Prepend(Sdf.Path(f"/Asset/Looks/mat{(m + k + 1) % 4}"))
+        layer.defaultPrim = "Asset"
+        layer.Save()
+    layer = Sdf.Layer.CreateNew(path)
+    layer.subLayerPaths.append("./" + shot_name)
+    layer.startTimeCode, layer.endTimeCode, layer.timeCodesPerSecond = F0, F1, FPS
+    side = int(math.ceil(math.sqrt(placements)))
+    pitch = 240.0 / side
+    with Sdf.ChangeBlock():
+        Sdf.CreatePrimInLayer(layer, "/World").specifier = Sdf.SpecifierOver
+        spec = Sdf.CreatePrimInLayer(layer, "/World/Set")
+        spec.specifier, spec.typeName = Sdf.SpecifierDef, "Xform"
+        for k in range(placements):
+            district = f"/World/Set/district{k * 10 // placements}"
+            if k * 10 % placements < 10:
+                spec = Sdf.CreatePrimInLayer(layer, district)
+                spec.specifier, spec.typeName = Sdf.SpecifierDef, "Xform"
+            spec = Sdf.CreatePrimInLayer(layer, f"{district}/A{k:05d}")
+            spec.specifier, spec.typeName = Sdf.SpecifierDef, "Xform"
+            spec.payloadList.Prepend(Sdf.Payload(f"./h_assets/asset{k % assets:02d}.usdc"))
+            x, z = -120.0 + pitch * (k % side + 0.5), -300.0 + pitch * (k // side + 0.5)
+            translate = Sdf.AttributeSpec(spec, "xformOp:translate", T.Double3)
+            if k % moving_every == 0:
+                for f in range(F0, F1 + 1):
+                    layer.SetTimeSample(translate.path, f, Gf.Vec3d(x + 0.02 * (f - F0), 0.0, z))
+            else:
+                translate.default = Gf.Vec3d(x, 0.0, z)
+            Sdf.AttributeSpec(spec, "xformOp:rotateY", T.Float).default = float(k * 37 % 360)
+            Sdf.AttributeSpec(spec, "xformOp:scale", T.Float3).default = Gf.Vec3f(1.0, 1.0, 1.0)
+            Sdf.AttributeSpec(spec, "xformOpOrder", T.TokenArray, Sdf.VariabilityUniform).default = \
+                Vt.TokenArray(["xformOp:translate", "xformOp:rotateY", "xformOp:scale"])
+    layer.Save()
+    return placements * meshes, placements * meshes * 2 * len(counts)
+
+
+MANY_PRIM_SCENES = ("d", "e", "f", "g", "h")
 
 
 def write_many_prim_scene(out, scene):
-    """Writes scene d, e, f or g (the module docs) into `out`, beside
+    """Writes scene d, e, f, g or h (the module docs) into `out`, beside
     shot_camera.usda; returns its meshes and triangles."""
     path = os.path.join(out, f"scene_{scene}.usdc")
     if scene in MANY_PRIMS:
         return write_many_prims(path, "shot_camera.usda", *MANY_PRIMS[scene])
+    if scene == "h":
+        return write_layout_set(path, "shot_camera.usda", *LAYOUT_SET)
     return write_production_set(path, "shot_camera.usda", *PRODUCTION_SET, transform_per_mesh=scene == "g")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(HERE, "out"))
-    ap.add_argument("--only", default="shot,a,b,c,d,e,f,g", help="comma list of shot, a, b, c, d, e, f, g")
+    ap.add_argument("--only", default="shot,a,b,c,d,e,f,g,h", help="comma list of shot, a, b, c, d, e, f, g, h")
     ap.add_argument("--force", action="store_true", help="rewrite existing files")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)

@@ -19,8 +19,11 @@ Scenes (bench/make_scenes.py writes them; the cities are written by
      GeomSubsets (80,000 prims)
   g  the same set as a Maya export writes it: each mesh below an Xform of
      its own that places it (105,000 prims)
+  h  a set as a layout department ships it: 2,500 payloads of component
+     assets (a `lod` variant set, materials, primvars, bound GeomSubsets)
+     placed by three ops, one in ten moving over the shot (122,500 prims)
 
-For d, e, f and g the pxr floor (bench/pxr_floor.py: open, compose, read every
+For d to h the pxr floor (bench/pxr_floor.py: open, compose, read every
 mesh's points and topology once into numpy, write a one-prim layer) is run
 alternately with annotate, --repeat times each, in the same run; the
 ratios annotate / floor (wall time, medians; and CPU time, user + system
@@ -97,6 +100,9 @@ TARGETS = {
     ("g", "floor_ratio"): (1.5, "max", "annotate ≤ 1.5x the pxr floor (same run)"),
     ("g", "floor_memory_ratio"): (1.3, "max", "bridge (+ workers) peak ≤ 1.3x the pxr floor's"),
     ("g", "tool_bytes_per_triangle"): (35.0, "max", "tool ≤ 35 bytes per placed triangle"),
+    ("h", "floor_ratio"): (1.5, "max", "annotate ≤ 1.5x the pxr floor (same run)"),
+    ("h", "floor_memory_ratio"): (1.3, "max", "bridge (+ workers) peak ≤ 1.3x the pxr floor's"),
+    ("h", "tool_bytes_per_triangle"): (35.0, "max", "tool ≤ 35 bytes per placed triangle"),
 }
 MANY_PRIM_SCENES = make_scenes.MANY_PRIM_SCENES
 
@@ -440,10 +446,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(HERE, "out"))
     ap.add_argument("--repeat", type=int, default=3, help="annotate runs per scene (median reported)")
-    ap.add_argument("--only", default="a,b,c,d,e,f,g")
+    ap.add_argument("--only", default="a,b,c,d,e,f,g,h")
     ap.add_argument("--skip-manifold", action="store_true")
     ap.add_argument("--skip-answer", action="store_true",
-                    help="d to g: no extra untimed run for the answer (--report); halves a run on a loaded machine")
+                    help="d to h: no extra untimed run for the answer (--report); halves a run on a loaded machine")
     ap.add_argument("--reuse-cities", action="store_true", help="do not regenerate (and time) existing city layers")
     a = ap.parse_args()
     if not os.path.exists(BIN):
@@ -494,7 +500,7 @@ def main():
 
     # ---- annotate
     scene_file = {"a": "scene_a.usda", "b": "scene_b.usda", "c": "scene_c.usdc", "d": "scene_d.usdc", "e": "scene_e.usdc",
-                  "f": "scene_f.usdc", "g": "scene_g.usdc"}
+                  "f": "scene_f.usdc", "g": "scene_g.usdc", "h": "scene_h.usdc"}
     for s in scenes:
         res = results["scenes"][s]
         path = p(scene_file[s])
@@ -619,7 +625,7 @@ def print_table(results):
     sc = results["scenes"]
     names = {"a": "(a) paper-size city", "b": "(b) city x100", "c": "(c) heavy instancing", "d": "(d) 25k meshes",
              "e": "(e) 250k small prims", "f": "(f) studio-style set",
-             "g": "(g) Maya-style set"}
+             "g": "(g) Maya-style set", "h": "(h) layout set"}
     print()
     print(f"usdstereo bench: {results['tool']}, {results['machine']['cores']} cores, "
           f"load average {results['machine']['load_avg_start'][0]:.2f} -> {results['machine']['load_avg_end'][0]:.2f}"
@@ -628,7 +634,7 @@ def print_table(results):
            f"{'write s':>7s} {'peak MB':>8s} {'city s (gen)':>14s} {'vs m3d all':>10s} {'vs m3d bbox':>11s}")
     print(hdr)
     print("-" * len(hdr))
-    for s in ("a", "b", "c", "d", "e", "f", "g"):
+    for s in ("a", "b", "c", "d", "e", "f", "g", "h"):
         if s not in sc:
             continue
         r = sc[s]
@@ -673,7 +679,7 @@ def print_table(results):
               f"{c['floor_s']:.2f} s: {c['ratio']:.2f}x (target ≤ 1.5x); per round {' '.join(f'{x:.2f}' for x in c['ratios'])}; "
               f"city write {fmt(c.get('write_s'), '.2f')} s (medians of {len(c['ratios'])} alternating runs, "
               f"load average {min(c['loads']):.1f}..{max(c['loads']):.1f})")
-    for s in ("a", "b", "c", "d", "e", "f", "g"):
+    for s in ("a", "b", "c", "d", "e", "f", "g", "h"):
         if s in sc:
             r = sc[s]
             procs = ", ".join(f"{n} {h:.0f}" for n, h in r.get("procs", [])[:3])

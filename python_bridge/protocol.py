@@ -170,11 +170,21 @@ class Writer:
 
     def __init__(self):
         self.blobs = []
+        # (id of the array, dtype) -> (the array, its reference): an array
+        # referred to more than once (the transform the meshes of an
+        # animated asset share) is one blob, which each reference names.
+        # The array is held so that its id is not reused before the send.
+        self.sent_as = {}
 
     def blob(self, array, dtype):
+        known = self.sent_as.get((id(array), dtype))
+        if known is not None:
+            return dict(known[1])
         a = np.ascontiguousarray(array, dtype=_DTYPES[dtype])
         self.blobs.append(a)
-        return {"blob": len(self.blobs) - 1, "dtype": dtype, "shape": list(a.shape)}
+        ref = {"blob": len(self.blobs) - 1, "dtype": dtype, "shape": list(a.shape)}
+        self.sent_as[(id(array), dtype)] = (array, ref)
+        return dict(ref)
 
     def send(self, stream, header):
         data = json.dumps(header, separators=(",", ":"), allow_nan=False).encode("utf-8")
@@ -191,7 +201,7 @@ class Writer:
             stream.write(raw)
             stream.write(b"\0" * _pad(raw.nbytes))
         stream.flush()
-        self.blobs = []
+        self.blobs, self.sent_as = [], {}
 
 
 def send(stream, header):

@@ -653,11 +653,18 @@ class Placements:
         mesh = np.zeros(n, dtype=np.int64)
         static = np.zeros((n, 16))
         animated, visibility, labels = [], [], []
+        # One array per animated Track, however many placements share it
+        # (the meshes of an animated asset share its transform): packed
+        # for the pipe, and sent, once (`workers._pack`, `protocol.Writer`).
+        frames_of = {}
         for j, (m, xf, vis, label) in enumerate(items):
             mesh[j] = m
             labels.append(label)
             if xf.animated():
-                animated.append((j, xf.frames.reshape(-1, 16)))
+                frames = frames_of.get(id(xf))
+                if frames is None:
+                    frames = frames_of[id(xf)] = xf.frames.reshape(-1, 16)
+                animated.append((j, frames))
                 static[j] = xf.frames[0].reshape(16)
             else:
                 static[j] = xf.static.reshape(16)
@@ -701,11 +708,29 @@ class Track:
 
 
 def compose(a, b):
-    """Row-vector matrices: `a` then `b` (a is more local)."""
+    """Row-vector matrices: `a` then `b` (a is more local). Per frame, one
+    numpy product over all frames (the same products, frame by frame, as
+    a loop over them: 2.5 µs a frame in Python, 1.5 s for the 250 moving
+    assets of bench h when they are instances)."""
     if not a.animated() and not b.animated():
         return Track(a.static @ b.static)
-    n = len(a.frames) if a.animated() else len(b.frames)
-    return Track(frames=np.array([a.at(i) @ b.at(i) for i in range(n)]))
+    return Track(frames=np.matmul(a.frames if a.animated() else a.static, b.frames if b.animated() else b.static))
+
+
+def composed_with(b):
+    """`compose(a, b)` for each `a` asked, once per distinct Track `a`: the
+    meshes of a prototype with no ops of their own share their parent's
+    Track, so an animated instance's meshes share one placed Track
+    (sent once, `Placements.of`)."""
+    done = {}
+
+    def with_b(a):
+        c = done.get(id(a))
+        if c is None:
+            # `a` is held by the prototype's items, so its id stays its own.
+            c = done[id(a)] = compose(a, b)
+        return c
+    return with_b
 
 
 def both(a, b):
@@ -741,7 +766,7 @@ class SceneReader:
         self.exclude = set(exclude)
         self.time_codes = [Usd.TimeCode(t) for t in times]
         self.caches = [UsdGeom.XformCache(t) for t in self.time_codes]
-        self.transforms = 0
+        self.cached_transforms = 0
         # (parent path, root path) and the Track `placed_transform` found
         # for it last (shared, never modified).
         self.parent_transform = (None, None)
@@ -886,8 +911,11 @@ class SceneReader:
         varies (`varies` as the pass found it, else looked up)."""
         if varies is None:
             varies = self.transform_varies(prim, root)
-        self.transforms += 1
-        if self.transforms % XFORM_CACHE_PRIMS == 0:
+        # An animated transform fills every frame's cache, a static one the
+        # first frame's only.
+        self.cached_transforms += len(self.caches) if varies else 1
+        if self.cached_transforms >= XFORM_CACHE_PRIMS:
+            self.cached_transforms = 0
             for cache in self.caches:
                 cache.Clear()
 
@@ -1012,9 +1040,9 @@ class SceneReader:
             if (root is None or self.on_stage(root)) and self.deforms_inside(prim):
                 self.expand_instance(prim, state, items, root)
                 return True
-            xf = self.placed_transform(prim, path, root, varies, names)
+            placed = composed_with(self.placed_transform(prim, path, root, varies, names))
             for mesh, rel, v, sub in self.prototype_items(prim.GetPrototype()):
-                items.append((mesh, compose(rel, xf), both(v, vis), suffix + sub))
+                items.append((mesh, placed(rel), both(v, vis), suffix + sub))
             return True
         if kind.gprim:
             self.visit_gprim(prim, path, kind, state, names, root, suffix, items)
@@ -1412,19 +1440,25 @@ class SceneReader:
             raise BridgeError("geometry", f"{pi_prim.GetPath()}: protoIndices change over the frame range (not supported)")
         pi_xf = self.transform(pi_prim, rel_root, varies)
         items = []
+        if varies:
+            # Instance by frame, in one copy each (an instance's Tracks are
+            # views of them).
+            moving = np.stack([f[1] for f in per_frame], axis=1)  # [instances, frames, 4, 4]
+            shown = np.stack([f[2] for f in per_frame], axis=1)  # [instances, frames]
+            per_frame = None  # not held twice
         for j in range(len(idx0)):
             if varies:
-                inst = Track(frames=np.array([f[1][j] for f in per_frame]))
-                inst_vis = Track(frames=np.array([f[2][j] for f in per_frame]))
+                inst = Track(frames=moving[j])
+                inst_vis = Track(frames=shown[j])
             else:
                 inst = Track(per_frame[0][1][j])
                 inst_vis = Track(bool(per_frame[0][2][j]))
             v = both(inst_vis, vis)
             if not _visible_anywhere(v):
                 continue
-            inst_world = compose(inst, pi_xf)
+            placed = composed_with(compose(inst, pi_xf))
             for mesh, rel, pv, _sub in protos[idx0[j]]:
-                items.append((mesh, compose(rel, inst_world), both(pv, v), f"{label}[{j}]"))
+                items.append((mesh, placed(rel), both(pv, v), f"{label}[{j}]"))
         return items
 
     # -- geometry

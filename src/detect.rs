@@ -675,7 +675,7 @@ mod tests {
             }
         }
         let frames = vec![grid(0.0), grid(1.5), grid(3.0)];
-        let mut scene = test_scene(Mesh::from_triangles("/m".into(), Track::PerFrame(frames), tris).unwrap(), vec![DAffine3::IDENTITY]);
+        let mut scene = test_scene(Mesh::from_triangles("/m".into(), Track::per_frame(frames), tris).unwrap(), vec![DAffine3::IDENTITY]);
         scene.frames = vec![1.0, 2.0, 3.0];
         scene
     }

@@ -25,6 +25,8 @@
 //! * Only geometry the tool must consider is here: visible at least on one
 //!   frame, purpose `default` or `render`, and not the tool's own output.
 
+use std::sync::Arc;
+
 use glam::{DAffine3, DVec3, Vec3};
 use rayon::prelude::*;
 
@@ -103,13 +105,22 @@ pub struct PrimBounds {
 }
 
 /// A value that is either the same on every frame or given per frame.
+///
+/// The frames are shared, not copied, when a track is cloned: the meshes
+/// of an animated asset are placed by one transform track, which the
+/// bridge sends once (python_bridge/PROTOCOL.md, `placements`).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Track<T> {
     Static(T),
-    PerFrame(Vec<T>),
+    PerFrame(Arc<[T]>),
 }
 
 impl<T> Track<T> {
+    /// A track of `frames`, one value per frame.
+    pub fn per_frame(frames: Vec<T>) -> Track<T> {
+        Track::PerFrame(frames.into())
+    }
+
     /// The value on frame index `i`.
     #[inline]
     pub fn at(&self, i: usize) -> &T {
@@ -236,7 +247,7 @@ impl Mesh {
         if let Some((i, f)) = frames.iter().enumerate().find(|(_, f)| f.len() != expected) {
             return Err(TopologyError::PointCountChanged { frame: i as f64, got: f.len(), expected });
         }
-        let points = Track::PerFrame(frames);
+        let points = Track::per_frame(frames);
         self.bounds = track_bounds(&points)?;
         self.points = points;
         Ok(())
@@ -256,8 +267,8 @@ impl Mesh {
             held[first + k] = points;
             boxes[first + k] = b;
         }
-        self.points = Track::PerFrame(held);
-        self.bounds = Track::PerFrame(boxes);
+        self.points = Track::per_frame(held);
+        self.bounds = Track::per_frame(boxes);
     }
 
     /// A mesh with no geometry and no source: it meets nothing (what
@@ -366,7 +377,7 @@ pub fn frames_bounds(frames: &[Vec<Vec3>], first: usize, expected: usize) -> Res
 fn track_bounds(points: &PointsTrack) -> Result<Track<Aabb>, TopologyError> {
     match points {
         Track::Static(p) => Ok(Track::Static(points_bounds(p)?)),
-        Track::PerFrame(frames) => Ok(Track::PerFrame(frames_bounds(frames, 0, frames[0].len())?)),
+        Track::PerFrame(frames) => Ok(Track::per_frame(frames_bounds(frames, 0, frames[0].len())?)),
     }
 }
 

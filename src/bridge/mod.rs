@@ -878,7 +878,7 @@ fn decode_meshes(m: &Message, nf: usize, stage: &str) -> Result<(Vec<Mesh>, Vec<
         .into_par_iter()
         .map(|i| {
             let track = match animated[i].lock().unwrap().take() {
-                Some(frames) => Track::PerFrame(frames),
+                Some(frames) => Track::per_frame(frames),
                 None => Track::Static(to_vec3(pts[i])),
             };
             // No counts: every face a triangle (PROTOCOL.md).
@@ -935,9 +935,24 @@ fn decode_placements(m: &Message, nf: usize, mesh_count: usize) -> Result<Vec<Pl
     let mut out: Vec<Placement> = (0..n)
         .map(|j| Placement { label: labels[j].clone(), mesh: mesh[j], local_to_world: Track::Static(statics[j]), visibility: None })
         .collect();
+    // A transform the placements of an animated asset share comes as one
+    // blob that each of them names: decoded once, held once (a `Track`
+    // shares its frames). Blob index -> (its reference, the track).
+    let mut decoded: std::collections::HashMap<u64, (&Json, Track<DAffine3>)> = std::collections::HashMap::new();
     for a in m.get("animated").as_array().into_iter().flatten() {
         let j = a["placement"].as_u64().filter(|&j| (j as usize) < n).ok_or_else(|| perr("animated placement index"))? as usize;
-        out[j].local_to_world = Track::PerFrame(matrices(m, &a["to_world"], nf)?);
+        let to_world = &a["to_world"];
+        let blob = to_world["blob"].as_u64();
+        out[j].local_to_world = match blob.and_then(|b| decoded.get(&b)).filter(|(r, _)| *r == to_world) {
+            Some((_, track)) => track.clone(),
+            None => {
+                let track = Track::per_frame(matrices(m, to_world, nf)?);
+                if let Some(b) = blob {
+                    decoded.insert(b, (to_world, track.clone()));
+                }
+                track
+            }
+        };
     }
     for a in m.get("visibility").as_array().into_iter().flatten() {
         let j = a["placement"].as_u64().filter(|&j| (j as usize) < n).ok_or_else(|| perr("visibility placement index"))? as usize;
@@ -948,4 +963,48 @@ fn decode_placements(m: &Message, nf: usize, mesh_count: usize) -> Result<Vec<Pl
         out[j].visibility = Some(v.iter().map(|&b| b != 0).collect());
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn f64_blob(values: &[f64]) -> Vec<u8> {
+        values.iter().flat_map(|v| v.to_le_bytes()).collect()
+    }
+
+    /// Two placements naming one animated blob (the meshes of a moving
+    /// asset) hold one track; a third with its own blob holds its own.
+    #[test]
+    fn placements_that_name_one_transform_blob_share_its_track() {
+        let identity: Vec<f64> = DMat4::IDENTITY.to_cols_array().to_vec();
+        let moved = |x: f64| DMat4::from_translation(glam::DVec3::new(x, 0.0, 0.0)).to_cols_array().to_vec();
+        let statics: Vec<f64> = [identity.clone(), identity.clone(), identity.clone()].concat();
+        let frames = |a: f64, b: f64| [moved(a), moved(b)].concat();
+        let m = Message {
+            header: json!({"type": "placements", "labels": ["/a", "/b", "/c"],
+                "mesh": {"blob": 0, "dtype": "u32", "shape": [3]},
+                "static_to_world": {"blob": 1, "dtype": "f64", "shape": [3, 16]},
+                "animated": [
+                    {"placement": 0, "to_world": {"blob": 2, "dtype": "f64", "shape": [2, 16]}},
+                    {"placement": 2, "to_world": {"blob": 2, "dtype": "f64", "shape": [2, 16]}},
+                    {"placement": 1, "to_world": {"blob": 3, "dtype": "f64", "shape": [2, 16]}}],
+                "visibility": []}),
+            blobs: vec![
+                [0u32, 0, 0].iter().flat_map(|v| v.to_le_bytes()).collect(),
+                f64_blob(&statics),
+                f64_blob(&frames(1.0, 2.0)),
+                f64_blob(&frames(5.0, 6.0)),
+            ],
+        };
+        let placements = decode_placements(&m, 2, 1).unwrap();
+        let frames_of = |p: &Placement| match &p.local_to_world {
+            Track::PerFrame(f) => f.clone(),
+            Track::Static(_) => panic!("{} is animated", p.label),
+        };
+        let (a, b, c) = (frames_of(&placements[0]), frames_of(&placements[1]), frames_of(&placements[2]));
+        assert!(std::sync::Arc::ptr_eq(&a, &c), "one blob, one track");
+        assert!(!std::sync::Arc::ptr_eq(&a, &b));
+        assert_eq!((a[1].translation.x, b[0].translation.x), (2.0, 5.0));
+    }
 }

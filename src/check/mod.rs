@@ -381,7 +381,7 @@ mod key_tests {
     fn static_and_per_frame_keys_never_collide() {
         let tri = vec![[0, 1, 2]];
         let pts = vec![Vec3::ZERO, Vec3::X, Vec3::Y];
-        let moving = Mesh::from_triangles("/m".into(), Track::PerFrame(vec![pts.clone(); 4]), tri.clone()).unwrap();
+        let moving = Mesh::from_triangles("/m".into(), Track::per_frame(vec![pts.clone(); 4]), tri.clone()).unwrap();
         let still = Mesh::from_triangles("/s".into(), Track::Static(pts), tri).unwrap();
         assert_ne!(referee_key(0, &moving, 3), referee_key(3, &still, 0));
         assert_eq!(referee_key(3, &still, 0), referee_key(3, &still, 2));

@@ -142,13 +142,13 @@ fn add_mask(shot: &mut Shot, side: Side, depths: &[Option<f64>]) {
         Side::Right => "Right",
     };
     let label = format!("{}{name}", crate::shot::floating_window_prefix(shot.camera()));
-    let mesh = Mesh::from_triangles(label.clone(), Track::PerFrame(points), vec![[0, 1, 2], [0, 2, 3]]).expect("mask quads are finite and of 4 points on every frame");
+    let mesh = Mesh::from_triangles(label.clone(), Track::per_frame(points), vec![[0, 1, 2], [0, 2, 3]]).expect("mask quads are finite and of 4 points on every frame");
     shot.scene.meshes.push(mesh);
     shot.colors.push([0.0; 3]);
     shot.scene.placements.push(Placement {
         label,
         mesh: (shot.scene.meshes.len() - 1) as u32,
-        local_to_world: Track::PerFrame(anchor_to_world),
+        local_to_world: Track::per_frame(anchor_to_world),
         visibility: Some(quads.iter().map(|(_, shows)| *shows).collect()),
     });
 }

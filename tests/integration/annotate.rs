@@ -188,6 +188,9 @@ fn many_gprims_read_by_several_processes_give_one_process_answer() {
     let paths = py_json("tests/support/check_read_paths.py", [crowded]);
     assert_eq!(paths["equal"], true, "the chunked read and one pass sent different things: {paths}");
     assert!(paths["meshes"].as_u64().unwrap() > 1300, "{paths}");
+    // Placements that share a moving parent's transform (/World/Pass/Row's
+    // two vans) share its blob: 7 animated placements, 6 transforms.
+    assert_eq!((paths["animated_placements"].as_u64(), paths["animated_blobs"].as_u64()), (Some(7), Some(6)), "{paths}");
     // A bad input met in a worker's chunk is the line one process gives.
     let bad = py_json("tests/support/make_inherited_shot.py", [dir.path().join("bad").to_str().unwrap(), "--crowd", "1300", "--bad-curve"]);
     let refusals: Vec<String> = ["1", "3"]

@@ -10,9 +10,13 @@ again (a mesh below a mesh that streams its frames) sends nothing twice.
     check_read_paths.py SHOT
 
 Prints {"meshes": N, "shapes": N, "placements": N, "equal": bool,
-"first_difference": [what, index, chunked, one pass] or null}: what each
-read sent: the meshes and shapes in order (their paths: their ids are
-that order) and the placements' labels, sorted."""
+"first_difference": [what, index, chunked, one pass] or null,
+"animated_placements": N, "animated_blobs": N}: what each read sent: the
+meshes and shapes in order (their paths: their ids are that order) and
+the placements (label and transform, sorted); and how many of the
+chunked read's placements are animated and in how many blobs their
+transforms came (a transform placements share is sent once)."""
+import hashlib
 import json
 import os
 import sys
@@ -24,6 +28,9 @@ import usdstereo_bridge as bridge  # noqa: E402
 from pxr import Usd  # noqa: E402
 
 SENT = []
+# Per animated placement: (its placements message, its blob).
+ANIMATED = []
+PLACEMENT_MESSAGES = [0]
 _send = protocol.Writer.send
 
 
@@ -35,12 +42,22 @@ def recording_send(self, out, message):
     elif kind == "shapes":
         SENT.extend(("shape", s["path"]) for s in message["shapes"])
     elif kind == "placements":
-        SENT.extend(("placement", label) for label in message["labels"])
+        static = self.blobs[message["static_to_world"]["blob"]]
+        moving = {a["placement"]: a["to_world"]["blob"] for a in message["animated"]}
+        for j, label in enumerate(message["labels"]):
+            if j in moving:
+                ANIMATED.append((PLACEMENT_MESSAGES[0], moving[j]))
+                xf = self.blobs[moving[j]]
+            else:
+                xf = static[j]
+            SENT.append(("placement", (label, hashlib.sha1(xf.tobytes()).hexdigest())))
+        PLACEMENT_MESSAGES[0] += 1
     return _send(self, out, message)
 
 
 def read(stage, times, one_pass):
     SENT.clear()
+    ANIMATED.clear()
     with open(os.devnull, "wb") as out:
         reader = bridge.SceneReader(stage, times, out, [])
         reader.colors = False
@@ -63,7 +80,9 @@ def main():
     # and a unit the bridge read for a chunk has its placements sent
     # before the chunk's others (mesh ids, not placement order, are what
     # the tool goes by).
-    chunked, one_pass = [split(read(stage, times, one)) for one in (False, True)]
+    chunked = split(read(stage, times, False))
+    animated_placements, animated_blobs = len(ANIMATED), len(set(ANIMATED))
+    one_pass = split(read(stage, times, True))
     first = None
     for name in ("geometry", "placements"):
         a, b = chunked[name], one_pass[name]
@@ -78,6 +97,8 @@ def main():
         "placements": len(chunked["placements"]),
         "equal": chunked == one_pass,
         "first_difference": first,
+        "animated_placements": animated_placements,
+        "animated_blobs": animated_blobs,
     }))
 
 
