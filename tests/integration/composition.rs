@@ -302,3 +302,39 @@ fn a_partial_made_while_a_payload_was_missing_is_not_merged_with_one_made_after(
     let rec = recorded(&single);
     assert_eq!(rec["composition"]["warnings"], serde_json::json!([format!("/World/Mystery: @{}@ (reference)", s(&d.join("mystery.usda")))]));
 }
+
+/// A set as a layout department ships it (bench h's writer, at a small
+/// size: `tests/support/make_layout_set.py`): payloads of component assets
+/// with a `lod` variant set, materials, primvars and bound GeomSubsets,
+/// placed by three ops in district groups, every third placement moving,
+/// under a group that scales and moves them. Read by two bridge processes,
+/// and with every placement instanceable (the moving instances' meshes
+/// then share one transform), the tool agrees with the reference on every
+/// frame; both sides violate, moving placements among them.
+#[test]
+fn a_layout_set_of_payloads_matches_the_reference_as_placed_and_as_instances() {
+    let dir = tempdir();
+    let v = py_json("tests/support/make_layout_set.py", [dir.path()]);
+    let (set, instanced) = (PathBuf::from(v["set"].as_str().unwrap()), PathBuf::from(v["instanced"].as_str().unwrap()));
+    let reference = reference(&set, &["--frames", "1001:1024"]);
+    for (stage, name) in [(&set, "set"), (&instanced, "instanced")] {
+        let out = dir.path().join(format!("{name}.stereo.usda"));
+        let report = dir.path().join(format!("{name}.json"));
+        let r = usdstereo_env(
+            ["annotate", &s(stage), "--frames", "1001:1024", "-o", &s(&out), "--report", &s(&report), "-q"],
+            &[("USDSTEREO_BRIDGE_PROCESSES", "2")],
+        );
+        r.ok();
+        assert_matches(&read_json(&report), &reference, name);
+    }
+    // Placements k = 0, 3, 6, ... move; the names are /World/Set/districtD/Akkkkk/...
+    let moving = |side: &str| {
+        reference["frames"].as_array().unwrap().iter().flat_map(|f| f[side]["prims"].as_array().unwrap().clone()).any(|p| {
+            let k: u32 = p.as_str().unwrap().split('/').nth(4).unwrap()[1..].parse().unwrap();
+            k % 3 == 0
+        })
+    };
+    let violating = |side: &str| reference["frames"].as_array().unwrap().iter().filter(|f| f[side]["d_min"].is_f64()).count();
+    assert!(violating("left") >= 5 && violating("right") >= 5, "few violations: {reference}");
+    assert!(moving("left"), "no moving placement violates: {reference}");
+}
