@@ -372,6 +372,21 @@ MANY_PRIMS = {"d": (25_000, 4, None), "e": (250_000, 1, 1000)}
 PRODUCTION_SET = (50, 2_500, 10, 2)
 
 
+def new_set_layer(path, shot_name, placements):
+    """The root layer of scenes f to h: the shot sublayered, its frame range
+    (a stage's is its root layer's), an over /World and an Xform
+    /World/Set to hold the placements; and the grid they go on over the
+    shot's area (placements a side, metres between them)."""
+    layer = Sdf.Layer.CreateNew(path)
+    layer.subLayerPaths.append("./" + shot_name)
+    layer.startTimeCode, layer.endTimeCode, layer.timeCodesPerSecond = F0, F1, FPS
+    Sdf.CreatePrimInLayer(layer, "/World").specifier = Sdf.SpecifierOver
+    spec = Sdf.CreatePrimInLayer(layer, "/World/Set")
+    spec.specifier, spec.typeName = Sdf.SpecifierDef, "Xform"
+    side = int(math.ceil(math.sqrt(placements)))
+    return layer, side, 240.0 / side
+
+
 def write_production_set(path, shot_name, assets, placements, meshes, subsets, transform_per_mesh=False):
     """Scene f (see the module docs): `placements` Xforms over the shot's
     area referencing `assets` asset files (written into f_assets/ beside
@@ -412,15 +427,8 @@ def write_production_set(path, shot_name, assets, placements, meshes, subsets, t
                     Sdf.AttributeSpec(sub, "elementType", Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform).default = "face"
         layer.defaultPrim = "Asset"
         layer.Save()
-    layer = Sdf.Layer.CreateNew(path)
-    layer.subLayerPaths.append("./" + shot_name)
-    layer.startTimeCode, layer.endTimeCode, layer.timeCodesPerSecond = F0, F1, FPS
-    side = int(math.ceil(math.sqrt(placements)))
-    pitch = 240.0 / side
+    layer, side, pitch = new_set_layer(path, shot_name, placements)
     with Sdf.ChangeBlock():
-        Sdf.CreatePrimInLayer(layer, "/World").specifier = Sdf.SpecifierOver
-        spec = Sdf.CreatePrimInLayer(layer, "/World/Set")
-        spec.specifier, spec.typeName = Sdf.SpecifierDef, "Xform"
         for k in range(placements):
             spec = Sdf.CreatePrimInLayer(layer, f"/World/Set/A{k:05d}")
             spec.specifier, spec.typeName = Sdf.SpecifierDef, "Xform"
@@ -498,15 +506,8 @@ def write_layout_set(path, shot_name, assets, placements, meshes, moving_every):
                         Sdf.RelationshipSpec(sub, "material:binding").targetPathList.Prepend(Sdf.Path(f"/Asset/Looks/mat{(m + k + 1) % 4}"))
         layer.defaultPrim = "Asset"
         layer.Save()
-    layer = Sdf.Layer.CreateNew(path)
-    layer.subLayerPaths.append("./" + shot_name)
-    layer.startTimeCode, layer.endTimeCode, layer.timeCodesPerSecond = F0, F1, FPS
-    side = int(math.ceil(math.sqrt(placements)))
-    pitch = 240.0 / side
+    layer, side, pitch = new_set_layer(path, shot_name, placements)
     with Sdf.ChangeBlock():
-        Sdf.CreatePrimInLayer(layer, "/World").specifier = Sdf.SpecifierOver
-        spec = Sdf.CreatePrimInLayer(layer, "/World/Set")
-        spec.specifier, spec.typeName = Sdf.SpecifierDef, "Xform"
         for k in range(placements):
             district = f"/World/Set/district{k * 10 // placements}"
             if k * 10 % placements < 10:
