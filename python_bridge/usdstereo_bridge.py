@@ -61,10 +61,12 @@ PARALLEL_MIN_POINTS = 20_000
 # a few replies ahead of its decoding (plus their decoded copies), so the
 # bytes in flight on both sides are a few of these, not of BATCH_BYTES.
 MESH_BATCH_BYTES = 2 << 20
-# The XformCaches are emptied after this many transforms: they keep every
-# prim they were asked about (about 0.4 kB each, 100 MB on 250,000 prims),
-# while the pass needs only the current prim's ancestors, cached again on
-# the next ask.
+# The XformCaches (one per frame) are emptied once they hold this many
+# transforms, an animated one counting once per frame (it fills every
+# frame's cache): they keep every prim they were asked about (about 0.4 kB
+# each, 100 MB on 250,000 prims; 60 MB for bench h's 250 moving assets
+# when animated ones counted once), while the pass needs only the current
+# prim's ancestors, cached again on the next ask.
 XFORM_CACHE_PRIMS = 8192
 # `_emit_mesh`'s mark for a mesh whose per-frame points follow its batch.
 STREAMED = object()
