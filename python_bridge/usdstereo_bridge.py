@@ -921,15 +921,13 @@ class SceneReader:
             for cache in self.caches:
                 cache.Clear()
 
-        def at(i):
-            if root is None:
-                m = self.caches[i].GetLocalToWorldTransform(prim)
-            else:
-                m, _ = self.caches[i].ComputeRelativeTransform(prim, root)
-            return np.asarray(m, dtype=np.float64)
-        if varies:
-            return Track(frames=np.array([at(i) for i in range(len(self.times))]))
-        return Track(at(0))
+        if root is None:
+            matrices = [cache.GetLocalToWorldTransform(prim) for cache in (self.caches if varies else self.caches[:1])]
+        else:
+            matrices = [cache.ComputeRelativeTransform(prim, root)[0] for cache in (self.caches if varies else self.caches[:1])]
+        # One conversion of the frames' Gf matrices, not one a frame.
+        frames = np.array(matrices, dtype=np.float64)
+        return Track(frames=frames) if varies else Track(frames[0])
 
     # -- traversal
 
