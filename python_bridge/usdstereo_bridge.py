@@ -1417,7 +1417,11 @@ class SceneReader:
             pi.GetProtoIndicesAttr(), pi.GetPositionsAttr(), pi.GetOrientationsAttr(), pi.GetScalesAttr(),
             pi.GetInvisibleIdsAttr(), pi.GetOrientationsfAttr() if hasattr(pi, "GetOrientationsfAttr") else pi.GetOrientationsAttr()))
         frames = range(len(self.times)) if varies else [0]
-        per_frame = []
+        # The first frame's (protoIndices, transforms, mask); when the
+        # instances move, every frame's transforms and masks by instance,
+        # written as each frame is read (an instance's Tracks are views of
+        # them): [instances, frames, 4, 4] and [instances, frames].
+        first = moving = shown = None
         for i in frames:
             t = Usd.TimeCode(self.times[i])
             xf = pi.ComputeInstanceTransformsAtTime(t, t, UsdGeom.PointInstancer.IncludeProtoXform,
@@ -1431,28 +1435,27 @@ class SceneReader:
                 raise BridgeError("geometry", f"{pi_prim.GetPath()}: protoIndices refers to prototype {int(idx.max() if idx.max() >= len(protos) else idx.min())} but there are {len(protos)}")
             mask = pi.ComputeMaskAtTime(t)
             mask = np.ones(len(idx), bool) if mask is None or len(mask) == 0 else np.asarray(mask, bool)
-            per_frame.append((idx, mats, mask))
-        counts = {len(f[0]) for f in per_frame}
-        if len(counts) > 1:
-            raise BridgeError("geometry", f"{pi_prim.GetPath()}: the number of instances changes over the frame range (not supported)")
-        idx0 = per_frame[0][0]
-        if varies and any(not np.array_equal(f[0], idx0) for f in per_frame):
-            raise BridgeError("geometry", f"{pi_prim.GetPath()}: protoIndices change over the frame range (not supported)")
+            if first is None:
+                first = (idx, mats, mask)
+                if varies:
+                    moving = np.empty((len(idx), len(frames), 4, 4))
+                    shown = np.empty((len(idx), len(frames)), dtype=bool)
+            elif len(idx) != len(first[0]):
+                raise BridgeError("geometry", f"{pi_prim.GetPath()}: the number of instances changes over the frame range (not supported)")
+            elif not np.array_equal(idx, first[0]):
+                raise BridgeError("geometry", f"{pi_prim.GetPath()}: protoIndices change over the frame range (not supported)")
+            if varies:
+                moving[:, i], shown[:, i] = mats, mask
+        idx0 = first[0]
         pi_xf = self.transform(pi_prim, rel_root, varies)
         items = []
-        if varies:
-            # Instance by frame, in one copy each (an instance's Tracks are
-            # views of them).
-            moving = np.stack([f[1] for f in per_frame], axis=1)  # [instances, frames, 4, 4]
-            shown = np.stack([f[2] for f in per_frame], axis=1)  # [instances, frames]
-            per_frame = None  # not held twice
         for j in range(len(idx0)):
             if varies:
                 inst = Track(frames=moving[j])
                 inst_vis = Track(frames=shown[j])
             else:
-                inst = Track(per_frame[0][1][j])
-                inst_vis = Track(bool(per_frame[0][2][j]))
+                inst = Track(first[1][j])
+                inst_vis = Track(bool(first[2][j]))
             v = both(inst_vis, vis)
             if not _visible_anywhere(v):
                 continue
