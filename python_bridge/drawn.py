@@ -11,10 +11,15 @@ deeper than the nearest drawn point, and it is close to it:
   hemispherical caps of `RINGS` latitude rings and `SEGMENTS` longitudes
   around A and B joined by a prism. Its vertices lie on a capsule of radius
   r / INRADIUS, where INRADIUS is the smallest distance from the core
-  segment of any of its face planes, computed from the template (0.9758):
+  segment of any of its face planes, computed from the template (0.9831):
   every face is at least r from the segment, so the polytope holds the
   capsule, and none of it is farther than r / INRADIUS from the segment
-  (2.5 % of r outside the exact tube).
+  (1.7 % of r outside the exact tube). A thin tube or a small ball is made
+  of the coarsest of the polytopes `COARSER` lists whose own r / inradius
+  - r stays within TUBE_OUTSIDE_M (1 mm, in the stage's metersPerUnit):
+  a blade of grass 6 mm wide is then 48 triangles a piece, not 576, and
+  still holds its tube (bench: one BasisCurves of 50,000 blades went from
+  201.6 M triangles, 192 s and 40 GB to 22.4 M, 15.5 s and 4.4 GB).
 * A curve is the union of its segments' capsules (round joints and round
   ends: the union of balls of the curve's half-width along it). Every
   segment, linear or cubic (bezier, bspline, catmullRom; nonperiodic,
@@ -41,9 +46,19 @@ import numpy as np
 
 from pxr import UsdGeom
 
-# Longitudes around a tube, and latitude rings per hemispherical cap.
+# Longitudes around a tube, and latitude rings per hemispherical cap, of
+# the finest capsule polytope (what a tube as thick as a cable is made of).
 SEGMENTS = 24
 RINGS = 6
+# Coarser polytopes, (longitudes, rings), coarsest first: a tube or ball
+# whose radius r times what one of them adds (r / inradius - r) stays
+# within TUBE_OUTSIDE_M is made of the coarsest such (a blade of grass,
+# a hair, a grain of sand), else of the finest.
+COARSER = ((4, 1), (6, 1), (6, 2), (8, 2), (12, 3))
+# How far outside the exact tube or ball a coarser polytope may reach, in
+# metres (the stage's metersPerUnit converts it): the floating window's
+# own precision (1e-4 of its depth) at 10 m.
+TUBE_OUTSIDE_M = 0.001
 # The width of a curve or point that authors none (Hydra draws 1).
 FALLBACK_WIDTH = 1.0
 
@@ -73,9 +88,11 @@ def varying_attributes(prim):
 # ---------------------------------------------------------------- capsules
 
 
-def _capsule_template(with_band):
+def _capsule_template(with_band, segments=SEGMENTS, rings_per_cap=RINGS):
     """Unit directions and centre flags (0: A, 1: B) of the capsule
-    polytope's vertices, its triangles, and its inradius factor."""
+    polytope's vertices (`segments` longitudes, `rings_per_cap` latitude
+    rings a cap), its triangles, and its inradius factor."""
+    SEGMENTS, RINGS = segments, rings_per_cap  # noqa: N806 - the template's own
     rings = []  # (centre, latitude)
     if with_band:
         rings += [(0, -math.pi / 2 + j * math.pi / (2 * RINGS)) for j in range(1, RINGS + 1)]
@@ -120,6 +137,19 @@ _SPHERE = _capsule_template(False)
 INRADIUS = min(_CAPSULE[3], _SPHERE[3])
 
 
+def _ladder():
+    """(capsule template, sphere template, inradius) of each polytope,
+    coarsest first, the finest last."""
+    out = []
+    for segments, rings in COARSER:
+        capsule, sphere = _capsule_template(True, segments, rings), _capsule_template(False, segments, rings)
+        out.append((capsule, sphere, min(capsule[3], sphere[3])))
+    return out + [(_CAPSULE, _SPHERE, INRADIUS)]
+
+
+_LADDER = _ladder()
+
+
 def _frames(axis):
     """Orthonormal (u, v, w) per row of `axis` (w along it; z when zero)."""
     length = np.linalg.norm(axis, axis=1)
@@ -130,28 +160,41 @@ def _frames(axis):
     return u, np.cross(w, u), w
 
 
-def capsules(a, b, radius):
+def capsules(a, b, radius, outside=0.0):
     """Closed meshes holding the capsules of segments a[i]-b[i] with radius
-    radius[i] (spheres where a == b): (points [n,3] f64, triangles [m,3])."""
+    radius[i] (spheres where a == b): (points [n,3] f64, triangles [m,3]).
+    Each is the coarsest polytope of `_LADDER` that lies within `outside`
+    (stage units) of its capsule, the finest where none does."""
     a, b, radius = np.asarray(a, float), np.asarray(b, float), np.asarray(radius, float)
     if len(a) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
     point_like = np.all(a == b, axis=1)
+    # The rung of each: the first whose outward reach r / inradius - r fits.
+    rung = np.full(len(a), len(_LADDER) - 1)
+    for k in range(len(_LADDER) - 2, -1, -1):
+        inradius = _LADDER[k][2]
+        rung = np.where(radius * (1.0 / inradius - 1.0) <= outside, k, rung)
     out_p, out_t, base = [], [], 0
-    for template, select in ((_CAPSULE, ~point_like), (_SPHERE, point_like)):
-        if not np.any(select):
-            continue
-        dirs, centre, tris, _ = template
-        sa, sb, sr = a[select], b[select], radius[select] / INRADIUS
-        u, v, w = _frames(sb - sa)
-        local = (dirs[None, :, 0:1] * u[:, None, :] + dirs[None, :, 1:2] * v[:, None, :] + dirs[None, :, 2:3] * w[:, None, :])
-        centres = np.where(centre[None, :, None] == 0, sa[:, None, :], sb[:, None, :])
-        pts = centres + sr[:, None, None] * local
-        k = len(sa)
-        out_p.append(pts.reshape(-1, 3))
-        out_t.append((tris[None, :, :] + (base + len(dirs) * np.arange(k))[:, None, None]).reshape(-1, 3))
-        base += k * len(dirs)
+    for k, (capsule, sphere, inradius) in enumerate(_LADDER):
+        for template, select in ((capsule, ~point_like & (rung == k)), (sphere, point_like & (rung == k))):
+            if not np.any(select):
+                continue
+            base = _place(template, a[select], b[select], radius[select] / inradius, base, out_p, out_t)
     return np.concatenate(out_p), np.concatenate(out_t)
+
+
+def _place(template, sa, sb, sr, base, out_p, out_t):
+    """Appends to out_p, out_t one copy of `template` per segment sa-sb
+    scaled by sr (vertices numbered from `base`); returns the next base."""
+    dirs, centre, tris, _ = template
+    u, v, w = _frames(sb - sa)
+    local = (dirs[None, :, 0:1] * u[:, None, :] + dirs[None, :, 1:2] * v[:, None, :] + dirs[None, :, 2:3] * w[:, None, :])
+    centres = np.where(centre[None, :, None] == 0, sa[:, None, :], sb[:, None, :])
+    pts = centres + sr[:, None, None] * local
+    k = len(sa)
+    out_p.append(pts.reshape(-1, 3))
+    out_t.append((tris[None, :, :] + (base + len(dirs) * np.arange(k))[:, None, None]).reshape(-1, 3))
+    return base + k * len(dirs)
 
 
 # ---------------------------------------------------------------- curves
@@ -370,10 +413,11 @@ def triangles(prim, t, points=None):
     pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
     if not np.all(np.isfinite(pts)):
         return (pts.astype(np.float32), np.zeros((0, 3), np.int32))  # the tool names the bad points
+    outside = TUBE_OUTSIDE_M / UsdGeom.GetStageMetersPerUnit(prim.GetStage())
     if prim.IsA(UsdGeom.Points):
         widths, interp = _widths(prim, t)
         half = (widths if interp in ("vertex", "varying") and len(widths) == len(pts) else np.full(len(pts), widths.max())) / 2
-        got = capsules(pts, pts, half)
+        got = capsules(pts, pts, half, outside)
     elif prim.IsA(UsdGeom.Curves):
         counts = UsdGeom.Curves(prim).GetCurveVertexCountsAttr().Get(t)
         if counts is None or len(counts) == 0:
@@ -386,7 +430,7 @@ def triangles(prim, t, points=None):
             c = UsdGeom.BasisCurves(prim)
             tubes = basis_curve_tubes(pts, counts, str(c.GetTypeAttr().Get(t)), str(c.GetBasisAttr().Get(t)),
                                       str(c.GetWrapAttr().Get(t)), widths, interp)
-            got = capsules(*tubes) if tubes is not None else None
+            got = capsules(*tubes, outside) if tubes is not None else None
         else:
             orders = np.asarray(UsdGeom.NurbsCurves(prim).GetOrderAttr().Get(t) or [], dtype=np.int64)
             got = nurbs_curve_hulls(pts, counts, orders, widths, interp)

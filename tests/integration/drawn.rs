@@ -207,6 +207,47 @@ fn an_animated_sphere_radius_is_read_per_frame() {
 /// (the reference's `outer` model, which holds the exact tube, bounds it
 /// from below) and within 0.5 % of it (the `inner` model bounds it from
 /// above).
+/// Thin curves and small points (a lawn's blades 6 mm wide, grains of
+/// sand of 3 mm) are made of coarser polytopes, which reach at most
+/// `TUBE_OUTSIDE_M` (1 mm) outside the exact tube or ball
+/// (`python_bridge/drawn.py`): the tool's d_min is never deeper than the
+/// exact one and at most √(2δr + δ²) nearer (under 3 mm here), every prim
+/// that violates is named, and the lawn takes a twentieth of the triangles
+/// the finest polytope gives it (220,800).
+#[test]
+fn thin_curves_and_small_points_are_coarser_polytopes_within_a_millimetre() {
+    let dir = tempdir();
+    let stage = shot(dir.path(), "grass", 3);
+    let report = dir.path().join("report.json");
+    let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join("out.stereo.usda")), "--report", &s(&report), "-v"]);
+    run.ok();
+    let placed: u64 = run.stderr.split(" triangles placed)").next().and_then(|head| head.rsplit('(').next()).and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("no triangle count: {}", run.stderr));
+    assert!(placed <= 20_000, "{placed} triangles: the thin tubes were not made coarser");
+    let ours = frames_of(&read_json(&report));
+    let inner = frames_of(&reference(&stage, &["--round", "inner"]));
+    let outer = frames_of(&reference(&stage, &["--round", "outer"]));
+    let mut checked = 0;
+    for ((o, i), x) in ours.iter().zip(&inner).zip(&outer) {
+        for side in ["left", "right"] {
+            let (t, lo) = (o[side]["d_min"].as_f64(), x[side]["d_min"].as_f64());
+            let Some(lo) = lo else {
+                assert!(t.is_none() || i[side]["d_min"].is_null(), "frame {} {side}: the tool violates far from any tube", i["frame"]);
+                continue;
+            };
+            let t = t.unwrap_or_else(|| panic!("frame {} {side}: a tube violates and the tool misses it", i["frame"]));
+            assert!(t <= lo, "frame {} {side}: d_min {t} is deeper than the drawn tube's nearest point {lo}", i["frame"]);
+            assert!(lo - t < 0.003, "frame {} {side}: d_min {t} more than 3 mm in front of the exact {lo}", i["frame"]);
+            let named: Vec<&Value> = o[side]["prims"].as_array().unwrap().iter().collect();
+            for p in i[side]["prims"].as_array().unwrap() {
+                assert!(named.contains(&p), "frame {} {side}: {p} violates and is not named", i["frame"]);
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked >= 3, "too little was tested: {ours:?}");
+    assert_eq!(prims_seen(&ours), ["/World/Lawn/Blades", "/World/Lawn/Sand"]);
+}
+
 #[test]
 fn curves_and_points_count_as_round_tubes_and_spheres() {
     let dir = tempdir();

@@ -2,7 +2,7 @@
 """Builds shots of what a renderer draws beyond static polygon meshes, for
 the integration tests of issue 13 (`tests/integration/drawn.rs`).
 
-    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv,crowd,clips,props,herd] [--frames N]
+    make_drawn_shot.py OUT.usda [--parts skel,fx,curves,points,shapes,nurbs,subdiv,crowd,clips,props,herd,grass] [--frames N]
 
 One off-axis stereo camera at the origin looking down -Z (metres,
 convergence 6 m, interaxial 0.065 m, 35 mm lens on a 36 mm aperture), so
@@ -37,6 +37,10 @@ and moves so that its nearest violating point changes frame by frame:
 - herd (only when asked for): the skel character drawn by a
   PointInstancer only, through a prototype of plain prims (twice) and
   one that is an instance of it (once).
+- grass (only when asked for): a BasisCurves of 40 linear blades 6 mm
+  wide and a Points of 200 grains of sand 3 mm wide, at the left edge
+  2 m deep, drifting: thin enough that their tubes and balls are made of
+  coarser polytopes (`python_bridge/drawn.py`, TUBE_OUTSIDE_M).
 """
 import argparse
 import math
@@ -327,6 +331,28 @@ def points(stage, frames):
     p.SetWidthsInterpolation("vertex")
 
 
+GRAINS = 200
+
+
+def grass(stage, frames):
+    xform(stage, "/World/Lawn", at_edge(2.0, 0.0))
+    blades = UsdGeom.BasisCurves.Define(stage, "/World/Lawn/Blades")
+    blades.GetTypeAttr().Set("linear")
+    n, k = 40, 6
+    blades.GetCurveVertexCountsAttr().Set([k] * n)
+    blades.GetWidthsAttr().Set([0.006])
+    blades.SetWidthsInterpolation("constant")
+    sand = UsdGeom.Points.Define(stage, "/World/Lawn/Sand")
+    sand.GetWidthsAttr().Set([0.003])
+    sand.SetWidthsInterpolation("constant")
+    for f in frames:
+        drift = 0.02 * (f - frames[0])
+        pts = [Gf.Vec3f(-0.3 + 0.015 * b + 0.01 * j + drift, -0.6 + 0.05 * j, -0.4 + 0.8 * ((b * 37) % n) / n) for b in range(n) for j in range(k)]
+        blades.GetPointsAttr().Set(Vt.Vec3fArray(pts), f)
+        grains = [Gf.Vec3f(-0.3 + 0.6 * ((g * 7) % 97) / 97 + drift, -0.5 + 1.0 * ((g * 13) % 89) / 89, -0.4 + 0.8 * g / GRAINS) for g in range(GRAINS)]
+        sand.GetPointsAttr().Set(Vt.Vec3fArray(grains), f)
+
+
 def shapes(stage, frames):
     xform(stage, "/World/Balloon", at_edge(3.5, 0.2) + Gf.Vec3d(0, -1.0, 0))
     s = UsdGeom.Sphere.Define(stage, "/World/Balloon/Ball")
@@ -368,7 +394,7 @@ def subdiv(stage, frames):
 PARTS = {"skel": skel, "fx": fx, "curves": curves, "points": points, "shapes": shapes, "nurbs": nurbs, "subdiv": subdiv}
 # Not in the default: the skel part again, instanced, the fx part as value
 # clips, and a set of small props.
-PARTS_ALSO = {"crowd": crowd, "clips": clips, "props": props, "herd": herd}
+PARTS_ALSO = {"crowd": crowd, "clips": clips, "props": props, "herd": herd, "grass": grass}
 
 
 def main():
