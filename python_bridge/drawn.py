@@ -92,14 +92,13 @@ def _capsule_template(with_band, segments=SEGMENTS, rings_per_cap=RINGS):
     """Unit directions and centre flags (0: A, 1: B) of the capsule
     polytope's vertices (`segments` longitudes, `rings_per_cap` latitude
     rings a cap), its triangles, and its inradius factor."""
-    SEGMENTS, RINGS = segments, rings_per_cap  # noqa: N806 - the template's own
     rings = []  # (centre, latitude)
     if with_band:
-        rings += [(0, -math.pi / 2 + j * math.pi / (2 * RINGS)) for j in range(1, RINGS + 1)]
-        rings += [(1, j * math.pi / (2 * RINGS)) for j in range(0, RINGS)]
+        rings += [(0, -math.pi / 2 + j * math.pi / (2 * rings_per_cap)) for j in range(1, rings_per_cap + 1)]
+        rings += [(1, j * math.pi / (2 * rings_per_cap)) for j in range(0, rings_per_cap)]
     else:
-        rings += [(0, -math.pi / 2 + j * math.pi / (2 * RINGS)) for j in range(1, 2 * RINGS)]
-    phi = 2 * math.pi * np.arange(SEGMENTS) / SEGMENTS
+        rings += [(0, -math.pi / 2 + j * math.pi / (2 * rings_per_cap)) for j in range(1, 2 * rings_per_cap)]
+    phi = 2 * math.pi * np.arange(segments) / segments
     dirs, centre = [(0.0, 0.0, -1.0)], [0]
     for c, th in rings:
         for p in phi:
@@ -108,16 +107,16 @@ def _capsule_template(with_band, segments=SEGMENTS, rings_per_cap=RINGS):
     dirs.append((0.0, 0.0, 1.0))
     centre.append(1 if with_band else 0)
     tris = []
-    ring = lambda r, s: 1 + r * SEGMENTS + s % SEGMENTS  # noqa: E731
-    for s in range(SEGMENTS):
+    ring = lambda r, s: 1 + r * segments + s % segments  # noqa: E731
+    for s in range(segments):
         tris.append((0, ring(0, s + 1), ring(0, s)))
     for r in range(len(rings) - 1):
-        for s in range(SEGMENTS):
+        for s in range(segments):
             a, b, c, d = ring(r, s), ring(r, s + 1), ring(r + 1, s + 1), ring(r + 1, s)
             tris += [(a, b, c), (a, c, d)]
     top = len(dirs) - 1
     last = len(rings) - 1
-    for s in range(SEGMENTS):
+    for s in range(segments):
         tris.append((top, ring(last, s), ring(last, s + 1)))
     dirs, centre, tris = np.array(dirs), np.array(centre), np.array(tris, dtype=np.int64)
     # Inradius: each face plane's distance from the core segment (A at the
