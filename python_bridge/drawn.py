@@ -412,7 +412,10 @@ def triangles(prim, t, points=None):
     pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
     if not np.all(np.isfinite(pts)):
         return (pts.astype(np.float32), np.zeros((0, 3), np.int32))  # the tool names the bad points
-    outside = TUBE_OUTSIDE_M / UsdGeom.GetStageMetersPerUnit(prim.GetStage())
+    # How far a coarser polytope may reach, in stage units; a stage whose
+    # metersPerUnit gives no scale (0, negative, not finite) gets the finest.
+    meters_per_unit = UsdGeom.GetStageMetersPerUnit(prim.GetStage())
+    outside = TUBE_OUTSIDE_M / meters_per_unit if math.isfinite(meters_per_unit) and meters_per_unit > 0 else 0.0
     if prim.IsA(UsdGeom.Points):
         widths, interp = _widths(prim, t)
         half = (widths if interp in ("vertex", "varying") and len(widths) == len(pts) else np.full(len(pts), widths.max())) / 2

@@ -219,10 +219,19 @@ fn thin_curves_and_small_points_are_coarser_polytopes_within_a_millimetre() {
     let dir = tempdir();
     let stage = shot(dir.path(), "grass", 3);
     let report = dir.path().join("report.json");
-    let run = usdstereo(["annotate", &s(&stage), "-o", &s(&dir.path().join("out.stereo.usda")), "--report", &s(&report), "-v"]);
-    run.ok();
-    let placed: u64 = run.stderr.split(" triangles placed)").next().and_then(|head| head.rsplit('(').next()).and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("no triangle count: {}", run.stderr));
-    assert!(placed <= 20_000, "{placed} triangles: the thin tubes were not made coarser");
+    let placed = |stage: &Path, report: &Path| -> u64 {
+        let run = usdstereo(["annotate", &s(stage), "-o", &s(&dir.path().join("out.stereo.usda")), "--report", &s(report), "-v"]);
+        run.ok();
+        let count = run.stderr.split(" triangles placed)").next().and_then(|head| head.rsplit('(').next()).and_then(|n| n.parse().ok());
+        count.unwrap_or_else(|| panic!("no triangle count: {}", run.stderr))
+    };
+    let coarse = placed(&stage, &report);
+    assert!(coarse <= 20_000, "{coarse} triangles: the thin tubes were not made coarser");
+    // A stage whose metersPerUnit gives no scale gets the finest polytopes
+    // (its root layer says 0 over the same shot).
+    let unscaled = dir.path().join("unscaled.usda");
+    std::fs::write(&unscaled, format!("#usda 1.0\n(\n    subLayers = [@{}@]\n    metersPerUnit = 0\n    startTimeCode = 1\n    endTimeCode = 3\n)\n", s(&stage))).unwrap();
+    assert_eq!(placed(&unscaled, &dir.path().join("unscaled.json")), 220_800, "metersPerUnit 0: the finest polytopes");
     let ours = frames_of(&read_json(&report));
     let inner = frames_of(&reference(&stage, &["--round", "inner"]));
     let outer = frames_of(&reference(&stage, &["--round", "outer"]));
