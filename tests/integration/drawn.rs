@@ -240,7 +240,7 @@ fn thin_curves_and_small_points_are_coarser_polytopes_within_a_millimetre() {
         for side in ["left", "right"] {
             let (t, lo) = (o[side]["d_min"].as_f64(), x[side]["d_min"].as_f64());
             let Some(lo) = lo else {
-                assert!(t.is_none() || i[side]["d_min"].is_null(), "frame {} {side}: the tool violates far from any tube", i["frame"]);
+                assert!(t.is_none(), "frame {} {side}: the tool violates where no tube does", i["frame"]);
                 continue;
             };
             let t = t.unwrap_or_else(|| panic!("frame {} {side}: a tube violates and the tool misses it", i["frame"]));
