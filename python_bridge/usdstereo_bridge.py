@@ -921,10 +921,11 @@ class SceneReader:
             for cache in self.caches:
                 cache.Clear()
 
+        caches = self.caches if varies else self.caches[:1]
         if root is None:
-            matrices = [cache.GetLocalToWorldTransform(prim) for cache in (self.caches if varies else self.caches[:1])]
+            matrices = [cache.GetLocalToWorldTransform(prim) for cache in caches]
         else:
-            matrices = [cache.ComputeRelativeTransform(prim, root)[0] for cache in (self.caches if varies else self.caches[:1])]
+            matrices = [cache.ComputeRelativeTransform(prim, root)[0] for cache in caches]
         # One conversion of the frames' Gf matrices, not one a frame.
         frames = np.array(matrices, dtype=np.float64)
         return Track(frames=frames) if varies else Track(frames[0])
@@ -1191,14 +1192,13 @@ class SceneReader:
                 search.visit(prim, info, name)
             top = stack[-1]
             kind = kinds.get(name) or self.kind(prim, name)
+            instance = has_instances and prim.IsInstance()
             if top is BELOW_UNIT:
-                instance = has_instances and prim.IsInstance()
                 if kind.imageable or instance:
                     alone = instance or kind.point_instancer or kind.skel_root or (kind.gprim and not kind.mesh)
                     unit_chunk.below[unit_prim] = unit_chunk.below.get(unit_prim, False) or alone
                 push(top)
                 continue
-            instance = has_instances and prim.IsInstance()
             depth = len(stack)
             if top.__class__ is Pending:
                 # Below a prim that only groups: a plain gprim or another
