@@ -17,13 +17,11 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom
 
 
-def main():
-    stage_path, out = sys.argv[1], sys.argv[2]
-    t0 = time.perf_counter()
-    stage = Usd.Stage.Open(stage_path)
-    t_open = time.perf_counter()
+def read_meshes(prims):
+    """The floor's read: every mesh among `prims` (a Usd.PrimRange), its
+    points and topology into numpy once; (meshes, points, triangles)."""
     meshes = points = triangles = 0
-    for prim in Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate):
+    for prim in prims:
         if not prim.IsA(UsdGeom.Mesh):
             continue
         mesh = UsdGeom.Mesh(prim)
@@ -33,6 +31,15 @@ def main():
         meshes += 1
         points += len(p)
         triangles += int(np.sum(counts - 2)) if len(indices) else 0
+    return meshes, points, triangles
+
+
+def main():
+    stage_path, out = sys.argv[1], sys.argv[2]
+    t0 = time.perf_counter()
+    stage = Usd.Stage.Open(stage_path)
+    t_open = time.perf_counter()
+    meshes, points, triangles = read_meshes(Usd.PrimRange.Stage(stage, Usd.PrimDefaultPredicate))
     t_read = time.perf_counter()
     layer = Sdf.Layer.CreateNew(out)
     Sdf.CreatePrimInLayer(layer, "/World").specifier = Sdf.SpecifierOver
