@@ -21,7 +21,8 @@ How a stage is split (this probe's rule, not a product's):
   to the first one with at least SPLIT_CHILDREN children (the set's
   placements); each process opens the stage masked to its half of them
   (`Usd.Stage.OpenMasked`). Specs that other layers or arcs bring are not
-  seen: such a stage is reported and not measured.
+  seen. A stage whose parts do not hold every mesh the floor reads is
+  reported and not measured.
 Each process then reads every mesh of its half's points and topology into
 numpy once (the floor's read). Prints, per stage, the medians of the
 wall time and of the Python processes' footprint (bench/run.py
@@ -77,7 +78,8 @@ def has_payloads(stage_path):
 
 def part(stage_path, how):
     """One run of the two-process read (`how`: "payloads" or "masks");
-    prints one JSON line. Nothing is composed before the fork."""
+    prints one JSON line. Nothing below the cut is composed before the
+    fork."""
     from pxr import Sdf, Usd
     t0 = time.perf_counter()
     if how == "payloads":
@@ -154,6 +156,10 @@ def main():
                 print(f"{stage}: a run failed:\n{f['stderr'][-400:]}{p['stdout'][-400:]}{p['stderr'][-400:]}")
                 return 1
             info = json.loads(p["stdout"].strip().splitlines()[-1])
+            floor_meshes = json.loads(f["stdout"].strip().splitlines()[-1])["meshes"]
+            if info["meshes"] != floor_meshes:
+                print(f"{stage}: not measured: its two parts hold {info['meshes']} of the floor's {floor_meshes} meshes")
+                return 1
             floors.append(f)
             parts.append(p)
 

@@ -338,3 +338,44 @@ fn a_layout_set_of_payloads_matches_the_reference_as_placed_and_as_instances() {
     assert!(violating("left") >= 5 && violating("right") >= 5, "few violations: {reference}");
     assert!(moving("left"), "no moving placement violates: {reference}");
 }
+
+#[test]
+fn transform_ops_of_production_exports_match_the_reference() {
+    // Maya's pivot stack, `!resetXformStack!` below a moving parent, an
+    // inverse matrix op, an animated orient, an inactive prim and a
+    // reference retimed by its layer offset, all below a matrix op sampled
+    // on every frame (tests/support/make_transform_ops_shot.py).
+    let dir = tempdir();
+    let v = py_json("tests/support/make_transform_ops_shot.py", [dir.path()]);
+    let shot = PathBuf::from(v["shot"].as_str().unwrap());
+    let reference = reference(&shot, &["--frames", "1001:1024"]);
+    for processes in ["1", "2"] {
+        let out = dir.path().join(format!("p{processes}.stereo.usda"));
+        let report = dir.path().join(format!("p{processes}.json"));
+        let r = usdstereo_env(
+            ["annotate", &s(&shot), "--frames", "1001:1024", "-o", &s(&out), "--report", &s(&report), "-q"],
+            &[("USDSTEREO_BRIDGE_PROCESSES", processes)],
+        );
+        r.ok();
+        assert_matches(&read_json(&report), &reference, &format!("{processes} processes"));
+    }
+    // Every box counts on some frame, the inactive one on none; the reset
+    // stack keeps `Fixed` where the camera started (it leaves the frame),
+    // and the layer offset brings `Offset` in only after frame 1008.
+    let frames = reference["frames"].as_array().unwrap();
+    let counts_at = |name: &str| -> Vec<i64> {
+        frames
+            .iter()
+            .filter(|f| ["left", "right"].iter().any(|side| f[*side]["prims"].as_array().unwrap().iter().any(|p| p.as_str().unwrap().ends_with(&format!("/{name}")))))
+            .map(|f| f["frame"].as_i64().unwrap())
+            .collect()
+    };
+    for name in v["boxes"].as_array().unwrap() {
+        assert!(!counts_at(name.as_str().unwrap()).is_empty(), "{name} never counts: {reference}");
+    }
+    assert!(counts_at("Inactive").is_empty(), "an inactive prim counts: {reference}");
+    let fixed = counts_at("Fixed");
+    assert!(fixed.contains(&1001) && !fixed.contains(&1024), "the reset stack did not hold Fixed in place: {fixed:?}");
+    let offset = counts_at("Offset");
+    assert!(offset.iter().all(|f| *f > 1008) && offset.contains(&1024), "the layer offset's timing: {offset:?}");
+}
