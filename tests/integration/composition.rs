@@ -344,7 +344,8 @@ fn transform_ops_of_production_exports_match_the_reference() {
     // Maya's pivot stack, `!resetXformStack!` below a moving parent, an
     // inverse matrix op, an animated orient, an inactive prim and a
     // reference retimed by its layer offset, all below a matrix op sampled
-    // on every frame (tests/support/make_transform_ops_shot.py).
+    // on every frame (tests/support/make_transform_ops_shot.py); and the
+    // same shot far from the origin.
     let dir = tempdir();
     let v = py_json("tests/support/make_transform_ops_shot.py", [dir.path()]);
     let shot = PathBuf::from(v["shot"].as_str().unwrap());
@@ -359,6 +360,12 @@ fn transform_ops_of_production_exports_match_the_reference() {
         r.ok();
         assert_matches(&read_json(&report), &reference, &format!("{processes} processes"));
     }
+    // 36 km from the origin, d_min still agrees to D_MIN_TOLERANCE: world
+    // transforms stay in doubles until the rig's space.
+    let far = PathBuf::from(v["far"].as_str().unwrap());
+    let (out, report) = (dir.path().join("far.stereo.usda"), dir.path().join("far.json"));
+    usdstereo(["annotate", &s(&far), "--frames", "1001:1024", "-o", &s(&out), "--report", &s(&report), "-q"]).ok();
+    assert_matches(&read_json(&report), &crate::util::reference(&far, &["--frames", "1001:1024"]), "36 km from the origin");
     // Every box counts on some frame, the inactive one on none; the reset
     // stack keeps `Fixed` where the camera started (it leaves the frame),
     // and the layer offset brings `Offset` in only after frame 1008.

@@ -26,9 +26,9 @@ resets the stack: it stays where the camera was on the first frame.
 
     .venv/bin/python tests/support/make_transform_ops_shot.py OUT_DIR
 
-Writes OUT_DIR/shot_camera.usda, OUT_DIR/asset_anim.usda and
-OUT_DIR/shot.usda. Prints {"shot": path, "boxes": [names of the boxes
-that may count]}.
+Writes OUT_DIR/shot_camera.usda, OUT_DIR/asset_anim.usda, OUT_DIR/shot.usda
+and OUT_DIR/far.usda (the same shot 36 km from the origin). Prints
+{"shot": path, "far": path, "boxes": [names of the boxes that may count]}.
 """
 import json
 import math
@@ -47,6 +47,8 @@ FIRST = make_scenes.F0
 DEPTH = 3.0
 # A box's edge, metres.
 SIZE = 0.8
+# Where far.usda moves the whole shot, metres.
+FAR_OFFSET = (20000.0, 5.0, -30000.0)
 
 
 def edge(camera, side, height=0.0):
@@ -164,7 +166,18 @@ def main():
     offset.GetReferences().AddReference(Sdf.Reference("./asset_anim.usda", layerOffset=Sdf.LayerOffset(FIRST, 0.5)))
 
     stage.GetRootLayer().Save()
-    print(json.dumps({"shot": shot_path, "boxes": ["Pivot", "Fixed", "Inverted", "Oriented", "Offset"]}))
+
+    # The same shot 36 km from the origin (a set laid out at survey
+    # coordinates): the camera and the boxes move together.
+    far_path = os.path.join(out, "far.usda")
+    far = Sdf.Layer.CreateNew(far_path)
+    far.subLayerPaths.append("./shot.usda")
+    far.startTimeCode, far.endTimeCode, far.timeCodesPerSecond = FIRST, make_scenes.F1, make_scenes.FPS
+    world = Sdf.CreatePrimInLayer(far, "/World")
+    Sdf.AttributeSpec(world, "xformOp:translate", Sdf.ValueTypeNames.Double3).default = FAR_OFFSET
+    Sdf.AttributeSpec(world, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Sdf.VariabilityUniform).default = ["xformOp:translate"]
+    far.Save()
+    print(json.dumps({"shot": shot_path, "far": far_path, "boxes": ["Pivot", "Fixed", "Inverted", "Oriented", "Offset"]}))
 
 
 if __name__ == "__main__":
