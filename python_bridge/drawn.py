@@ -88,23 +88,37 @@ def varying_attributes(prim):
 # ---------------------------------------------------------------- capsules
 
 
-def _capsule_template(with_band, segments=SEGMENTS, rings_per_cap=RINGS):
+def _capsule_template(with_band, segments=SEGMENTS, rings_per_cap=RINGS, open_a=False, open_b=False):
     """Unit directions and centre flags (0: A, 1: B) of the capsule
     polytope's vertices (`segments` longitudes, `rings_per_cap` latitude
-    rings a cap), its triangles, and its inradius factor."""
+    rings a cap), its triangles, and its inradius factor.
+
+    `open_a` / `open_b` (with_band only): that end has no cap. It is closed
+    by a flat fan in its end plane, from a vertex at the end's centre to
+    its equator. The polytope is then the capped one cut by that plane: it
+    holds the capsule's part on the segment's side of the plane. Its
+    inradius is taken over the faces that are not flat ends (those are
+    the capped polytope's faces, so it is no smaller)."""
     rings = []  # (centre, latitude)
     if with_band:
-        rings += [(0, -math.pi / 2 + j * math.pi / (2 * rings_per_cap)) for j in range(1, rings_per_cap + 1)]
-        rings += [(1, j * math.pi / (2 * rings_per_cap)) for j in range(0, rings_per_cap)]
+        if open_a:
+            rings.append((0, 0.0))
+        else:
+            rings += [(0, -math.pi / 2 + j * math.pi / (2 * rings_per_cap)) for j in range(1, rings_per_cap + 1)]
+        if open_b:
+            rings.append((1, 0.0))
+        else:
+            rings += [(1, j * math.pi / (2 * rings_per_cap)) for j in range(0, rings_per_cap)]
     else:
         rings += [(0, -math.pi / 2 + j * math.pi / (2 * rings_per_cap)) for j in range(1, 2 * rings_per_cap)]
     phi = 2 * math.pi * np.arange(segments) / segments
-    dirs, centre = [(0.0, 0.0, -1.0)], [0]
+    # An open end's first or last vertex is the end's centre (direction 0).
+    dirs, centre = [(0.0, 0.0, 0.0 if open_a else -1.0)], [0]
     for c, th in rings:
         for p in phi:
             dirs.append((math.cos(th) * math.cos(p), math.cos(th) * math.sin(p), math.sin(th)))
             centre.append(c)
-    dirs.append((0.0, 0.0, 1.0))
+    dirs.append((0.0, 0.0, 0.0 if open_b else 1.0))
     centre.append(1 if with_band else 0)
     tris = []
     ring = lambda r, s: 1 + r * segments + s % segments  # noqa: E731
@@ -127,7 +141,12 @@ def _capsule_template(with_band, segments=SEGMENTS, rings_per_cap=RINGS):
     n /= np.linalg.norm(n, axis=1)[:, None]
     off = np.einsum("ij,ij->i", n, a)
     core = np.maximum(0.0, n[:, 2]) if with_band else np.zeros(len(n))
-    inradius = float(np.min(off - core))
+    flat = np.zeros(len(tris), bool)
+    if open_a:
+        flat |= np.any(tris == 0, axis=1)
+    if open_b:
+        flat |= np.any(tris == top, axis=1)
+    inradius = float(np.min((off - core)[~flat]))
     return dirs, centre, tris, inradius
 
 
@@ -136,14 +155,27 @@ _SPHERE = _capsule_template(False)
 INRADIUS = min(_CAPSULE[3], _SPHERE[3])
 
 
+class _Rung:
+    """One polytope of the ladder: the capped capsule, the sphere, the
+    capsule open at B (cap at A only) and open at both ends, and the
+    inradius that scales them all (the capped capsule's and sphere's)."""
+
+    __slots__ = ("capsule", "sphere", "open_b", "open_both", "inradius")
+
+    def __init__(self, segments, rings):
+        self.capsule = _capsule_template(True, segments, rings)
+        self.sphere = _capsule_template(False, segments, rings)
+        self.open_b = _capsule_template(True, segments, rings, open_b=True)
+        self.open_both = _capsule_template(True, segments, rings, open_a=True, open_b=True)
+        self.inradius = min(self.capsule[3], self.sphere[3])
+        # Scaled by the capped inradius, an open polytope's faces other than
+        # its flat ends are at least r from the segment too.
+        assert min(self.open_b[3], self.open_both[3]) >= self.inradius - 1e-12
+
+
 def _ladder():
-    """(capsule template, sphere template, inradius) of each polytope,
-    coarsest first, the finest last."""
-    out = []
-    for segments, rings in COARSER:
-        capsule, sphere = _capsule_template(True, segments, rings), _capsule_template(False, segments, rings)
-        out.append((capsule, sphere, min(capsule[3], sphere[3])))
-    return out + [(_CAPSULE, _SPHERE, INRADIUS)]
+    """The `_Rung` of each polytope, coarsest first, the finest last."""
+    return [_Rung(segments, rings) for segments, rings in COARSER] + [_Rung(SEGMENTS, RINGS)]
 
 
 _LADDER = _ladder()
@@ -159,27 +191,67 @@ def _frames(axis):
     return u, np.cross(w, u), w
 
 
-def capsules(a, b, radius, outside=0.0):
+def capsules(a, b, radius, outside=0.0, caps=None):
     """Closed meshes holding the capsules of segments a[i]-b[i] with radius
     radius[i] (spheres where a == b): (points [n,3] f64, triangles [m,3]).
     Each is the coarsest polytope of `_LADDER` that lies within `outside`
-    (stage units) of its capsule, the finest where none does."""
+    (stage units) of its capsule, the finest where none does.
+
+    `caps` ([n, 2] bool, default all True) says which ends have a cap: an
+    end without one is cut flat by its end plane, and so holds only the
+    capsule's part on the segment's side of that plane. The caller sees
+    that the rest is held by a neighbour (`curve_caps`). A sphere always
+    has its whole polytope."""
     a, b, radius = np.asarray(a, float), np.asarray(b, float), np.asarray(radius, float)
     if len(a) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    if caps is None:
+        caps = np.ones((len(a), 2), bool)
     point_like = np.all(a == b, axis=1)
     # The rung of each: the first whose outward reach r / inradius - r fits.
     rung = np.full(len(a), len(_LADDER) - 1)
     for k in range(len(_LADDER) - 2, -1, -1):
-        inradius = _LADDER[k][2]
-        rung = np.where(radius * (1.0 / inradius - 1.0) <= outside, k, rung)
+        rung = np.where(radius * (1.0 / _LADDER[k].inradius - 1.0) <= outside, k, rung)
+    cap_a, cap_b = caps[:, 0] | point_like, caps[:, 1] | point_like
+    # A segment capped at B only is the template capped at A, placed B to A.
+    flip = ~cap_a & cap_b
+    start, end = np.where(flip[:, None], b, a), np.where(flip[:, None], a, b)
+    one_cap = cap_a != cap_b
     out_p, out_t, base = [], [], 0
-    for k, (capsule, sphere, inradius) in enumerate(_LADDER):
-        for template, select in ((capsule, ~point_like & (rung == k)), (sphere, point_like & (rung == k))):
+    for k, r in enumerate(_LADDER):
+        here = rung == k
+        for template, select in ((r.capsule, ~point_like & cap_a & cap_b), (r.sphere, point_like),
+                                 (r.open_b, one_cap), (r.open_both, ~cap_a & ~cap_b)):
+            select = select & here
             if not np.any(select):
                 continue
-            base = _place(template, a[select], b[select], radius[select] / inradius, base, out_p, out_t)
+            base = _place(template, start[select], end[select], radius[select] / r.inradius, base, out_p, out_t)
     return np.concatenate(out_p), np.concatenate(out_t)
+
+
+def curve_caps(a, b, thickness, chain):
+    """Which ends of consecutive segments keep their caps ([n, 2] bool):
+    `chain[i]` says segment i + 1 continues segment i (same curve, next in
+    it). Where two do and meet at the same point V (b[i] == a[i + 1]), only
+    the thicker keeps its cap at V (the later one on a tie). `thickness`
+    orders them: the radii, or the radii less a term common to a curve.
+
+    Why the union still holds every capsule: the dropped end of the thinner
+    capsule, radius r, lies in the ball of radius r about V (a point beyond
+    a segment's end plane is no farther from V than from any point of the
+    segment). That ball lies in the thicker capsule, radius R >= r, whose
+    polytope holds it where that polytope has its cap at V, and where it
+    does not reach (a segment shorter than R) the rest is beyond its far
+    end plane, within R of its far end, and so held by the same argument
+    at the next joint; a curve's own ends keep their caps."""
+    caps = np.ones((len(a), 2), bool)
+    if len(a) < 2:
+        return caps
+    joined = np.asarray(chain[:-1], bool) & np.all(b[:-1] == a[1:], axis=1)
+    later_kept = joined & (thickness[1:] >= thickness[:-1])
+    caps[:-1, 1] &= ~later_kept
+    caps[1:, 0] &= ~(joined & ~later_kept)
+    return caps
 
 
 def _place(template, sa, sb, sr, base, out_p, out_t):
@@ -254,9 +326,10 @@ def _segments(kind, basis, wrap, n):
 def _segment_controls(points, counts, kind, basis, wrap, widths, interp):
     """Every segment of every curve in cubic Bezier form: positions [S,4,3]
     and widths [S,4] (a linear segment is a cubic with collinear controls;
-    a width interpolated linearly along a segment likewise)."""
+    a width interpolated linearly along a segment likewise), and the
+    index of each segment's curve [S]."""
     to_bezier_linear = np.array([[1, 0], [2 / 3, 1 / 3], [1 / 3, 2 / 3], [0, 1]])
-    pos, wid = [], []
+    pos, wid, owner = [], [], []
     start = varying_at = 0
     for curve, n in enumerate(counts):
         n = int(n)
@@ -297,9 +370,10 @@ def _segment_controls(points, counts, kind, basis, wrap, widths, interp):
             wid.append(_bezier_controls(basis, wv[segs][:, :, None])[:, :, 0])
         else:
             wid.append(ends @ to_bezier_linear.T)
+        owner.append(np.full(len(segs), curve))
     if not pos:
         return None
-    return np.concatenate(pos), np.concatenate(wid)
+    return np.concatenate(pos), np.concatenate(wid), np.concatenate(owner)
 
 
 def _second_difference(c):
@@ -312,7 +386,9 @@ def _second_difference(c):
 
 
 def basis_curve_tubes(points, counts, kind, basis, wrap, widths, interp):
-    """The capsules that hold the round tube of every curve: (a, b, radius).
+    """The capsules that hold the round tube of every curve: (a, b, radius,
+    caps), in the curves' order; `caps` (`curve_caps`) drops one of the two
+    caps where consecutive pieces of a curve meet.
 
     Each segment is sampled at m + 1 parameters; between two samples the
     curve is within h^2/8 max|B''| of the chord (h = 1/m) and the half-width
@@ -323,7 +399,7 @@ def basis_curve_tubes(points, counts, kind, basis, wrap, widths, interp):
     got = _segment_controls(points, counts, kind, basis, wrap, widths, interp)
     if got is None:
         return None
-    pos, wid = got
+    pos, wid, owner = got
     half = np.abs(wid) / 2
     r_ref = np.maximum(half.min(axis=1), 1e-300)
     pos_bound = 0.75 * _second_difference(pos)
@@ -332,18 +408,37 @@ def basis_curve_tubes(points, counts, kind, basis, wrap, widths, interp):
     slope = 3 * np.abs(half[:, 1:] - half[:, :-1]).max(axis=1)
     want = np.maximum(np.sqrt((pos_bound + wid_bound) / (CHORD_FRACTION * r_ref)), slope / (CHORD_FRACTION * r_ref))
     samples = np.clip(np.ceil(want), 1, MAX_SAMPLES).astype(np.int64)
-    all_a, all_b, all_r = [], [], []
+    # The chord's bound is taken as the largest over each curve, so that a
+    # piece's radius is its sampled half-width plus a term common to its
+    # curve: which of two neighbours is the thicker (`curve_caps`) is then
+    # decided by the half-widths alone, and does not flip from frame to
+    # frame with rounding in the bound of a straight piece (the mesh's
+    # topology stays the same while the curve moves).
+    extra = (pos_bound + wid_bound) / (samples * samples)
+    curve_extra = np.zeros(int(owner.max()) + 1)
+    np.maximum.at(curve_extra, owner, extra)
+    all_a, all_b, all_w, all_key = [], [], [], []
     for m in np.unique(samples):
         sel = samples == m
         t = np.linspace(0.0, 1.0, m + 1)
         bern = np.stack([(1 - t) ** 3, 3 * (1 - t) ** 2 * t, 3 * (1 - t) * t ** 2, t ** 3], axis=1)  # [m+1, 4]
         c = np.einsum("tj,sjk->stk", bern, pos[sel])  # [s, m+1, 3]
-        r = np.abs(np.einsum("tj,sj->st", bern, half[sel]))  # [s, m+1]
-        extra = (pos_bound[sel] + wid_bound[sel]) / (m * m)
+        w = np.abs(np.einsum("tj,sj->st", bern, half[sel]))  # [s, m+1]
         all_a.append(c[:, :-1].reshape(-1, 3))
         all_b.append(c[:, 1:].reshape(-1, 3))
-        all_r.append((np.maximum(r[:, :-1], r[:, 1:]) + extra[:, None]).reshape(-1))
-    return np.concatenate(all_a), np.concatenate(all_b), np.concatenate(all_r)
+        all_w.append(np.maximum(w[:, :-1], w[:, 1:]).reshape(-1))
+        # Each piece's place along its curve: (segment, piece).
+        all_key.append(np.stack([np.repeat(np.flatnonzero(sel), m), np.tile(np.arange(m), int(sel.sum()))], axis=1))
+    a, b, w, key = (np.concatenate(x) for x in (all_a, all_b, all_w, all_key))
+    # In the curves' order, so that a piece's neighbours along its curve
+    # are next to it; a piece is continued by the next one where both are
+    # of the same curve (a periodic curve's closing joint is not counted).
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    a, b, w, seg = a[order], b[order], w[order], key[order, 0]
+    curve = owner[seg]
+    chain = np.zeros(len(a), bool)
+    chain[:-1] = curve[1:] == curve[:-1]
+    return a, b, w + curve_extra[curve], curve_caps(a, b, w, chain)
 
 
 # ---------------------------------------------------------------- hulls
@@ -432,7 +527,10 @@ def triangles(prim, t, points=None):
             c = UsdGeom.BasisCurves(prim)
             tubes = basis_curve_tubes(pts, counts, str(c.GetTypeAttr().Get(t)), str(c.GetBasisAttr().Get(t)),
                                       str(c.GetWrapAttr().Get(t)), widths, interp)
-            got = capsules(*tubes, outside) if tubes is not None else None
+            got = None
+            if tubes is not None:
+                a, b, radius, caps = tubes
+                got = capsules(a, b, radius, outside, caps)
         else:
             orders = np.asarray(UsdGeom.NurbsCurves(prim).GetOrderAttr().Get(t) or [], dtype=np.int64)
             got = nurbs_curve_hulls(pts, counts, orders, widths, interp)

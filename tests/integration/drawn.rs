@@ -212,8 +212,9 @@ fn an_animated_sphere_radius_is_read_per_frame() {
 /// `TUBE_OUTSIDE_M` (1 mm) outside the exact tube or ball
 /// (`python_bridge/drawn.py`): the tool's d_min is never deeper than the
 /// exact one and at most √(2δr + δ²) nearer (under 3 mm here), every prim
-/// that violates is named, and the lawn takes a twentieth of the triangles
-/// the finest polytope gives it (220,800).
+/// that violates is named, and the lawn takes an eighteenth of the
+/// triangles the finest polytopes give it (182,400 with the caps that
+/// consecutive pieces share; 220,800 with a cap on every piece).
 #[test]
 fn thin_curves_and_small_points_are_coarser_polytopes_within_a_millimetre() {
     let dir = tempdir();
@@ -231,7 +232,7 @@ fn thin_curves_and_small_points_are_coarser_polytopes_within_a_millimetre() {
     // (its root layer says 0 over the same shot).
     let unscaled = dir.path().join("unscaled.usda");
     std::fs::write(&unscaled, format!("#usda 1.0\n(\n    subLayers = [@{}@]\n    metersPerUnit = 0\n    startTimeCode = 1\n    endTimeCode = 3\n)\n", s(&stage))).unwrap();
-    assert_eq!(placed(&unscaled, &dir.path().join("unscaled.json")), 220_800, "metersPerUnit 0: the finest polytopes");
+    assert_eq!(placed(&unscaled, &dir.path().join("unscaled.json")), 182_400, "metersPerUnit 0: the finest polytopes");
     let ours = frames_of(&read_json(&report));
     let inner = frames_of(&reference(&stage, &["--round", "inner"]));
     let outer = frames_of(&reference(&stage, &["--round", "outer"]));
@@ -255,6 +256,20 @@ fn thin_curves_and_small_points_are_coarser_polytopes_within_a_millimetre() {
     }
     assert!(checked >= 3, "too little was tested: {ours:?}");
     assert_eq!(prims_seen(&ours), ["/World/Lawn/Blades", "/World/Lawn/Sand"]);
+}
+
+/// Where two pieces of a curve meet, only the thicker keeps its cap
+/// (`curve_caps` in `python_bridge/drawn.py`): points on and in the
+/// reference's balls along random curves of every type, basis, wrap and
+/// width interpolation all lie in the polytopes, at every rung, and the
+/// shared caps save triangles.
+#[test]
+fn curve_pieces_that_share_a_cap_still_hold_the_whole_tube() {
+    let v = py_json("tests/support/check_tube_cover.py", ["--points", "10000"]);
+    assert!(v["cases"].as_u64().unwrap() >= 100 && v["points"].as_u64().unwrap() >= 1_000_000, "too little was tested: {v}");
+    assert_eq!(v["outside"], 0, "points of the tube outside every polytope: {v}");
+    let (shared, every) = (v["triangles_shared_caps"].as_f64().unwrap(), v["triangles_every_cap"].as_f64().unwrap());
+    assert!(shared < 0.8 * every, "the shared caps should save a fifth of the triangles or more: {v}");
 }
 
 #[test]
