@@ -223,6 +223,9 @@ fn thin_curves_and_small_points_are_coarser_polytopes_within_a_millimetre() {
     let placed = |stage: &Path, report: &Path| -> u64 {
         let run = usdstereo(["annotate", &s(stage), "-o", &s(&dir.path().join("out.stereo.usda")), "--report", &s(report), "-v"]);
         run.ok();
+        // The blades move; their pieces' shared caps must not change the
+        // mesh's topology from frame to frame (the read would count it).
+        assert!(!run.stderr.contains("topology_changes"), "the moving lawn changed topology: {}", run.stderr);
         let count = run.stderr.split(" triangles placed)").next().and_then(|head| head.rsplit('(').next()).and_then(|n| n.parse().ok());
         count.unwrap_or_else(|| panic!("no triangle count: {}", run.stderr))
     };
