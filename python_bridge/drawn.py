@@ -30,6 +30,18 @@ deeper than the nearest drawn point, and it is close to it:
   h^2/8 max|B''| of the chord and the half-width at most h^2/8 max|w''|
   above the larger sampled one; both are added to the capsule's radius, so
   the sampled tube still holds the evaluated one.
+* Consecutive pieces of a curve share one cap where they meet
+  (`curve_caps`): the thicker keeps its cap, the other is cut flat by its
+  end plane, and the union still holds the tube (the proof is in
+  `curve_caps`; `tests/support/check_tube_cover.py` tests it on random
+  curves of every kind). A blade of grass of many pieces is then about a
+  fifth fewer triangles (the grass test's lawn: 9,600 to 7,680 a frame).
+  Which piece is the thicker is decided by the half-widths alone, so a
+  curve that moves keeps its topology from frame to frame: every piece of
+  a curve takes the largest chord bound of the curve, which is at most
+  CHORD_FRACTION (0.5 %) of the radius of the segment that sets it unless
+  that segment reached MAX_SAMPLES (a kink far sharper than the width).
+  A straight piece's bound is rounding only.
 * Points are spheres: the capsule polytope of a zero-length segment.
 * NurbsCurves and NurbsPatch lie in the convex hull of each span's control
   points (positive weights); each span counts as that hull (a curve's hull
