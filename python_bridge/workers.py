@@ -1,9 +1,10 @@
 """Forked worker processes for the bridge's heavy reading: skinning a
 character's frames (`skinning.SkinnedFrames.blocks`), reading an FX
 cache's frames (`SceneReader.add_mesh`) and the chunks of a stage of many
-gprims (`SceneReader.read_stage`), spread over the cores; and one piece of
+gprims (`SceneReader.read_stage`), spread over the cores; one piece of
 work beside this process's own (`InBackground`: the rig search while the
-read is planned, `SearchAside`).
+read is planned, `SearchAside`); and a worker's own share of a stage read
+in parts, in its order (`InSequence`, parts.py).
 
 pxr's Python bindings hold the GIL and the work they do per frame (UsdSkel's
 SkinPoints, a crate file's decompression) runs on one core
@@ -303,6 +304,38 @@ class InBackground:
             if self.froze:
                 gc.unfreeze()
         self.compute = None
+
+
+class InSequence:
+    """`compute(0)`, `compute(1)`, ... `compute(count - 1)` in a forked
+    worker, started now, each handed over in turn by `next()` (raising
+    what it raised); the worker computes at most two ahead of what was
+    taken (its two slots). For a read in parts (parts.py), whose worker
+    reads its own share of the stage in its own order. `close` ends it,
+    whether or not every item was taken. Only with `processes()` > 1;
+    `earlier`: the InSequence workers started before this one, whose pipes
+    it must not hold open."""
+
+    def __init__(self, compute, count, earlier=()):
+        self.froze = gc.get_freeze_count() == 0
+        if self.froze:
+            gc.freeze()
+        pipes = [f for s in earlier if s.worker is not None for f in (s.worker.pipe, s.worker.freed)]
+        self.worker = _Worker(compute, range(count), pipes, False)
+
+    def next(self):
+        _, ok, value = self.worker.next()
+        if not ok:
+            raise value
+        return value
+
+    def close(self):
+        if self.worker is not None:
+            self.worker.close()
+            self.worker.wait()
+            self.worker = None
+            if self.froze:
+                gc.unfreeze()
 
 
 def is_borrowed(array):

@@ -386,3 +386,79 @@ fn transform_ops_of_production_exports_match_the_reference() {
     let offset = counts_at("Offset");
     assert!(offset.iter().all(|f| *f > 1008) && offset.contains(&1024), "the layer offset's timing: {offset:?}");
 }
+
+/// The bridge's stats line of an `annotate -v` run (`read N meshes, ...:
+/// {stats}`).
+fn read_stats(stderr: &str) -> Value {
+    let line = stderr.lines().find(|l| l.contains(" triangles placed): ")).unwrap_or_else(|| panic!("no stats line: {stderr}"));
+    serde_json::from_str(&line[line.find('{').unwrap()..]).unwrap()
+}
+
+/// A set of 200 payloads is composed in parts (python_bridge/parts.py):
+/// blocks of 32 payloads, dealt in turn to the bridge and its workers,
+/// each loaded, planned and read by its own process. Read so, the set
+/// agrees with the reference, and every shot that takes the read down
+/// another path gives, with two and three processes, the same layer and
+/// report bytes and the same warnings as one process reading the whole
+/// stage: drawing prims of the set's own layer among the payloads and a
+/// hidden district, a point instancer in a worker's block (handed back at
+/// the plan), a mesh whose points move in one (left to the bridge, which
+/// loads its payload), payloads that do not compose on both sides, and the
+/// stereo camera inside a worker's payload (all its share handed back).
+/// The meshes come in one process's order (their ids are that order).
+#[test]
+fn a_payload_set_read_in_parts_gives_what_one_process_reads() {
+    let dir = tempdir();
+    let v = py_json("tests/support/make_layout_set.py", [s(dir.path()), "--placements".into(), "200".into()]);
+    let set = PathBuf::from(v["set"].as_str().unwrap());
+    let frames = ["--frames", "1001:1012"];
+    let reference = reference(&set, &frames);
+    let run = |stage: &Path, processes: &str| -> (Run, Vec<u8>, Vec<u8>) {
+        let name = stage.file_stem().unwrap().to_string_lossy().into_owned();
+        let out = dir.path().join(format!("{name}.p{processes}.stereo.usda"));
+        let report = dir.path().join(format!("{name}.p{processes}.json"));
+        let r = usdstereo_env(
+            ["annotate", &s(stage), frames[0], frames[1], "-o", &s(&out), "--report", &s(&report), "-v"],
+            &[("USDSTEREO_BRIDGE_PROCESSES", processes)],
+        );
+        r.ok();
+        (r, std::fs::read(&out).unwrap(), std::fs::read(&report).unwrap())
+    };
+    let (parts, _, report) = run(&set, "2");
+    assert_eq!(read_stats(&parts.stderr)["parts"], 7, "the set was not read in parts: {}", parts.stderr);
+    assert_matches(&serde_json::from_slice(&report).unwrap(), &reference, "read in parts");
+    let warnings = |r: &Run| -> Vec<String> { r.stderr.lines().filter(|l| l.starts_with("usdstereo: warning")).map(String::from).collect() };
+    let mut cases = vec![("set".to_string(), set.clone())];
+    cases.extend(v["parts"].as_object().unwrap().iter().map(|(k, p)| (k.clone(), PathBuf::from(p.as_str().unwrap()))));
+    for (name, path) in &cases {
+        let (name, path) = (name.as_str(), path.as_path());
+        let (one, layer, report) = run(path, "1");
+        assert!(read_stats(&one.stderr).get("parts").is_none(), "{name}: one process read in parts");
+        for processes in ["2", "3"] {
+            let (many, many_layer, many_report) = run(path, processes);
+            let stats = read_stats(&many.stderr);
+            assert_eq!(stats["parts"], 7, "{name}, {processes} processes: not read in parts: {stats}");
+            assert!(many_layer == layer, "{name}, {processes} processes: the layer differs from one process's");
+            assert!(many_report == report, "{name}, {processes} processes: the report differs from one process's");
+            assert_eq!(warnings(&many), warnings(&one), "{name}, {processes} processes: the warnings differ");
+            let count = |key: &str| stats.get(key).and_then(Value::as_u64).unwrap_or(0);
+            match name {
+                "instancer" | "rig" => assert!(count("parts_handed_back") > 0, "{name}: nothing was handed back: {stats}"),
+                "alone" => assert_eq!(count("parts_units_left"), 1, "{name}: {stats}"),
+                _ => assert_eq!(count("parts_handed_back") + count("parts_units_left"), 0, "{name}: {stats}"),
+            }
+        }
+        // The meshes in one process's order (their ids), the same
+        // placements (tests/support/check_read_paths.py).
+        if name != "missing" {
+            let paths = py_json("tests/support/check_read_paths.py", [s(path), "--parts".into(), "2".into()]);
+            assert_eq!(paths["parts"], 7, "{name}: {paths}");
+            assert_eq!(paths["equal"], true, "{name}: read in parts, the meshes or placements differ from one pass's: {paths}");
+        }
+        match name {
+            "missing" => assert_eq!(warnings(&one).iter().filter(|w| w.contains("missing.usdc")).count(), 2, "{:?}", warnings(&one)),
+            "skeleton" => assert!(read_stats(&one.stderr)["meshes"].as_u64().unwrap() < 600, "the hidden district still counts"),
+            _ => {}
+        }
+    }
+}

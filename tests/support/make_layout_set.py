@@ -19,7 +19,26 @@ among them.
 OUT_DIR/instanced.usda: the same with every placement instanceable (its
 assets' meshes are then read once, as prototypes).
 
-Prints {"set": path, "instanced": path, "moving": N}."""
+With `--placements N` (N >= 128) the set has N payloads, enough for a read
+in parts (python_bridge/parts.py: blocks of 32 payloads dealt in turn to
+the bridge and its worker), and beside set.usda come the shots that take
+the read in parts down each of its paths (placement k lies in block
+k // 32, the worker's when that is odd):
+- skeleton.usda: a mesh and a camera-free group of the set's own layer
+  among the payloads (they break a block) and a hidden district;
+- instancer.usda: a PointInstancer inside placement 40 (a worker's block
+  hands it back at the plan);
+- alone.usda: a mesh whose points move, inside placement 41 (its chunk
+  leaves it to the bridge, which loads its payload);
+- missing.usda: placements 3 and 45 load a payload that does not exist
+  (a composition error on each side);
+- rig.usda: the stereo camera inside placement 40 (the worker hands all
+  of its share back, and the bridge finds the rig).
+
+    .venv/bin/python tests/support/make_layout_set.py OUT_DIR --placements 200
+
+Prints {"set": path, "instanced": path, "moving": N} and, with
+--placements, "parts": {name: path}."""
 import json
 import os
 import sys
@@ -28,20 +47,92 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "..", "bench"))
 
 import make_scenes  # noqa: E402
-from pxr import Sdf  # noqa: E402
+from pxr import Gf, Sdf, Vt  # noqa: E402
 
 ASSETS, PLACEMENTS, MESHES, MOVING_EVERY = 4, 60, 3, 3
 SET_SCALE = (0.2, 1.0, 0.2)
 SET_OFFSET = (2.0, 0.0, 12.0)
 
 
+def parts_cases(out, placements):
+    """The shots over set.usda that take a read in parts down each path
+    (the module's doc); {name: path}."""
+    T = Sdf.ValueTypeNames
+
+    def placement(k):
+        return f"/World/Set/district{k * 10 // placements}/A{k:05d}"
+
+    def box(layer, path, frames=None):
+        mesh = Sdf.CreatePrimInLayer(layer, path)
+        mesh.specifier, mesh.typeName = Sdf.SpecifierDef, "Mesh"
+        pts = [(-1, 0, -1), (1, 0, -1), (1, 0, 1), (-1, 0, 1), (-1, 2, -1), (1, 2, -1), (1, 2, 1), (-1, 2, 1)]
+        points = Sdf.AttributeSpec(mesh, "points", T.Point3fArray)
+        if frames:
+            for f in frames:
+                layer.SetTimeSample(points.path, f, Vt.Vec3fArray([Gf.Vec3f(x + 0.05 * (f - frames[0]), y, z) for x, y, z in pts]))
+        else:
+            points.default = Vt.Vec3fArray([Gf.Vec3f(*p) for p in pts])
+        Sdf.AttributeSpec(mesh, "faceVertexCounts", T.IntArray).default = Vt.IntArray([4] * 6)
+        Sdf.AttributeSpec(mesh, "faceVertexIndices", T.IntArray).default = Vt.IntArray([
+            0, 3, 2, 1, 4, 5, 6, 7, 0, 1, 5, 4, 1, 2, 6, 5, 2, 3, 7, 6, 3, 0, 4, 7])
+
+    cases = {}
+
+    def case(name, write):
+        cases[name] = path = os.path.join(out, f"{name}.usda")
+        layer = Sdf.Layer.CreateNew(path)
+        layer.subLayerPaths.append("./set.usda")
+        layer.startTimeCode, layer.endTimeCode = make_scenes.F0, make_scenes.F1
+        layer.timeCodesPerSecond = make_scenes.FPS
+        with Sdf.ChangeBlock():
+            write(layer)
+        layer.Save()
+
+    def skeleton(layer):
+        box(layer, "/World/Set/district3/Kerb")
+        group = Sdf.CreatePrimInLayer(layer, "/World/Set/district3/Lamps")
+        group.specifier, group.typeName = Sdf.SpecifierDef, "Xform"
+        box(layer, "/World/Set/district3/Lamps/Lamp")
+        hidden = Sdf.CreatePrimInLayer(layer, "/World/Set/district6")
+        Sdf.AttributeSpec(hidden, "visibility", T.Token).default = "invisible"
+
+    def instancer(layer):
+        pi = Sdf.CreatePrimInLayer(layer, placement(40) + "/Scatter")
+        pi.specifier, pi.typeName = Sdf.SpecifierDef, "PointInstancer"
+        protos = Sdf.CreatePrimInLayer(layer, placement(40) + "/Scatter/Protos")
+        protos.specifier, protos.typeName = Sdf.SpecifierDef, "Scope"
+        box(layer, placement(40) + "/Scatter/Protos/Stone")
+        Sdf.RelationshipSpec(pi, "prototypes").targetPathList.Prepend(Sdf.Path(placement(40) + "/Scatter/Protos/Stone"))
+        Sdf.AttributeSpec(pi, "protoIndices", T.IntArray).default = Vt.IntArray([0, 0, 0])
+        Sdf.AttributeSpec(pi, "positions", T.Point3fArray).default = Vt.Vec3fArray([Gf.Vec3f(3 * i, 0, 0) for i in range(3)])
+
+    def alone(layer):
+        box(layer, placement(41) + "/Debris", frames=range(make_scenes.F0, make_scenes.F0 + 24))
+
+    def missing(layer):
+        for k in (3, 45):
+            spec = Sdf.CreatePrimInLayer(layer, placement(k))
+            spec.payloadList.Prepend(Sdf.Payload("./h_assets/missing.usdc"))
+
+    def rig(layer):
+        Sdf.CreatePrimInLayer(layer, "/World/StereoCam").active = False
+        cam = Sdf.CreatePrimInLayer(layer, placement(40) + "/Rig")
+        cam.specifier = Sdf.SpecifierDef
+        cam.referenceList.Prepend(Sdf.Reference("./shot_camera.usda", "/World/StereoCam"))
+
+    for name, write in (("skeleton", skeleton), ("instancer", instancer), ("alone", alone), ("missing", missing), ("rig", rig)):
+        case(name, write)
+    return cases
+
+
 def main():
     out = sys.argv[1]
+    count = int(sys.argv[sys.argv.index("--placements") + 1]) if "--placements" in sys.argv else PLACEMENTS
     os.makedirs(out, exist_ok=True)
     shot = os.path.join(out, "shot_camera.usda")
     make_scenes.write_shot(shot)
     scene = os.path.join(out, "scene_h.usdc")
-    make_scenes.write_layout_set(scene, "shot_camera.usda", ASSETS, PLACEMENTS, MESHES, MOVING_EVERY)
+    make_scenes.write_layout_set(scene, "shot_camera.usda", ASSETS, count, MESHES, MOVING_EVERY)
     source = Sdf.Layer.FindOrOpen(scene)
     placements = [p.path for d in source.GetPrimAtPath("/World/Set").nameChildren for p in d.nameChildren]
     paths = {}
@@ -63,7 +154,10 @@ def main():
                 for placement in placements:
                     Sdf.CreatePrimInLayer(layer, placement).instanceable = True
         layer.Save()
-    print(json.dumps({"set": paths["set"], "instanced": paths["instanced"], "moving": len(range(0, PLACEMENTS, MOVING_EVERY))}))
+    result = {"set": paths["set"], "instanced": paths["instanced"], "moving": len(range(0, count, MOVING_EVERY))}
+    if count != PLACEMENTS:
+        result["parts"] = parts_cases(out, count)
+    print(json.dumps(result))
 
 
 if __name__ == "__main__":

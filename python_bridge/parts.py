@@ -1,0 +1,144 @@
+"""A set of payloads composed in parts: the stage opened with no payload
+loaded, its payload prims cut into blocks, and each block loaded, planned
+and read by one process only (the bridge or one of its forked workers).
+
+Why: a worker forked after the bridge composed the whole stage shares its
+pages until either process writes one, and then both hold a copy
+(docs/PLATFORM.md, "Forked workers and the heap"). On sets of many small
+prims that kept the bridge and its worker at 1.45x the pxr floor's
+footprint. Memory a process composes after the fork is its own and is
+counted once, so each process loads only its own blocks, after the fork
+(ARCHITECTURE.md, "Composing payload sets in parts").
+
+This module knows the stage, not the read: it walks the stage's skeleton
+(every prim the stage has with no payload loaded) once, before the fork,
+and says which process owns each payload prim and where each block lies
+in the walk's order. `SceneReader` (usdstereo_bridge.py) plans and reads
+the blocks.
+
+The skeleton's order is the order of `Usd.PrimRange` over the loaded
+stage: a payload prim's subtree comes where the payload prim is. A block
+is a run of up to BLOCK_PAYLOADS payload prims that follow each other in
+that order with only grouping prims between them (no gprim, instance,
+point instancer, SkelRoot or camera of the skeleton itself: those are
+always the bridge's, so that the rig and everything outside payloads is
+read as one process reads it). Blocks are dealt in turn to the
+processes, block k to process k mod P (0: the bridge), so that all of
+them read at once while the bridge sends each block in the walk's order.
+
+A stage is not cut (`cut` loads it all and returns None)
+when it has fewer than MIN_BLOCKS blocks' worth of payloads, when a payload
+prim is instanceable or is itself something that draws, when a payload
+lies below something that draws, or when the camera given lies below a
+payload prim.
+"""
+from pxr import Sdf, Usd, UsdGeom, UsdSkel
+
+# Payload prims per block: small enough that the processes take turns
+# often (a process waits at most a block for another), large enough that
+# a block's hand-over costs little beside its reading.
+BLOCK_PAYLOADS = 32
+# Fewer blocks than this: the stage is loaded whole and read as before.
+MIN_BLOCKS = 4
+# The skeleton walk's predicate: the default one without `IsLoaded`, so
+# that it meets a payload prim that is not loaded (and prunes there).
+SKELETON_PREDICATE = Usd.PrimIsActive & Usd.PrimIsDefined & ~Usd.PrimIsAbstract
+# The schemas of a prim that draws or is a rig's, which ends a block.
+_DRAWS = (UsdGeom.Gprim, UsdGeom.PointInstancer, UsdSkel.Root, UsdGeom.Camera)
+
+
+class Layout:
+    """Where a stage's payload prims are read: `blocks` (each a list of
+    payload prim paths, in the walk's order), `processes`, and each payload
+    prim's and each drawing skeleton prim's place in the walk
+    (`position`)."""
+
+    __slots__ = ("blocks", "processes", "position", "block_of_payload")
+
+    def __init__(self, blocks, processes, position):
+        self.blocks, self.processes, self.position = blocks, processes, position
+        self.block_of_payload = {p: k for k, block in enumerate(blocks) for p in block}
+
+    def owner(self, block):
+        """The process that reads `block`: 0 the bridge, 1.. its workers."""
+        return block % self.processes
+
+    def blocks_of(self, process):
+        """The blocks `process` reads, in order."""
+        return [k for k in range(len(self.blocks)) if self.owner(k) == process]
+
+    def payloads_of(self, blocks):
+        """The payload prim paths of `blocks`."""
+        return {p for k in blocks for p in self.blocks[k]}
+
+    def block_of(self, path):
+        """The block of the payload prim at or above `path` (an Sdf.Path),
+        or None for a prim of the skeleton."""
+        while path != Sdf.Path.absoluteRootPath and not path.isEmpty:
+            k = self.block_of_payload.get(path)
+            if k is not None:
+                return k
+            path = path.GetParentPath()
+        return None
+
+    def place(self, path):
+        """The walk position that orders a job at `path`: its payload prim's,
+        or, in the skeleton, its own or its nearest listed ancestor's."""
+        while path != Sdf.Path.absoluteRootPath and not path.isEmpty:
+            at = self.position.get(path)
+            if at is not None:
+                return at
+            path = path.GetParentPath()
+        return -1
+
+
+def cut(stage, processes, camera=None):
+    """The `Layout` of `stage` (opened with `Usd.Stage.LoadNone`) for
+    `processes` processes; else, when it is not to be cut (see the
+    module's doc), None and every payload loaded, as the stage would have
+    opened with `Usd.Stage.LoadAll`. `camera`: the path of the camera the
+    user named."""
+    loadable = stage.FindLoadable()
+    found = None
+    if processes >= 2 and len(loadable) >= MIN_BLOCKS * BLOCK_PAYLOADS:
+        found = _layout(stage, processes, camera)
+    if found is None and loadable:
+        stage.Load()
+    return found
+
+
+def _layout(stage, processes, camera):
+    blocks, position, current = [], {}, None
+    # Depth of the shallowest open prim that draws (None: none is open).
+    drawing_at = None
+    it = iter(Usd.PrimRange.PreAndPostVisit(stage.GetPseudoRoot(), SKELETON_PREDICATE))
+    depth = 0
+    for prim in it:
+        if it.IsPostVisit():
+            depth -= 1
+            if drawing_at is not None and depth < drawing_at:
+                drawing_at = None
+            continue
+        depth += 1
+        path = prim.GetPath()
+        if prim.HasAuthoredPayloads():
+            if drawing_at is not None or prim.IsInstanceable() or any(prim.IsA(s) for s in _DRAWS):
+                return None
+            if current is None or len(current) == BLOCK_PAYLOADS:
+                current = []
+                blocks.append(current)
+            current.append(path)
+            position[path] = len(position)
+            it.PruneChildren()
+            continue
+        if prim.IsInstance() or any(prim.IsA(s) for s in _DRAWS):
+            position[path] = len(position)
+            current = None  # what follows starts a new block
+            if drawing_at is None:
+                drawing_at = depth
+    if len(blocks) < MIN_BLOCKS:
+        return None
+    found = Layout(blocks, processes, position)
+    if camera is not None and found.block_of(Sdf.Path(camera)) is not None:
+        return None
+    return found
