@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""Measures the design the bridge does not have yet (ARCHITECTURE.md,
-"Next: composing in parts"): two processes that each compose and read
-only their half of a set, against the pxr floor (bench/pxr_floor.py),
+"""Measures the design of a read in parts (ARCHITECTURE.md, "Composing
+payload sets in parts"; built for payload sets, not yet for references):
+two processes that each compose and read only their half of a set, against the pxr floor (bench/pxr_floor.py),
 timed and sampled alternately in one run, as bench/run.py does.
 
     .venv/bin/python bench/compose_in_parts.py STAGE [STAGE ...] [--repeat N]

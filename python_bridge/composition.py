@@ -94,10 +94,11 @@ def session_layer():
     return layer
 
 
-def open_with_options(root, load=Usd.Stage.LoadAll):
+def open_with_options(root, load=Usd.Stage.LoadAll, mask=None):
     """`Usd.Stage.Open` of a path or root layer with the session's variant
     selections; payloads loaded (`load`: `Usd.Stage.LoadNone` for none, as
-    a read in parts opens it, parts.py). A path opens as
+    a read in parts opens it, parts.py; `mask`: a Usd.StagePopulationMask,
+    the prims a read in parts composes first). A path opens as
     `Usd.Stage.Open(path)` does (pxr has no path-and-session-layer
     overload): its layer, with the resolver's default context for it; None
     if it is not a layer."""
@@ -106,8 +107,22 @@ def open_with_options(root, load=Usd.Stage.LoadAll):
         if layer is None:
             return None
         context = Ar.GetResolver().CreateDefaultContextForAsset(root)
+        if mask is not None:
+            return Usd.Stage.OpenMasked(layer, session_layer(), context, mask, load)
         return Usd.Stage.Open(layer, session_layer(), context, load)
     return Usd.Stage.Open(root, session_layer(), load)
+
+
+def prim_indices(path):
+    """A `Pcp.Cache` of the stage at `path` as `open_with_options` composes
+    it (its layer, a session layer and the default context), or None if
+    it is not a layer: prim indices composed without a stage (parts.py
+    cuts a set by them before anything of it is populated)."""
+    layer = Sdf.Layer.FindOrOpen(path)
+    if layer is None:
+        return None
+    context = Ar.GetResolver().CreateDefaultContextForAsset(path)
+    return Pcp.Cache(Pcp.LayerStackIdentifier(layer, session_layer(), context), usd=True)
 
 
 def check_variants(stage):

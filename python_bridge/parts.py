@@ -45,19 +45,43 @@ MIN_BLOCKS = 4
 SKELETON_PREDICATE = Usd.PrimIsActive & Usd.PrimIsDefined & ~Usd.PrimIsAbstract
 # The schemas of a prim that draws or is a rig's, which ends a block.
 _DRAWS = (UsdGeom.Gprim, UsdGeom.PointInstancer, UsdSkel.Root, UsdGeom.Camera)
+# Levels below the pseudo-root a cut by masks looks down.
+MASK_DEPTH = 6
 
 
 class Layout:
-    """Where a stage's payload prims are read: `blocks` (each a list of
-    payload prim paths, in the walk's order), `processes`, and each payload
-    prim's and each drawing skeleton prim's place in the walk
-    (`position`)."""
+    """Where a stage's parts are read: `blocks` (each a list of part root
+    paths, payload prims or the roots of a masked set, in the walk's
+    order), `processes`, and each root's and each drawing skeleton prim's
+    place in the walk (`position`). `mask`: the population mask of this
+    process's stage when the set is cut by masks (None: by payloads)."""
 
-    __slots__ = ("blocks", "processes", "position", "block_of_payload")
+    __slots__ = ("blocks", "processes", "position", "block_of_payload", "mask")
 
-    def __init__(self, blocks, processes, position):
-        self.blocks, self.processes, self.position = blocks, processes, position
+    def __init__(self, blocks, processes, position, mask=None):
+        self.blocks, self.processes, self.position, self.mask = blocks, processes, position, mask
         self.block_of_payload = {p: k for k, block in enumerate(blocks) for p in block}
+
+    def take(self, stage, blocks):
+        """Composes `blocks` on this process's `stage`: loads their payloads,
+        or adds their roots to its population mask."""
+        roots = self.payloads_of(blocks)
+        if not roots:
+            return
+        if self.mask is None:
+            stage.LoadAndUnload(roots, set())
+        else:
+            self.mask = self.mask.GetUnion(Usd.StagePopulationMask(sorted(roots)))
+            stage.SetPopulationMask(self.mask)
+
+    def widen(self, stage):
+        """A masked stage with every prim its relationships target added
+        (`Usd.Stage.ExpandPopulationMask`: a point instancer's prototypes,
+        a skeleton, a material elsewhere in the set); nothing for payloads,
+        whose stage holds every prim outside them."""
+        if self.mask is not None:
+            stage.ExpandPopulationMask()
+            self.mask = stage.GetPopulationMask()
 
     def owner(self, block):
         """The process that reads `block`: 0 the bridge, 1.. its workers."""
@@ -90,6 +114,78 @@ class Layout:
                 return at
             path = path.GetParentPath()
         return -1
+
+
+def open_masked(prim_indices, processes, camera=None):
+    """The `Layout` of a set of references cut by population masks (its
+    `mask`: the prims every process composes first), or None when it is
+    not to be cut so. The cut is found without composing the set: from
+    prim indices (`prim_indices`, a Pcp.Cache), the pseudo-root's
+    children, then theirs, each prim without arcs of its own replaced by
+    its children, until MIN_BLOCKS blocks' worth of roots are met (at most
+    MASK_DEPTH levels). Then the roots' own specs, in the root layer stack,
+    say which have references: at least half of them must (a set's
+    placements of assets), and none a payload (a set of payloads is cut by
+    them, `cut`). Roots without references, and instanceable ones, are the
+    bridge's (in the first mask); a root that draws needs no more care than
+    any prim below a root: only the process whose mask holds it composes
+    it, and a worker hands back what a chunk cannot capture."""
+    want = MIN_BLOCKS * BLOCK_PAYLOADS
+    frontier = [Sdf.Path.absoluteRootPath]
+    for _ in range(MASK_DEPTH):
+        if len(frontier) >= want:
+            break
+        grown, changed = [], False
+        for path in frontier:
+            index, _ = prim_indices.ComputePrimIndex(path)
+            names = [] if len(index.rootNode.children) else index.ComputePrimChildNames()[0]
+            if names:
+                grown.extend(path.AppendChild(n) for n in names)
+                changed = True
+            else:
+                grown.append(path)
+        frontier = grown
+        if not changed:
+            break
+    if processes < 2 or len(frontier) < want:
+        return None
+    layers = prim_indices.layerStack.layers
+
+    def own_specs(path):
+        """(has references, has a payload, instanceable) by the root layer
+        stack's specs of `path`."""
+        refs = payload = instanceable = False
+        for layer in layers:
+            spec = layer.GetPrimAtPath(path)
+            if spec:
+                refs = refs or spec.HasInfo("references")
+                payload = payload or spec.HasInfo("payload")
+                instanceable = instanceable or (spec.HasInfo("instanceable") and spec.instanceable)
+        return refs, payload, instanceable
+    # A few first: a set of plain prims (no references) is told at once.
+    head = [own_specs(p) for p in frontier[:2 * want]]
+    if 2 * sum(r for r, _, _ in head) < len(head):
+        return None
+    specs = head + [own_specs(p) for p in frontier[2 * want:]]
+    if any(payload for _, payload, _ in specs) or 2 * sum(r for r, _, _ in specs) < len(specs):
+        return None
+    blocks, position, current, first = [], {}, None, []
+    for path, (refs, _, instanceable) in zip(frontier, specs):
+        position[path] = len(position)
+        if not refs or instanceable:
+            first.append(path)
+            current = None  # what follows starts a new block
+            continue
+        if current is None or len(current) == BLOCK_PAYLOADS:
+            current = []
+            blocks.append(current)
+        current.append(path)
+    if len(blocks) < MIN_BLOCKS:
+        return None
+    found = Layout(blocks, processes, position, Usd.StagePopulationMask(first))
+    if camera is not None and found.block_of(Sdf.Path(camera)) is not None:
+        return None
+    return found
 
 
 def cut(stage, processes, camera=None):

@@ -156,9 +156,10 @@ class BridgeError(Exception):
 # ---------------------------------------------------------------- reading
 
 
-def open_stage(path, load=Usd.Stage.LoadAll):
+def open_stage(path, load=Usd.Stage.LoadAll, mask=None):
     """The composed stage at `path` (`load`: its payloads loaded, or none
-    for a read in parts), or a BridgeError saying why it cannot be."""
+    for a read in parts; `mask`: only the prims a read in parts composes
+    first), or a BridgeError saying why it cannot be."""
     if not os.path.exists(path):
         raise BridgeError("stage", f"{path}: no such file")
     if os.path.isdir(path):
@@ -166,13 +167,29 @@ def open_stage(path, load=Usd.Stage.LoadAll):
     if not os.access(path, os.R_OK):
         raise BridgeError("stage", f"{path}: cannot be read (permission denied)")
     try:
-        stage = composition.open_with_options(path, load)
+        stage = composition.open_with_options(path, load, mask)
     except Tf.ErrorException as e:
         raise BridgeError("stage", f"{path}: not a readable USD stage ({_first_line(e)})")
     if stage is None:
         raise BridgeError("stage", f"{path}: not a readable USD stage")
     _check_composition(stage, path)
     return stage
+
+
+def open_in_parts(path, processes, camera=None):
+    """The stage at `path` opened for a read in parts by `processes`
+    processes, and its `parts.Layout`; the whole stage and None when it is
+    not to be cut. A set of references is cut by population masks, found
+    from prim indices before anything is populated (`parts.open_masked`);
+    a set of payloads by its payload prims, on the stage opened with none
+    loaded (`parts.cut`). The indices' layer stays open for the stage, so
+    it is not read twice."""
+    indices = composition.prim_indices(path) if os.path.isfile(path) and os.access(path, os.R_OK) else None
+    layout = parts.open_masked(indices, processes, camera) if indices is not None else None
+    if layout is not None:
+        return open_stage(path, Usd.Stage.LoadAll, layout.mask), layout
+    stage = open_stage(path, Usd.Stage.LoadNone)
+    return stage, parts.cut(stage, processes, camera)
 
 
 def _check_composition(stage, what):
@@ -2102,7 +2119,9 @@ class PartReader:
 
     def start(self):
         stage, layout = self.stage, self.layout
-        stage.LoadAndUnload(layout.payloads_of(self.blocks), set())
+        layout.take(stage, self.blocks)
+        if self.colors:
+            layout.widen(stage)  # the materials its review colours look up
         reader = self.reader = SceneReader(stage, self.times, None, self.exclude)
         reader.colors = self.colors
         search = RigSearch() if self.search else None
@@ -2163,14 +2182,15 @@ def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
         for who in range(1, layout.processes):
             part = PartReader(stage, layout, who, times, rig_prims, colors, camera is None)
             sequences.append(workers.InSequence(part, 1 + len(layout.blocks_of(who)), sequences))
-        stage.LoadAndUnload(layout.payloads_of(layout.blocks_of(0)), set())
+        layout.take(stage, layout.blocks_of(0))
+        layout.widen(stage)
         reader = SceneReader(stage, times, out, rig_prims)
         reader.colors = colors
 
         def load_for(prim_path):
             block = layout.block_of(Sdf.Path(prim_path))
             if block is not None:
-                stage.LoadAndUnload(layout.payloads_of([block]), set())
+                layout.take(stage, [block])
         reader.load_for = load_for
         # The bridge plans while the workers load and plan; it plans again
         # only when a worker hands blocks back (rare), with them loaded.
@@ -2183,7 +2203,8 @@ def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
                 taken.update(k for k in layout.blocks_of(who) if k >= start["handback"])
         if taken:
             reader.stats["parts_handed_back"] = len(taken)
-            stage.LoadAndUnload(layout.payloads_of(taken), set())
+            layout.take(stage, taken)
+            layout.widen(stage)
             search = RigSearch() if camera is None else None
             jobs = reader.plan_stage(search)
         if search is not None:
@@ -2197,8 +2218,10 @@ def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
         # The bridge's jobs (its blocks, those handed back and the
         # skeleton's) in the walk's order, and in its place each block a
         # worker reads.
+        # A widened mask may hold prims of a worker's block: the worker reads those.
+        mine = set(layout.blocks_of(0)) | taken | {None}
         order = [(layout.place(job[0].GetPath() if not isinstance(job, Chunk) else job.runs[0][0].GetPath()), job)
-                 for _, job in reader.by_block(jobs, layout)]
+                 for block, job in reader.by_block(jobs, layout) if block in mine]
         gprims = _gprims(job for _, job in order)
         for who, start in enumerate(starts, 1):
             for k in layout.blocks_of(who):
@@ -2239,8 +2262,10 @@ def read_scene(out, request):
     in_parts = (request.get("geometry", True) is not False and not request.get("layers")
                 and not request.get("include_generated") and not composition.OPTIONS.strict
                 and not composition.OPTIONS.variants and workers.processes() > 1)
-    stage = open_stage(path, Usd.Stage.LoadNone if in_parts else Usd.Stage.LoadAll)
-    layout = parts.cut(stage, workers.processes(), request.get("camera")) if in_parts else None
+    if in_parts:
+        stage, layout = open_in_parts(path, workers.processes(), request.get("camera"))
+    else:
+        stage, layout = open_stage(path), None
     # The shot's own default prim (before any layers are composed over it):
     # every layer the tool writes names it too.
     default_prim = stage.GetDefaultPrim()

@@ -408,8 +408,24 @@ fn read_stats(stderr: &str) -> Value {
 /// The meshes come in one process's order (their ids are that order).
 #[test]
 fn a_payload_set_read_in_parts_gives_what_one_process_reads() {
+    read_in_parts_gives_what_one_process_reads(false);
+}
+
+/// The same set with references instead of payloads (a studio's set, bench
+/// case f) is cut by population masks: each process opens the prims
+/// outside the set, then adds its own blocks' placements to its mask.
+#[test]
+fn a_set_of_references_read_in_parts_gives_what_one_process_reads() {
+    read_in_parts_gives_what_one_process_reads(true);
+}
+
+fn read_in_parts_gives_what_one_process_reads(references: bool) {
     let dir = tempdir();
-    let v = py_json("tests/support/make_layout_set.py", [s(dir.path()), "--placements".into(), "200".into()]);
+    let mut args = vec![s(dir.path()), "--placements".into(), "200".into()];
+    if references {
+        args.push("--references".into());
+    }
+    let v = py_json("tests/support/make_layout_set.py", args);
     let set = PathBuf::from(v["set"].as_str().unwrap());
     let frames = ["--frames", "1001:1012"];
     let reference = reference(&set, &frames);

@@ -11,8 +11,8 @@ again (a mesh below a mesh that streams its frames) sends nothing twice.
 
 With `--parts N` the first read is a read in parts by N processes
 (`read_in_parts`, python_bridge/parts.py: the stage opened with no
-payload loaded, each process loading its own blocks), against the one
-pass over the whole stage; it says so in "parts" (the blocks; null when
+payload loaded, or masked to the prims outside the set, each process
+composing its own blocks), against the one pass over the whole stage; it says so in "parts" (the blocks; null when
 the stage was not cut).
 
 Prints {"meshes": N, "shapes": N, "placements": N, "equal": bool,
@@ -29,7 +29,6 @@ import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "python_bridge"))
 
-import parts  # noqa: E402
 import protocol  # noqa: E402
 import usdstereo_bridge as bridge  # noqa: E402
 from pxr import Usd  # noqa: E402
@@ -82,8 +81,7 @@ def read_in_parts(path, times, processes):
     block count (None: not cut, nothing read)."""
     SENT.clear()
     ANIMATED.clear()
-    stage = bridge.open_stage(path, Usd.Stage.LoadNone)
-    layout = parts.cut(stage, processes)
+    stage, layout = bridge.open_in_parts(path, processes)
     if layout is None:
         return [], None
     with open(os.devnull, "wb") as out:

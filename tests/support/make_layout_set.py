@@ -30,12 +30,15 @@ k // 32, the worker's when that is odd):
   hands it back at the plan);
 - alone.usda: a mesh whose points move, inside placement 41 (its chunk
   leaves it to the bridge, which loads its payload);
-- missing.usda: placements 3 and 45 load a payload that does not exist
-  (a composition error on each side);
+- missing.usda: placements 3 and 45 load a payload (or reference) that
+  does not exist (a composition error on each side);
 - rig.usda: the stereo camera inside placement 40 (the worker hands all
   of its share back, and the bridge finds the rig).
 
-    .venv/bin/python tests/support/make_layout_set.py OUT_DIR --placements 200
+    .venv/bin/python tests/support/make_layout_set.py OUT_DIR --placements 200 [--references]
+
+With `--references` every placement references its asset instead (a set
+as a studio's is, bench case f): it is then cut by population masks.
 
 Prints {"set": path, "instanced": path, "moving": N} and, with
 --placements, "parts": {name: path}."""
@@ -54,7 +57,19 @@ SET_SCALE = (0.2, 1.0, 0.2)
 SET_OFFSET = (2.0, 0.0, 12.0)
 
 
-def parts_cases(out, placements):
+def as_references(scene):
+    """Makes every payload of the set's layer at `scene` a reference."""
+    layer = Sdf.Layer.FindOrOpen(scene)
+    with Sdf.ChangeBlock():
+        for district in layer.GetPrimAtPath("/World/Set").nameChildren:
+            for spec in district.nameChildren:
+                for payload in spec.payloadList.prependedItems:
+                    spec.referenceList.Prepend(Sdf.Reference(payload.assetPath, payload.primPath))
+                spec.payloadList.ClearEdits()
+    layer.Save()
+
+
+def parts_cases(out, placements, references):
     """The shots over set.usda that take a read in parts down each path
     (the module's doc); {name: path}."""
     T = Sdf.ValueTypeNames
@@ -112,7 +127,10 @@ def parts_cases(out, placements):
     def missing(layer):
         for k in (3, 45):
             spec = Sdf.CreatePrimInLayer(layer, placement(k))
-            spec.payloadList.Prepend(Sdf.Payload("./h_assets/missing.usdc"))
+            if references:
+                spec.referenceList.Prepend(Sdf.Reference("./h_assets/missing.usdc"))
+            else:
+                spec.payloadList.Prepend(Sdf.Payload("./h_assets/missing.usdc"))
 
     def rig(layer):
         Sdf.CreatePrimInLayer(layer, "/World/StereoCam").active = False
@@ -133,6 +151,9 @@ def main():
     make_scenes.write_shot(shot)
     scene = os.path.join(out, "scene_h.usdc")
     make_scenes.write_layout_set(scene, "shot_camera.usda", ASSETS, count, MESHES, MOVING_EVERY)
+    references = "--references" in sys.argv
+    if references:
+        as_references(scene)
     source = Sdf.Layer.FindOrOpen(scene)
     placements = [p.path for d in source.GetPrimAtPath("/World/Set").nameChildren for p in d.nameChildren]
     paths = {}
@@ -156,7 +177,7 @@ def main():
         layer.Save()
     result = {"set": paths["set"], "instanced": paths["instanced"], "moving": len(range(0, count, MOVING_EVERY))}
     if count != PLACEMENTS:
-        result["parts"] = parts_cases(out, count)
+        result["parts"] = parts_cases(out, count, references)
     print(json.dumps(result))
 
 
