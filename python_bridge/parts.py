@@ -1,50 +1,63 @@
-"""A set of payloads composed in parts: the stage opened with no payload
-loaded, its payload prims cut into blocks, and each block loaded, planned
-and read by one process only (the bridge or one of its forked workers).
+"""A set composed in parts: its roots (payload prims, or the placements a
+set references) cut into blocks, each block composed, planned and read by
+one process only (the bridge or one of its forked workers).
 
 Why: a worker forked after the bridge composed the whole stage shares its
 pages until either process writes one, and then both hold a copy
 (docs/PLATFORM.md, "Forked workers and the heap"). On sets of many small
-prims that kept the bridge and its worker at 1.45x the pxr floor's
+prims that kept the bridge and its worker at 1.45x to 1.6x the pxr floor's
 footprint. Memory a process composes after the fork is its own and is
-counted once, so each process loads only its own blocks, after the fork
-(ARCHITECTURE.md, "Composing payload sets in parts").
+counted once, so each process composes only its own blocks, after the
+fork (ARCHITECTURE.md, "Composing a set in parts").
 
-This module knows the stage, not the read: it walks the stage's skeleton
-(every prim the stage has with no payload loaded) once, before the fork,
-and says which process owns each payload prim and where each block lies
-in the walk's order. `SceneReader` (usdstereo_bridge.py) plans and reads
-the blocks.
+This module knows the stage, not the read. Before the fork it finds the
+cut, composing nothing of the set, and says which process owns each root
+and where each block lies in the walk's order. `SceneReader`
+(usdstereo_bridge.py) plans and reads the blocks. There are two cuts:
 
-The skeleton's order is the order of `Usd.PrimRange` over the loaded
-stage: a payload prim's subtree comes where the payload prim is. A block
-is a run of up to BLOCK_PAYLOADS payload prims that follow each other in
-that order with only grouping prims between them (no gprim, instance,
-point instancer, SkelRoot or camera of the skeleton itself: those are
-always the bridge's, so that the rig and everything outside payloads is
-read as one process reads it). Blocks are dealt in turn to the
-processes, block k to process k mod P (0: the bridge), so that all of
-them read at once while the bridge sends each block in the walk's order.
+- By masks (`open_masked`), for a set of references: from prim indices
+  alone, the stage's prims level by level down to the first level of
+  enough roots. The stage is opened masked to the roots without
+  references; each process adds its own blocks' roots to its mask
+  (`Layout.take`).
+- By payloads (`cut`), for a set of payloads: the stage opened with none
+  loaded, its skeleton (every prim it has so) walked once. Each process
+  loads its own blocks' payloads.
 
-A stage is not cut (`cut` loads it all and returns None)
-when it has fewer than MIN_BLOCKS blocks' worth of payloads, when a payload
-prim is instanceable or is itself something that draws, when a payload
-lies below something that draws, or when the camera given lies below a
-payload prim.
+The walk's order is that of `Usd.PrimRange` over the whole stage: a
+root's subtree comes where the root is. A block is a run of up to
+BLOCK_ROOTS roots that follow each other in that order with only
+grouping prims between them. A prim outside the roots that draws or is a
+camera ends a block and is always the bridge's: a gprim, an instance, a
+point instancer, a SkelRoot. So is a root without references. The rig
+and everything outside the roots are then read as one process reads
+them. Blocks are dealt in turn to the processes, block k to process
+k mod P (0: the bridge), so that all of them read at once while the
+bridge sends each block in the walk's order.
+
+A stage is not cut (`open_masked` returns None; `cut` loads it all and
+returns None):
+- when it has fewer than MIN_BLOCKS blocks of roots;
+- for masks, when fewer than half the roots have references, or a root
+  has a payload;
+- for payloads, when a payload prim is instanceable or itself draws, or
+  a payload lies below something that draws;
+- when the camera given lies below a root.
 """
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
-# Payload prims per block: small enough that the processes take turns
+# Roots per block: small enough that the processes take turns
 # often (a process waits at most a block for another), large enough that
 # a block's hand-over costs little beside its reading.
-BLOCK_PAYLOADS = 32
-# Fewer blocks than this: the stage is loaded whole and read as before.
+BLOCK_ROOTS = 32
+# Fewer blocks than this: the stage is composed whole and read as before.
 MIN_BLOCKS = 4
 # The skeleton walk's predicate: the default one without `IsLoaded`, so
 # that it meets a payload prim that is not loaded (and prunes there).
 SKELETON_PREDICATE = Usd.PrimIsActive & Usd.PrimIsDefined & ~Usd.PrimIsAbstract
 # The schemas of a prim that draws or is a rig's, which ends a block.
 _DRAWS = (UsdGeom.Gprim, UsdGeom.PointInstancer, UsdSkel.Root, UsdGeom.Camera)
+_DRAW_TYPE_NAMES = ("Gprim", "PointInstancer", "SkelRoot", "Camera")
 # Levels below the pseudo-root a cut by masks looks down.
 MASK_DEPTH = 6
 
@@ -56,16 +69,16 @@ class Layout:
     place in the walk (`position`). `mask`: the population mask of this
     process's stage when the set is cut by masks (None: by payloads)."""
 
-    __slots__ = ("blocks", "processes", "position", "block_of_payload", "mask")
+    __slots__ = ("blocks", "processes", "position", "block_of_root", "mask")
 
     def __init__(self, blocks, processes, position, mask=None):
         self.blocks, self.processes, self.position, self.mask = blocks, processes, position, mask
-        self.block_of_payload = {p: k for k, block in enumerate(blocks) for p in block}
+        self.block_of_root = {p: k for k, block in enumerate(blocks) for p in block}
 
     def take(self, stage, blocks):
         """Composes `blocks` on this process's `stage`: loads their payloads,
         or adds their roots to its population mask."""
-        roots = self.payloads_of(blocks)
+        roots = self.roots_of(blocks)
         if not roots:
             return
         if self.mask is None:
@@ -91,23 +104,24 @@ class Layout:
         """The blocks `process` reads, in order."""
         return [k for k in range(len(self.blocks)) if self.owner(k) == process]
 
-    def payloads_of(self, blocks):
-        """The payload prim paths of `blocks`."""
+    def roots_of(self, blocks):
+        """The root paths of `blocks`."""
         return {p for k in blocks for p in self.blocks[k]}
 
     def block_of(self, path):
-        """The block of the payload prim at or above `path` (an Sdf.Path),
-        or None for a prim of the skeleton."""
+        """The block of the root at or above `path` (an Sdf.Path), or None
+        for a prim outside the roots (the skeleton's)."""
         while path != Sdf.Path.absoluteRootPath and not path.isEmpty:
-            k = self.block_of_payload.get(path)
+            k = self.block_of_root.get(path)
             if k is not None:
                 return k
             path = path.GetParentPath()
         return None
 
     def place(self, path):
-        """The walk position that orders a job at `path`: its payload prim's,
-        or, in the skeleton, its own or its nearest listed ancestor's."""
+        """The walk position that orders a job at `path`: its root's, or,
+        outside the roots, its own or its nearest listed ancestor's (a
+        prim that draws there is listed: `cut`, `open_masked`)."""
         while path != Sdf.Path.absoluteRootPath and not path.isEmpty:
             at = self.position.get(path)
             if at is not None:
@@ -130,7 +144,7 @@ def open_masked(prim_indices, processes, camera=None):
     bridge's (in the first mask); a root that draws needs no more care than
     any prim below a root: only the process whose mask holds it composes
     it, and a worker hands back what a chunk cannot capture."""
-    want = MIN_BLOCKS * BLOCK_PAYLOADS
+    want = MIN_BLOCKS * BLOCK_ROOTS
     frontier = [Sdf.Path.absoluteRootPath]
     for _ in range(MASK_DEPTH):
         if len(frontier) >= want:
@@ -138,7 +152,13 @@ def open_masked(prim_indices, processes, camera=None):
         grown, changed = [], False
         for path in frontier:
             index, _ = prim_indices.ComputePrimIndex(path)
-            names = [] if len(index.rootNode.children) else index.ComputePrimChildNames()[0]
+            # A prim that draws (or is a camera, or instanceable) is a root
+            # of the bridge's, never opened up: what it draws is one job.
+            stack = index.primStack
+            type_name = next((spec.typeName for spec in stack if spec.typeName), "")
+            leaf = len(index.rootNode.children) or _draws_type(type_name) or any(
+                spec.HasInfo("instanceable") and spec.instanceable for spec in stack)
+            names = [] if leaf else index.ComputePrimChildNames()[0]
             if names:
                 grown.extend(path.AppendChild(n) for n in names)
                 changed = True
@@ -176,7 +196,7 @@ def open_masked(prim_indices, processes, camera=None):
             first.append(path)
             current = None  # what follows starts a new block
             continue
-        if current is None or len(current) == BLOCK_PAYLOADS:
+        if current is None or len(current) == BLOCK_ROOTS:
             current = []
             blocks.append(current)
         current.append(path)
@@ -188,6 +208,14 @@ def open_masked(prim_indices, processes, camera=None):
     return found
 
 
+def _draws_type(type_name):
+    """Whether a prim of `type_name` draws or is a camera (`_DRAWS`)."""
+    if not type_name:
+        return False
+    t = Usd.SchemaRegistry.GetTypeFromName(type_name)
+    return any(t.IsA(Usd.SchemaRegistry.GetTypeFromName(n)) for n in _DRAW_TYPE_NAMES)
+
+
 def cut(stage, processes, camera=None):
     """The `Layout` of `stage` (opened with `Usd.Stage.LoadNone`) for
     `processes` processes; else, when it is not to be cut (see the
@@ -196,7 +224,7 @@ def cut(stage, processes, camera=None):
     user named."""
     loadable = stage.FindLoadable()
     found = None
-    if processes >= 2 and len(loadable) >= MIN_BLOCKS * BLOCK_PAYLOADS:
+    if processes >= 2 and len(loadable) >= MIN_BLOCKS * BLOCK_ROOTS:
         found = _layout(stage, processes, camera)
     if found is None and loadable:
         stage.Load()
@@ -220,7 +248,7 @@ def _layout(stage, processes, camera):
         if prim.HasAuthoredPayloads():
             if drawing_at is not None or prim.IsInstanceable() or any(prim.IsA(s) for s in _DRAWS):
                 return None
-            if current is None or len(current) == BLOCK_PAYLOADS:
+            if current is None or len(current) == BLOCK_ROOTS:
                 current = []
                 blocks.append(current)
             current.append(path)

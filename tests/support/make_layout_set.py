@@ -24,8 +24,10 @@ in parts (python_bridge/parts.py: blocks of 32 payloads dealt in turn to
 the bridge and its worker), and beside set.usda come the shots that take
 the read in parts down each of its paths (placement k lies in block
 k // 32, the worker's when that is odd):
-- skeleton.usda: a mesh and a camera-free group of the set's own layer
-  among the payloads (they break a block) and a hidden district;
+- skeleton.usda: a mesh and a group holding a mesh of the set's own
+  layer among the payloads (they break a block), a point instancer
+  beside the set (a cut by masks must not open it up) and a hidden
+  district;
 - instancer.usda: a PointInstancer inside placement 40 (a worker's block
   hands it back at the plan);
 - alone.usda: a mesh whose points move, inside placement 41 (its chunk
@@ -108,18 +110,22 @@ def parts_cases(out, placements, references):
         group = Sdf.CreatePrimInLayer(layer, "/World/Set/district3/Lamps")
         group.specifier, group.typeName = Sdf.SpecifierDef, "Xform"
         box(layer, "/World/Set/district3/Lamps/Lamp")
+        scatter(layer, "/World/Rocks")
         hidden = Sdf.CreatePrimInLayer(layer, "/World/Set/district6")
         Sdf.AttributeSpec(hidden, "visibility", T.Token).default = "invisible"
 
-    def instancer(layer):
-        pi = Sdf.CreatePrimInLayer(layer, placement(40) + "/Scatter")
+    def scatter(layer, at):
+        pi = Sdf.CreatePrimInLayer(layer, at)
         pi.specifier, pi.typeName = Sdf.SpecifierDef, "PointInstancer"
-        protos = Sdf.CreatePrimInLayer(layer, placement(40) + "/Scatter/Protos")
+        protos = Sdf.CreatePrimInLayer(layer, at + "/Protos")
         protos.specifier, protos.typeName = Sdf.SpecifierDef, "Scope"
-        box(layer, placement(40) + "/Scatter/Protos/Stone")
-        Sdf.RelationshipSpec(pi, "prototypes").targetPathList.Prepend(Sdf.Path(placement(40) + "/Scatter/Protos/Stone"))
+        box(layer, at + "/Protos/Stone")
+        Sdf.RelationshipSpec(pi, "prototypes").targetPathList.Prepend(Sdf.Path(at + "/Protos/Stone"))
         Sdf.AttributeSpec(pi, "protoIndices", T.IntArray).default = Vt.IntArray([0, 0, 0])
         Sdf.AttributeSpec(pi, "positions", T.Point3fArray).default = Vt.Vec3fArray([Gf.Vec3f(3 * i, 0, 0) for i in range(3)])
+
+    def instancer(layer):
+        scatter(layer, placement(40) + "/Scatter")
 
     def alone(layer):
         box(layer, placement(41) + "/Debris", frames=range(make_scenes.F0, make_scenes.F0 + 24))
