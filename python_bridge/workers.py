@@ -278,31 +278,21 @@ class InBackground:
     whether or not its result was asked for."""
 
     def __init__(self, compute):
-        self.compute, self.worker, self.froze = compute, None, False
-        if processes() > 1:
-            self.froze = gc.get_freeze_count() == 0
-            if self.froze:
-                gc.freeze()
-            self.worker = _Worker(lambda _: compute(), range(1), [], False)
+        self.compute = compute
+        self.sequence = InSequence(lambda _: compute(), 1) if processes() > 1 else None
 
     def result(self):
-        if self.worker is None:
+        if self.sequence is None:
             return self.compute()
         try:
-            _, ok, value = self.worker.next()
+            return self.sequence.next()
         finally:
             self.close()
-        if not ok:
-            raise value
-        return value
 
     def close(self):
-        if self.worker is not None:
-            self.worker.close()
-            self.worker.wait()
-            self.worker = None
-            if self.froze:
-                gc.unfreeze()
+        if self.sequence is not None:
+            self.sequence.close()
+            self.sequence = None
         self.compute = None
 
 

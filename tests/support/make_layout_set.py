@@ -59,6 +59,16 @@ SET_SCALE = (0.2, 1.0, 0.2)
 SET_OFFSET = (2.0, 0.0, 12.0)
 
 
+def shot_layer(path, under):
+    """A new layer at `path` over the layer `under`, with the bench shot's
+    frame range and rate."""
+    layer = Sdf.Layer.CreateNew(path)
+    layer.subLayerPaths.append(under)
+    layer.startTimeCode, layer.endTimeCode = make_scenes.F0, make_scenes.F1
+    layer.timeCodesPerSecond = make_scenes.FPS
+    return layer
+
+
 def as_references(scene):
     """Makes every payload of the set's layer at `scene` a reference."""
     layer = Sdf.Layer.FindOrOpen(scene)
@@ -97,10 +107,7 @@ def parts_cases(out, placements, references):
 
     def case(name, write):
         cases[name] = path = os.path.join(out, f"{name}.usda")
-        layer = Sdf.Layer.CreateNew(path)
-        layer.subLayerPaths.append("./set.usda")
-        layer.startTimeCode, layer.endTimeCode = make_scenes.F0, make_scenes.F1
-        layer.timeCodesPerSecond = make_scenes.FPS
+        layer = shot_layer(path, "./set.usda")
         with Sdf.ChangeBlock():
             write(layer)
         layer.Save()
@@ -167,10 +174,7 @@ def main():
         # The set gathered in front of the camera's start (it is laid
         # out over 240 m from 60 m away).
         paths[name] = path = os.path.join(out, f"{name}.usda")
-        layer = Sdf.Layer.CreateNew(path)
-        layer.subLayerPaths.append("./scene_h.usdc")
-        layer.startTimeCode, layer.endTimeCode = source.startTimeCode, source.endTimeCode
-        layer.timeCodesPerSecond = source.timeCodesPerSecond
+        layer = shot_layer(path, "./scene_h.usdc")
         with Sdf.ChangeBlock():
             group = Sdf.CreatePrimInLayer(layer, "/World/Set")
             Sdf.AttributeSpec(group, "xformOp:translate", Sdf.ValueTypeNames.Double3).default = SET_OFFSET
