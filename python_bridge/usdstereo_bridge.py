@@ -816,7 +816,7 @@ class SceneReader:
         # No prim of a stage without prototypes is an instance: the walks
         # ask none (0.8 µs a prim).
         self.has_instances = bool(stage.GetPrototypes())
-        # A read in parts: loads the payload of a prim a worker left to
+        # A read in parts: composes the block of a prim a worker left to
         # this process (`replay`).
         self.load_for = None
         self._new_batch()
@@ -1306,23 +1306,44 @@ class SceneReader:
         """`jobs` (`plan_stage`'s) as (block, job) in the same order, each
         chunk cut where its runs pass from one block of `layout` to another
         (block None: the skeleton's, parts.py). A run of a chunk is
-        siblings, so its first prim says for all of them; a payload prim is
-        never a gprim, so siblings share their payload prim."""
+        siblings, so its first prim says for all of them, unless they are
+        roots themselves (`_runs_by_block`)."""
         out = []
         for job in jobs:
             if not isinstance(job, Chunk):
                 out.append((layout.block_of(job[0].GetPath()), job))
                 continue
             piece, piece_block = None, None
-            for run in job.runs:
-                block = layout.block_of(run[0].GetPath())
-                if piece is None or block != piece_block:
-                    piece, piece_block = Chunk(), block
+            for part_block, run in SceneReader._runs_by_block(job.runs, layout):
+                if piece is None or part_block != piece_block:
+                    piece, piece_block = Chunk(), part_block
                     piece.below = job.below
-                    out.append((block, piece))
+                    out.append((part_block, piece))
                 piece.runs.append(run)
                 piece.units += run[3]
         return out
+
+    @staticmethod
+    def _runs_by_block(runs, layout):
+        """(block, run) of each run, a run of roots (gprims a masked set
+        references, each a root of its own) cut where its roots' blocks
+        change; any other run lies below one root, or none."""
+        for run in runs:
+            first, kind, parent, count = run
+            block = layout.block_of(first.GetPath())
+            if count == 1 or first.GetPath() not in layout.block_of_root:
+                yield block, run
+                continue
+            start, n, prim = first, 0, first
+            for k in range(count):
+                if k:
+                    prim = prim.GetFilteredNextSibling(Usd.PrimDefaultPredicate)
+                    here = layout.block_of(prim.GetPath())
+                    if here != block:
+                        yield block, (start, kind, parent, n)
+                        start, n, block = prim, 0, here
+                n += 1
+            yield block, (start, kind, parent, n)
 
     def unit_at(self, path):
         """The `Unit` of the plain gprim at `path` as `plan_stage` would make
@@ -1450,7 +1471,7 @@ class SceneReader:
                 self.read_unit(unit, self.placed, units.below_of(unit.prim))
             elif isinstance(record, tuple):
                 # ("alone", path, below): a unit a worker of a read in parts
-                # left, in a payload this process loads now (PartReader).
+                # left, in a block this process composes now (PartReader).
                 _, unit_path, below = record
                 self.load_for(unit_path)
                 self.read_unit(self.unit_at(unit_path), self.placed, below)
@@ -2095,7 +2116,7 @@ def _gprims(jobs):
 
 class PartReader:
     """A worker's share of a read in parts (parts.py), as the items of a
-    `workers.InSequence`: item 0 loads the worker's blocks, plans them and
+    `workers.InSequence`: item 0 composes the worker's blocks, plans them and
     says what the bridge must know before it sends anything (`start`);
     item 1 + n is the worker's n-th block, a `Captured` per chunk
     (`block`).
@@ -2103,8 +2124,8 @@ class PartReader:
     A worker reads what a chunk captures only. A block of its own with a
     job of its own (an instance, a point instancer, a SkelRoot, a gprim
     under one) is handed back at the plan, with every later block of the
-    worker: the bridge loads and reads them itself. So is all of its share
-    when its walk met a camera in its payloads (the rig is the bridge's to
+    worker: the bridge composes and reads them itself. So is all of its
+    share when its walk met a camera in its blocks (the rig is the bridge's to
     find). A unit a chunk leaves (`ReadAlone`) goes back as a record of
     its path, read by the bridge where the chunk is replayed."""
 
@@ -2165,10 +2186,10 @@ class _Marker:
 
 
 def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
-    """`read_scene`'s read of a stage opened with no payload loaded and cut
-    by `layout` (parts.py): forks the workers, each loading and reading its
-    own blocks (`PartReader`), loads and plans the bridge's own, finds the
-    rig, sends `info` (the composition errors and used layers of all the
+    """`read_scene`'s read of a stage cut by `layout` (parts.py; opened with
+    no payload loaded, or masked to the prims outside the set): forks the
+    workers, each composing and reading its own blocks (`PartReader`),
+    composes and plans the bridge's own, finds the rig, sends `info` (the composition errors and used layers of all the
     parts merged), the rig, and every block in the walk's order: the
     bridge's read here, the workers' replayed as they come. Meshes, ids and
     placements are those one process reading the whole stage sends. The
@@ -2212,13 +2233,14 @@ def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
             reader.exclude = set(rig_prims)
         jobs = reader.without(jobs, rig_prims)
         info["composition"] = composition.merge_errors([composition.sort_errors(stage)] + [s["composition"] for s in starts])
-        seen = set()
-        info["used_layers"] = [u for u in used_layers(stage) + [u for s in starts for u in s["used_layers"]]
-                               if not (u["path"] in seen or seen.add(u["path"]))]
+        layers = {}
+        for used in used_layers(stage) + [u for s in starts for u in s["used_layers"]]:
+            layers.setdefault(used["path"], used)
+        info["used_layers"] = list(layers.values())
         # The bridge's jobs (its blocks, those handed back and the
         # skeleton's) in the walk's order, and in its place each block a
-        # worker reads.
-        # A widened mask may hold prims of a worker's block: the worker reads those.
+        # worker reads. A widened mask may hold prims of a worker's block:
+        # the worker reads those.
         mine = set(layout.blocks_of(0)) | taken | {None}
         order = [(layout.place(job[0].GetPath() if not isinstance(job, Chunk) else job.runs[0][0].GetPath()), job)
                  for block, job in reader.by_block(jobs, layout) if block in mine]
@@ -2256,7 +2278,7 @@ def read_scene(out, request):
     _LAST_READ.clear()
     t_start = time.perf_counter()
     path = request["stage"]
-    # A set of payloads is composed in parts (parts.py) when nothing asks
+    # A set is composed in parts (parts.py) when nothing asks
     # for the whole stage before its read: no layers composed over it, no
     # --strict or --variant (both ask every prim), and geometry read.
     in_parts = (request.get("geometry", True) is not False and not request.get("layers")

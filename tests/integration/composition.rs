@@ -413,7 +413,9 @@ fn a_payload_set_read_in_parts_gives_what_one_process_reads() {
 
 /// The same set with references instead of payloads (a studio's set, bench
 /// case f) is cut by population masks: each process opens the prims
-/// outside the set, then adds its own blocks' placements to its mask.
+/// outside the set, then adds its own blocks' placements to its mask. A
+/// hundred sibling placements of a mesh asset (roots that are gprims, in
+/// runs across blocks) are read in their order too.
 #[test]
 fn a_set_of_references_read_in_parts_gives_what_one_process_reads() {
     read_in_parts_gives_what_one_process_reads(true);
@@ -453,8 +455,8 @@ fn read_in_parts_gives_what_one_process_reads(references: bool) {
         for processes in ["2", "3"] {
             let (many, many_layer, many_report) = run(path, processes);
             let stats = read_stats(&many.stderr);
-            // 200 placements in blocks of 32; the set's own prims among them break some.
-            assert!(stats["parts"].as_u64().is_some_and(|n| (7..=9).contains(&n)), "{name}, {processes} processes: not read in parts: {stats}");
+            // 200 placements in blocks of 32 (the set's own prims among them break some).
+            assert!(stats["parts"].as_u64().is_some_and(|n| n >= 7), "{name}, {processes} processes: not read in parts: {stats}");
             assert!(many_layer == layer, "{name}, {processes} processes: the layer differs from one process's");
             assert!(many_report == report, "{name}, {processes} processes: the report differs from one process's");
             assert_eq!(warnings(&many), warnings(&one), "{name}, {processes} processes: the warnings differ");

@@ -34,6 +34,8 @@ k // 32, the worker's when that is odd):
   leaves it to the bridge, which loads its payload);
 - missing.usda: placements 3 and 45 load a payload (or reference) that
   does not exist (a composition error on each side);
+- pebbles.usda: 100 sibling placements of a mesh asset in district 5
+  (with masks, a run of gprims that are roots, across blocks);
 - rig.usda: the stereo camera inside placement 40 (the worker hands all
   of its share back, and the bridge finds the rig).
 
@@ -145,13 +147,30 @@ def parts_cases(out, placements, references):
             else:
                 spec.payloadList.Prepend(Sdf.Payload("./h_assets/missing.usdc"))
 
+    def pebbles(layer):
+        # 100 sibling placements of a mesh asset: a run of gprims, each a
+        # root of its own when the set is cut by masks, across blocks of both processes.
+        asset = os.path.join(out, "pebble.usda")
+        pebble = Sdf.Layer.CreateNew(asset)
+        box(pebble, "/Pebble")
+        pebble.defaultPrim = "Pebble"
+        pebble.Save()
+        group = Sdf.CreatePrimInLayer(layer, "/World/Set/district5")
+        for i in range(100):
+            spec = Sdf.CreatePrimInLayer(layer, f"{group.path}/Pebble{i:02d}")
+            spec.specifier = Sdf.SpecifierDef
+            spec.referenceList.Prepend(Sdf.Reference("./pebble.usda"))
+            Sdf.AttributeSpec(spec, "xformOp:translate", T.Double3).default = Gf.Vec3d(1.5 * i - 75.0, 0.0, -250.0)
+            Sdf.AttributeSpec(spec, "xformOpOrder", T.TokenArray, Sdf.VariabilityUniform).default = Vt.TokenArray(["xformOp:translate"])
+
     def rig(layer):
         Sdf.CreatePrimInLayer(layer, "/World/StereoCam").active = False
         cam = Sdf.CreatePrimInLayer(layer, placement(40) + "/Rig")
         cam.specifier = Sdf.SpecifierDef
         cam.referenceList.Prepend(Sdf.Reference("./shot_camera.usda", "/World/StereoCam"))
 
-    for name, write in (("skeleton", skeleton), ("instancer", instancer), ("alone", alone), ("missing", missing), ("rig", rig)):
+    for name, write in (("skeleton", skeleton), ("instancer", instancer), ("alone", alone), ("missing", missing),
+                        ("pebbles", pebbles), ("rig", rig)):
         case(name, write)
     return cases
 
