@@ -184,7 +184,10 @@ def open_in_parts(path, processes, camera=None):
     a set of payloads by its payload prims, on the stage opened with none
     loaded (`parts.cut`). The indices' layer stays open for the stage, so
     it is not read twice."""
-    indices = composition.prim_indices(path) if os.path.isfile(path) and os.access(path, os.R_OK) else None
+    try:
+        indices = composition.prim_indices(path) if os.path.isfile(path) and os.access(path, os.R_OK) else None
+    except Tf.ErrorException:
+        indices = None  # not a readable layer: `open_stage` says so, as a whole read would
     layout = parts.open_masked(indices, processes, camera) if indices is not None else None
     if layout is not None:
         return open_stage(path, Usd.Stage.LoadAll, layout.mask), layout
