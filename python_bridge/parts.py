@@ -232,6 +232,7 @@ def cut(stage, processes, camera=None):
 
 
 def _layout(stage, processes, camera):
+    """`cut`'s walk of the skeleton: the Layout, or None (the module's doc)."""
     blocks, position, current = [], {}, None
     # Depth of the shallowest open prim that draws (None: none is open).
     drawing_at = None

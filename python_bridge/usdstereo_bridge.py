@@ -2254,6 +2254,11 @@ def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
                     order.append((layout.position[layout.blocks[k][0]], _Marker(who, k)))
                     gprims += start["gprims"][k]
         order.sort(key=lambda entry: entry[0])  # stable: the bridge's jobs stay in the walk's order
+        if layout.mask is not None:
+            # The default prim may have had no prim of its own in the first
+            # mask: it is looked up on the stage as it now is.
+            default_prim = stage.GetDefaultPrim()
+            info["default_prim"] = default_prim.GetName() if default_prim else None
         protocol.send(out, info)
         w.send(out, rig)
         protocol.send(out, {"type": "expect", "gprims": gprims})

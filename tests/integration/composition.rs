@@ -397,15 +397,17 @@ fn read_stats(stderr: &str) -> Value {
 /// A set of 200 payloads is composed in parts (python_bridge/parts.py):
 /// blocks of 32 payloads, dealt in turn to the bridge and its workers,
 /// each loaded, planned and read by its own process. Read so, the set
-/// agrees with the reference, and every shot that takes the read down
-/// another path gives, with two and three processes, the same layer and
-/// report bytes and the same warnings as one process reading the whole
-/// stage: drawing prims of the set's own layer among the payloads and a
-/// hidden district, a point instancer in a worker's block (handed back at
-/// the plan), a mesh whose points move in one (left to the bridge, which
-/// loads its payload), payloads that do not compose on both sides, and the
-/// stereo camera inside a worker's payload (all its share handed back).
-/// The meshes come in one process's order (their ids are that order).
+/// agrees with the reference. Every shot that takes the read down another
+/// path (tests/support/make_layout_set.py lists them) gives, with two and
+/// three processes, the same layer and report bytes and the same warnings
+/// as one process reading the whole stage: the set's own prims among the
+/// payloads, a hidden district and a point instancer beside the set; a
+/// point instancer in a worker's block (handed back at the plan); a mesh
+/// whose points move in one (left to the bridge, which composes its
+/// block); payloads that do not compose on both sides; a hundred sibling
+/// placements of a mesh asset; and the stereo camera inside a worker's
+/// payload (all its share handed back). The meshes come in one process's
+/// order (their ids are that order).
 #[test]
 fn a_payload_set_read_in_parts_gives_what_one_process_reads() {
     read_in_parts_gives_what_one_process_reads(false);
@@ -413,9 +415,9 @@ fn a_payload_set_read_in_parts_gives_what_one_process_reads() {
 
 /// The same set with references instead of payloads (a studio's set, bench
 /// case f) is cut by population masks: each process opens the prims
-/// outside the set, then adds its own blocks' placements to its mask. A
-/// hundred sibling placements of a mesh asset (roots that are gprims, in
-/// runs across blocks) are read in their order too.
+/// outside the set, then adds its own blocks' placements to its mask. The
+/// hundred sibling placements of a mesh asset are then roots that are
+/// gprims, in runs across blocks, and are read in their order too.
 #[test]
 fn a_set_of_references_read_in_parts_gives_what_one_process_reads() {
     read_in_parts_gives_what_one_process_reads(true);
