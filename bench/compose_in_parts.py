@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
-"""Measures the design of a read in parts (ARCHITECTURE.md, "Composing
-payload sets in parts"; built for payload sets, not yet for references):
-two processes that each compose and read only their half of a set, against the pxr floor (bench/pxr_floor.py),
+"""Measures the design the bridge does not have (ARCHITECTURE.md,
+"Next: composing in parts"; built once and withdrawn, since a forked
+child that composes can hang in TBB, docs/PLATFORM.md): two processes that each compose and read
+only their half of a set, against the pxr floor (bench/pxr_floor.py),
 timed and sampled alternately in one run, as bench/run.py does.
 
     .venv/bin/python bench/compose_in_parts.py STAGE [STAGE ...] [--repeat N]

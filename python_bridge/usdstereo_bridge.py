@@ -40,7 +40,6 @@ from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt  # noqa: E402
 # bridge: they are imported by the review requests that use them.
 
 import drawn  # noqa: E402
-import parts  # noqa: E402
 import skinning  # noqa: E402
 import workers  # noqa: E402
 
@@ -67,10 +66,8 @@ MESH_BATCH_BYTES = 2 << 20
 # frame's cache): they keep every prim they were asked about (about 0.4 kB
 # each, 100 MB on 250,000 prims; 60 MB for bench h's 250 moving assets
 # when animated ones counted once), while the pass needs only the current
-# prim's ancestors, cached again on the next ask. 8192 cost bench h, read
-# in parts, 13 MB more than this (237 against 224 MB, bridge and worker);
-# 256 saved 1 MB more.
-XFORM_CACHE_PRIMS = 1024
+# prim's ancestors, cached again on the next ask.
+XFORM_CACHE_PRIMS = 8192
 # `_emit_mesh`'s mark for a mesh whose per-frame points follow its batch.
 STREAMED = object()
 _END = object()
@@ -156,10 +153,7 @@ class BridgeError(Exception):
 # ---------------------------------------------------------------- reading
 
 
-def open_stage(path, load=Usd.Stage.LoadAll, mask=None):
-    """The composed stage at `path` (`load`: its payloads loaded, or none
-    for a read in parts; `mask`: only the prims a read in parts composes
-    first), or a BridgeError saying why it cannot be."""
+def open_stage(path):
     if not os.path.exists(path):
         raise BridgeError("stage", f"{path}: no such file")
     if os.path.isdir(path):
@@ -167,32 +161,13 @@ def open_stage(path, load=Usd.Stage.LoadAll, mask=None):
     if not os.access(path, os.R_OK):
         raise BridgeError("stage", f"{path}: cannot be read (permission denied)")
     try:
-        stage = composition.open_with_options(path, load, mask)
+        stage = composition.open_with_options(path)
     except Tf.ErrorException as e:
         raise BridgeError("stage", f"{path}: not a readable USD stage ({_first_line(e)})")
     if stage is None:
         raise BridgeError("stage", f"{path}: not a readable USD stage")
     _check_composition(stage, path)
     return stage
-
-
-def open_in_parts(path, processes, camera=None):
-    """The stage at `path` opened for a read in parts by `processes`
-    processes, and its `parts.Layout`; the whole stage and None when it is
-    not to be cut. A set of references is cut by population masks, found
-    from prim indices before anything is populated (`parts.open_masked`);
-    a set of payloads by its payload prims, on the stage opened with none
-    loaded (`parts.cut`). The indices' layer stays open for the stage, so
-    it is not read twice."""
-    try:
-        indices = composition.prim_indices(path) if os.path.isfile(path) and os.access(path, os.R_OK) else None
-    except Tf.ErrorException:
-        indices = None  # not a readable layer: `open_stage` says so, as a whole read would
-    layout = parts.open_masked(indices, processes, camera) if indices is not None else None
-    if layout is not None:
-        return open_stage(path, Usd.Stage.LoadAll, layout.mask), layout
-    stage = open_stage(path, Usd.Stage.LoadNone)
-    return stage, parts.cut(stage, processes, camera)
 
 
 def _check_composition(stage, what):
@@ -819,9 +794,6 @@ class SceneReader:
         # No prim of a stage without prototypes is an instance: the walks
         # ask none (0.8 µs a prim).
         self.has_instances = bool(stage.GetPrototypes())
-        # A read in parts: composes the block of a prim a worker left to
-        # this process (`replay`).
-        self.load_for = None
         self._new_batch()
 
     def display_color(self, prim):
@@ -1304,66 +1276,6 @@ class SceneReader:
                 kept.append(job)
         return kept
 
-    @staticmethod
-    def by_block(jobs, layout):
-        """`jobs` (`plan_stage`'s) as (block, job) in the same order, each
-        chunk cut where its runs pass from one block of `layout` to another
-        (block None: the skeleton's, parts.py). A run of a chunk is
-        siblings, so its first prim says for all of them, unless they are
-        roots themselves (`_runs_by_block`)."""
-        out = []
-        for job in jobs:
-            if not isinstance(job, Chunk):
-                out.append((layout.block_of(job[0].GetPath()), job))
-                continue
-            piece, piece_block = None, None
-            for part_block, run in SceneReader._runs_by_block(job.runs, layout):
-                if piece is None or part_block != piece_block:
-                    piece, piece_block = Chunk(), part_block
-                    piece.below = job.below
-                    out.append((part_block, piece))
-                piece.runs.append(run)
-                piece.units += run[3]
-        return out
-
-    @staticmethod
-    def _runs_by_block(runs, layout):
-        """(block, run) of each run, a run of roots (gprims a masked set
-        references, each a root of its own) cut where its roots' blocks
-        change; any other run lies below one root, or none."""
-        for run in runs:
-            first, kind, parent, count = run
-            block = layout.block_of(first.GetPath())
-            if count == 1 or first.GetPath() not in layout.block_of_root:
-                yield block, run
-                continue
-            start, n, prim = first, 0, first
-            for k in range(count):
-                if k:
-                    prim = prim.GetFilteredNextSibling(Usd.PrimDefaultPredicate)
-                    here = layout.block_of(prim.GetPath())
-                    if here != block:
-                        yield block, (start, kind, parent, n)
-                        start, n, block = prim, 0, here
-                n += 1
-            yield block, (start, kind, parent, n)
-
-    def unit_at(self, path):
-        """The `Unit` of the plain gprim at `path` as `plan_stage` would make
-        it: its ancestors, prims that only group (a unit lies below no
-        gprim, instance, point instancer or SkelRoot), as `Pending` from
-        the pseudo-root down."""
-        prim = self.stage.GetPrimAtPath(path)
-        ancestors = []
-        p = prim.GetParent()
-        while p and not p.IsPseudoRoot():
-            ancestors.append(p)
-            p = p.GetParent()
-        entry = (self.state_above(self.stage.GetPseudoRoot(), False), False, False)
-        for a in reversed(ancestors):
-            entry = Pending(a, self.kind(a), entry)
-        return Unit(prim, self.kind(prim), entry)
-
     def read_units(self, units):
         """Reads a chunk of plain gprims (`plan_stage`) into a `Captured`:
         the meshes and shapes they draw, with ids counted from 0, and their
@@ -1472,13 +1384,6 @@ class SceneReader:
             if isinstance(record, int):
                 unit = units.unit(record)
                 self.read_unit(unit, self.placed, units.below_of(unit.prim))
-            elif isinstance(record, tuple):
-                # ("alone", path, below): a unit a worker of a read in parts
-                # left, in a block this process composes now (PartReader).
-                _, unit_path, below = record
-                self.load_for(unit_path)
-                self.read_unit(self.unit_at(unit_path), self.placed, below)
-                self.stats["parts_units_left"] = self.stats.get("parts_units_left", 0) + 1
             elif "paths" in record:
                 first = self.add_batch(record)
                 ids.extend(range(first, first + len(record["paths"])))
@@ -2111,191 +2016,11 @@ def render_settings(out, request):
 _LAST_READ = []
 
 
-def _gprims(jobs):
-    """What `read_stage`'s "expect" counts of `jobs`: each chunk's units and
-    each job of its own."""
-    return sum(len(j) if isinstance(j, Chunk) else 1 for j in jobs)
-
-
-class PartReader:
-    """A worker's share of a read in parts (parts.py), as the items of a
-    `workers.InSequence`: item 0 composes the worker's blocks, plans them and
-    says what the bridge must know before it sends anything (`start`);
-    item 1 + n is the worker's n-th block, a `Captured` per chunk
-    (`block`).
-
-    A worker reads what a chunk captures only. A block of its own with a
-    job of its own (an instance, a point instancer, a SkelRoot, a gprim
-    under one) is handed back at the plan, with every later block of the
-    worker: the bridge composes and reads them itself. So is all of its
-    share when its walk met a camera in its blocks (the rig is the bridge's to
-    find). A unit a chunk leaves (`ReadAlone`) goes back as a record of
-    its path, read by the bridge where the chunk is replayed."""
-
-    def __init__(self, stage, layout, who, times, exclude, colors, search):
-        self.stage, self.layout, self.who, self.times = stage, layout, who, times
-        self.exclude, self.colors, self.search = exclude, colors, search
-        self.blocks = layout.blocks_of(who)
-        self.reader = self.pieces = self.handback = None
-
-    def __call__(self, i):
-        return self.start() if i == 0 else self.block(self.blocks[i - 1])
-
-    def start(self):
-        stage, layout = self.stage, self.layout
-        layout.take(stage, self.blocks)
-        if self.colors:
-            layout.widen(stage)  # the materials its review colours look up
-        reader = self.reader = SceneReader(stage, self.times, None, self.exclude)
-        reader.colors = self.colors
-        search = RigSearch() if self.search else None
-        jobs = reader.without(reader.plan_stage(search), self.exclude)
-        mine = set(self.blocks)
-        self.pieces = {}
-        for block, job in reader.by_block(jobs, layout):
-            if block in mine:
-                self.pieces.setdefault(block, []).append(job)
-        if search is not None and any(layout.block_of(Sdf.Path(p)) is not None for _, p in search.paths()):
-            self.handback = self.blocks[0]
-        else:
-            self.handback = next((k for k in self.blocks if any(not isinstance(j, Chunk) for j in self.pieces.get(k, ()))), None)
-        return {"composition": composition.sort_errors(stage), "used_layers": used_layers(stage),
-                "handback": self.handback, "gprims": {k: _gprims(self.pieces.get(k, ())) for k in self.blocks}}
-
-    def block(self, k):
-        if self.handback is not None and k >= self.handback:
-            return None  # the bridge reads it
-        out = []
-        # Let go of the block's plan as it is read: its chunks hold the
-        # states of the prims above them (a moving placement's transform
-        # on every frame).
-        for chunk in self.pieces.pop(k, ()):
-            captured = self.reader.read_units(chunk)
-            for n, record in enumerate(captured.records):
-                if isinstance(record, int):
-                    prim = chunk.unit(record).prim
-                    captured.records[n] = ("alone", prim.GetPath().pathString, chunk.below_of(prim))
-            out.append(captured)
-        return out
-
-
-class _Marker:
-    """Where a worker's block comes in the bridge's order (`read_in_parts`)."""
-
-    __slots__ = ("who", "block")
-
-    def __init__(self, who, block):
-        self.who, self.block = who, block
-
-
-def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
-    """`read_scene`'s read of a stage cut by `layout` (parts.py; opened with
-    no payload loaded, or masked to the prims outside the set): forks the
-    workers, each composing and reading its own blocks (`PartReader`),
-    composes and plans the bridge's own, finds the rig, sends `info` (the composition errors and used layers of all the
-    parts merged), the rig, and every block in the walk's order: the
-    bridge's read here, the workers' replayed as they come. Meshes, ids and
-    placements are those one process reading the whole stage sends. The
-    reader, once done."""
-    rig = None
-    rig_prims = []
-    if camera is not None:
-        rig, rig_prims = read_rig(w, stage, path, camera, times)
-    sequences = []
-    try:
-        for who in range(1, layout.processes):
-            part = PartReader(stage, layout, who, times, rig_prims, colors, camera is None)
-            sequences.append(workers.InSequence(part, 1 + len(layout.blocks_of(who)), sequences))
-        layout.take(stage, layout.blocks_of(0))
-        layout.widen(stage)
-        reader = SceneReader(stage, times, out, rig_prims)
-        reader.colors = colors
-
-        def load_for(prim_path):
-            block = layout.block_of(Sdf.Path(prim_path))
-            if block is not None:
-                layout.take(stage, [block])
-        reader.load_for = load_for
-        # The bridge plans while the workers load and plan; it plans again
-        # only when a worker hands blocks back (rare), with them loaded.
-        search = RigSearch() if camera is None else None
-        jobs = reader.plan_stage(search)
-        starts = [s.next() for s in sequences]
-        taken = set()
-        for who, start in enumerate(starts, 1):
-            if start["handback"] is not None:
-                taken.update(k for k in layout.blocks_of(who) if k >= start["handback"])
-        if taken:
-            reader.stats["parts_handed_back"] = len(taken)
-            layout.take(stage, taken)
-            layout.widen(stage)
-            search = RigSearch() if camera is None else None
-            jobs = reader.plan_stage(search)
-        if search is not None:
-            rig, rig_prims = rig_message(w, search.result(path), times)
-            reader.exclude = set(rig_prims)
-        jobs = reader.without(jobs, rig_prims)
-        info["composition"] = composition.merge_errors([composition.sort_errors(stage)] + [s["composition"] for s in starts])
-        layers = {}
-        for used in used_layers(stage) + [u for s in starts for u in s["used_layers"]]:
-            layers.setdefault(used["path"], used)
-        info["used_layers"] = list(layers.values())
-        # The bridge's jobs (its blocks, those handed back and the
-        # skeleton's) in the walk's order, and in its place each block a
-        # worker reads. A widened mask may hold prims of a worker's block:
-        # the worker reads those.
-        mine = set(layout.blocks_of(0)) | taken | {None}
-        order = [(layout.place(job[0].GetPath() if not isinstance(job, Chunk) else job.runs[0][0].GetPath()), job)
-                 for block, job in reader.by_block(jobs, layout) if block in mine]
-        gprims = _gprims(job for _, job in order)
-        for who, start in enumerate(starts, 1):
-            for k in layout.blocks_of(who):
-                if k not in taken:
-                    order.append((layout.position[layout.blocks[k][0]], _Marker(who, k)))
-                    gprims += start["gprims"][k]
-        order.sort(key=lambda entry: entry[0])  # stable: the bridge's jobs stay in the walk's order
-        if layout.mask is not None:
-            # The default prim may have had no prim of its own in the first
-            # mask: it is looked up on the stage as it now is.
-            default_prim = stage.GetDefaultPrim()
-            info["default_prim"] = default_prim.GetName() if default_prim else None
-        protocol.send(out, info)
-        w.send(out, rig)
-        protocol.send(out, {"type": "expect", "gprims": gprims})
-        for n in range(len(order)):
-            # Each job let go of once read, as the worker does (`PartReader.block`).
-            job, order[n] = order[n][1], None
-            if isinstance(job, _Marker):
-                for captured in sequences[job.who - 1].next():
-                    reader.replay(captured, None)
-            elif isinstance(job, Chunk):
-                reader.replay(reader.read_units(job), job)
-            else:
-                prim, job_path, kind, state, names = job
-                reader.visit(prim, job_path, kind, state, names, None, job_path, reader.placed)
-        reader.flush_batch()
-        if not reader.placed_sent:
-            reader.send_placements([])
-        return reader
-    finally:
-        for s in sequences:
-            s.close()
-
-
 def read_scene(out, request):
     _LAST_READ.clear()
     t_start = time.perf_counter()
     path = request["stage"]
-    # A set is composed in parts (parts.py) when nothing asks
-    # for the whole stage before its read: no layers composed over it, no
-    # --strict or --variant (both ask every prim), and geometry read.
-    in_parts = (request.get("geometry", True) is not False and not request.get("layers")
-                and not request.get("include_generated") and not composition.OPTIONS.strict
-                and not composition.OPTIONS.variants and workers.processes() > 1)
-    if in_parts:
-        stage, layout = open_in_parts(path, workers.processes(), request.get("camera"))
-    else:
-        stage, layout = open_stage(path), None
+    stage = open_stage(path)
     # The shot's own default prim (before any layers are composed over it):
     # every layer the tool writes names it too.
     default_prim = stage.GetDefaultPrim()
@@ -2325,15 +2050,12 @@ def read_scene(out, request):
         w.send(out, rig)
         protocol.send(out, {"type": "done", "stats": {"geometry": False, "seconds": time.perf_counter() - t_start}})
         return
+    reader = SceneReader(stage, times, out, [])
     shared_before = protocol.shared_blobs_sent()
-    colors = request.get("display_colors", True) is not False
+    reader.include_generated = bool(request.get("include_generated"))
+    reader.colors = request.get("display_colors", True) is not False
 
     def read():
-        if layout is not None:
-            return read_in_parts(out, stage, layout, path, times, camera, colors, info, w)
-        reader = SceneReader(stage, times, out, [])
-        reader.include_generated = bool(request.get("include_generated"))
-        reader.colors = colors
         # The rig comes before any geometry. Without --camera it is searched
         # for in the walk that plans the read (one walk of the stage, not
         # two), and what lies below it is left out of the plan.
@@ -2358,14 +2080,11 @@ def read_scene(out, request):
         protocol.send(out, info)
         w.send(out, rig)
         reader.run(jobs)
-        return reader
     try:
-        reader = workers.in_own_arena(read)
+        workers.in_own_arena(read)
     except drawn.BadGeometry as e:
         raise BridgeError("geometry", f"{path}: {e}") from None
     reader.stats["seconds"] = time.perf_counter() - t_start
-    if layout is not None:
-        reader.stats["parts"] = len(layout.blocks)
     if protocol.shared_blobs_sent() > shared_before:
         reader.stats["shared_blobs"] = protocol.shared_blobs_sent() - shared_before
     protocol.send(out, {"type": "done", "stats": reader.stats})

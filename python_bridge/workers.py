@@ -1,10 +1,9 @@
 """Forked worker processes for the bridge's heavy reading: skinning a
 character's frames (`skinning.SkinnedFrames.blocks`), reading an FX
 cache's frames (`SceneReader.add_mesh`) and the chunks of a stage of many
-gprims (`SceneReader.read_stage`), spread over the cores; one piece of
+gprims (`SceneReader.read_stage`), spread over the cores; and one piece of
 work beside this process's own (`InBackground`: the rig search while the
-read is planned, `SearchAside`); and a worker's own share of a stage read
-in parts, in its order (`InSequence`, parts.py).
+read is planned, `SearchAside`).
 
 pxr's Python bindings hold the GIL and the work they do per frame (UsdSkel's
 SkinPoints, a crate file's decompression) runs on one core
@@ -278,43 +277,20 @@ class InBackground:
     whether or not its result was asked for."""
 
     def __init__(self, compute):
-        self.compute = compute
-        self.sequence = InSequence(lambda _: compute(), 1) if processes() > 1 else None
+        self.compute, self.worker, self.froze = compute, None, False
+        if processes() > 1:
+            self.froze = gc.get_freeze_count() == 0
+            if self.froze:
+                gc.freeze()
+            self.worker = _Worker(lambda _: compute(), range(1), [], False)
 
     def result(self):
-        if self.sequence is None:
+        if self.worker is None:
             return self.compute()
         try:
-            return self.sequence.next()
+            _, ok, value = self.worker.next()
         finally:
             self.close()
-
-    def close(self):
-        if self.sequence is not None:
-            self.sequence.close()
-            self.sequence = None
-        self.compute = None
-
-
-class InSequence:
-    """`compute(0)`, `compute(1)`, ... `compute(count - 1)` in a forked
-    worker, started now, each handed over in turn by `next()` (raising
-    what it raised); the worker computes at most two ahead of what was
-    taken (its two slots). For a read in parts (parts.py), whose worker
-    reads its own share of the stage in its own order. `close` ends it,
-    whether or not every item was taken. Only with `processes()` > 1;
-    `earlier`: the InSequence workers started before this one, whose pipes
-    it must not hold open."""
-
-    def __init__(self, compute, count, earlier=()):
-        self.froze = gc.get_freeze_count() == 0
-        if self.froze:
-            gc.freeze()
-        pipes = [f for s in earlier if s.worker is not None for f in (s.worker.pipe, s.worker.freed)]
-        self.worker = _Worker(compute, range(count), pipes, False)
-
-    def next(self):
-        _, ok, value = self.worker.next()
         if not ok:
             raise value
         return value
@@ -326,6 +302,7 @@ class InSequence:
             self.worker = None
             if self.froze:
                 gc.unfreeze()
+        self.compute = None
 
 
 def is_borrowed(array):
