@@ -162,11 +162,6 @@ def _capsule_template(with_band, segments=SEGMENTS, rings_per_cap=RINGS, open_a=
     return dirs, centre, tris, inradius
 
 
-_CAPSULE = _capsule_template(True)
-_SPHERE = _capsule_template(False)
-INRADIUS = min(_CAPSULE[3], _SPHERE[3])
-
-
 class _Rung:
     """One polytope of the ladder: the capped capsule, the sphere, the
     capsule open at B (cap at A only) and open at both ends, and the
@@ -191,6 +186,8 @@ def _ladder():
 
 
 _LADDER = _ladder()
+# The finest polytope's inradius factor (the module's doc).
+INRADIUS = _LADDER[-1].inradius
 
 
 def _frames(axis):
@@ -479,7 +476,7 @@ def _hulls(groups):
 def nurbs_curve_hulls(points, counts, orders, widths, interp):
     """Per span, the hull of its control points widened by its largest
     half-width (the hull of circumscribed spheres at each control point)."""
-    dirs = _SPHERE[0] / INRADIUS
+    dirs = _LADDER[-1].sphere[0] / INRADIUS
     groups, start = [], 0
     for curve, n in enumerate(counts):
         n = int(n)
