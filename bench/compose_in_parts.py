@@ -1,9 +1,12 @@
 #!/usr/bin/env python3
-"""Measures the design the bridge does not have (ARCHITECTURE.md,
-"Next: composing in parts"; built once and withdrawn, since a forked
-child that composes can hang in TBB, docs/PLATFORM.md): two processes that each compose and read
-only their half of a set, against the pxr floor (bench/pxr_floor.py),
-timed and sampled alternately in one run, as bench/run.py does.
+"""Measures the design of a read in parts before it was built
+(ARCHITECTURE.md, "Composing a set in parts"): two processes that each
+compose and read only their half of a set, against the pxr floor
+(bench/pxr_floor.py),
+timed and sampled alternately in one run, as bench/run.py does. Its child
+is forked right after this process opened the stage, which can hang about
+once in 300 reads (docs/PLATFORM.md, "A forked child must not compose");
+the bridge's workers are forked by its zygote instead (workers.Zygote).
 
     .venv/bin/python bench/compose_in_parts.py STAGE [STAGE ...] [--repeat N]
 

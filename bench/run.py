@@ -137,18 +137,35 @@ def _status_kb(pid, keys=("VmRSS", "VmHWM")):
     return vals
 
 
-def _private_kb(pid):
+def _cpu_s(pid):
+    """The user + system seconds process `pid` has run (its own threads,
+    not its children), or None when it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS
+    except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
+        return None
+
+
+_CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def _private_and_pss_kb(pid):
     """The pages only this process maps (a forked worker shares most of
-    its parent's: those are the parent's)."""
-    kb = 0
+    its parent's: those are the parent's), and its proportional set size
+    (each page it maps divided by the number of processes that map it)."""
+    private = pss = 0
     try:
         with open(f"/proc/{pid}/smaps_rollup") as fh:
             for line in fh:
                 if line.startswith(("Private_Clean:", "Private_Dirty:")):
-                    kb += int(line.split()[1])
+                    private += int(line.split()[1])
+                elif line.startswith("Pss:"):
+                    pss = int(line.split()[1])
     except (FileNotFoundError, ProcessLookupError, PermissionError):
         pass
-    return kb
+    return private, pss
 
 
 class TreeSampler(threading.Thread):
@@ -157,7 +174,11 @@ class TreeSampler(threading.Thread):
     Python processes' footprint: the resident set of each Python process
     that is not a Python process's child (the bridge, or the pxr floor)
     plus the private pages of those that are (the bridge's forked workers),
-    so that a page a worker shares with the bridge counts once.
+    so that a page a worker shares with the bridge counts once; and beside
+    it the sum of the Python processes' proportional set sizes, which
+    counts once a page any of them share (the bridge's zygote and the
+    workers it forks share pages the bridge no longer maps, which the
+    first sum would not count). The footprint is the larger of the two.
 
     The sampler must not slow what it measures. A worker's private pages
     come from /proc/PID/smaps_rollup, which walks its whole address space
@@ -166,7 +187,8 @@ class TreeSampler(threading.Thread):
     2 cores, annotate on bench d took 4.9 to 5.8 s sampled against 4.2 to
     4.4 s alone; the FX cache of bench/drawn.py 0.6 to 1 s more). So the
     tree is sampled every `period` (50 ms: the peaks are plateaus of
-    seconds) and a worker's private pages when first seen and then after
+    seconds) and a Python process's private and proportional pages
+    (`_private`) when first seen and then after
     25 times what its last read took (at least `period`: 2 ms a read of a
     stage reader's worker, every 50 ms; 8 ms on an FX cache's, every
     0.2 s), the largest value seen so far standing for them between reads
@@ -176,21 +198,31 @@ class TreeSampler(threading.Thread):
     def __init__(self, root, period=0.05):
         super().__init__(daemon=True)
         self.root, self.period = root, period
-        self.private = {}  # worker pid -> (time of the last read, largest private kB seen, period)
+        self.private = {}  # Python pid -> (time of the last read, largest (private, pss) kB seen, period)
         self.peak_sum_kb = 0
         self.peak_python_kb = 0
+        self.peak_python_pss_kb = 0
+        self.peak_rss_private_kb = 0  # the first sum's alone
         self.peak_footprint_kb = 0  # the tool's resident set + the Python processes' footprint
         self.hwm = {}          # pid -> (name, max VmHWM kB)
+        # pid -> its CPU seconds when last seen: GNU time counts only the
+        # children the tool waited for, and the bridge's zygote reaps the
+        # workers it forks (workers.Zygote), so their CPU is summed here
+        # (each last seen at most `period` before it ended).
+        self.cpu = {}
         self.stop = threading.Event()
 
     def run(self):
         while not self.stop.is_set():
-            todo, total, python, others = [(c, False) for c in _children(self.root)], 0, 0, 0
+            todo, total, python, python_pss, others = [(c, False) for c in _children(self.root)], 0, 0, 0, 0
             while todo:
                 pid, under_python = todo.pop()
                 st = _status_kb(pid)
                 if not st or "VmRSS" not in st:
                     continue
+                cpu = _cpu_s(pid)
+                if cpu is not None:
+                    self.cpu[pid] = cpu
                 is_python = st.get("Name", "").startswith("python")
                 todo += [(c, is_python) for c in _children(pid)]
                 total += st["VmRSS"]
@@ -198,19 +230,26 @@ class TreeSampler(threading.Thread):
                 h = self.hwm.get(pid, ("?", 0))[1]
                 self.hwm[pid] = (st.get("Name", "?"), max(h, st.get("VmHWM", 0)))
                 if is_python:
-                    python += self._private(pid) if under_python else st["VmRSS"]
+                    private, pss = self._private(pid)
+                    python += private if under_python else st["VmRSS"]
+                    python_pss += pss
                 else:
                     others += st["VmRSS"]
             self.peak_sum_kb = max(self.peak_sum_kb, total)
-            self.peak_python_kb = max(self.peak_python_kb, python)
-            self.peak_footprint_kb = max(self.peak_footprint_kb, others + python)
+            self.peak_python_kb = max(self.peak_python_kb, python, python_pss)
+            self.peak_rss_private_kb = max(self.peak_rss_private_kb, python)
+            self.peak_python_pss_kb = max(self.peak_python_pss_kb, python_pss)
+            self.peak_footprint_kb = max(self.peak_footprint_kb, others + max(python, python_pss))
             self.stop.wait(self.period)
 
     def _private(self, pid):
+        """(private, proportional) kB of Python process `pid`: the largest
+        seen, read again when its period is past."""
         now = time.perf_counter()
-        read_at, kb, period = self.private.get(pid, (None, 0, None))
+        read_at, kb, period = self.private.get(pid, (None, (0, 0), None))
         if read_at is None or now - read_at >= period:
-            kb = max(kb, _private_kb(pid))
+            private, pss = _private_and_pss_kb(pid)
+            kb = (max(kb[0], private), max(kb[1], pss))
             # Read again after 25 reads' time (at least `period` of the
             # tree): a read then costs at most 4 % of a core, and a
             # short-lived worker (2 ms a read: every 50 ms) is seen growing.
@@ -221,10 +260,13 @@ class TreeSampler(threading.Thread):
 
 def measured(argv, log=None):
     """Runs argv under /usr/bin/time -v with the tree sampler. Returns a dict:
-    wall_s, cpu_s (user + system, the whole tree: steadier than wall time
+    wall_s, cpu_s (user + system, the whole tree, the zygote's workers
+    too (TreeSampler.cpu): steadier than wall time
     on a loaded machine), rc, stdout, stderr, time_maxrss_mb, tree_peak_mb,
-    python_peak_mb, footprint_peak_mb (the tree's concurrent peak with a
-    page a forked worker shares with the bridge counted once), procs."""
+    python_peak_mb (the Python processes' footprint, TreeSampler),
+    python_pss_peak_mb (their proportional sets' sum alone),
+    footprint_peak_mb (the tree's concurrent peak with a page the Python
+    processes share counted once), procs."""
     tfile = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"usdstereo_bench_time_{os.getpid()}.txt")
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -249,8 +291,12 @@ def measured(argv, log=None):
     if log is not None:
         log.write(f"$ {' '.join(argv)}\n{out}{err}\n")
     procs = sorted(((n, h / 1024.0) for n, h in sampler.hwm.values()), key=lambda x: -x[1])
+    # The larger: GNU time's is exact for what it counts.
+    cpu = max(cpu, sum(sampler.cpu.values()))
     return {"wall_s": wall, "cpu_s": cpu, "rc": p.returncode, "load_avg_1min": load, "stdout": out, "stderr": err, "time_maxrss_mb": maxrss,
             "tree_peak_mb": sampler.peak_sum_kb / 1024.0, "python_peak_mb": sampler.peak_python_kb / 1024.0,
+            "python_pss_peak_mb": sampler.peak_python_pss_kb / 1024.0,
+            "python_rss_private_peak_mb": sampler.peak_rss_private_kb / 1024.0,
             "footprint_peak_mb": sampler.peak_footprint_kb / 1024.0,
             "procs": procs}
 

@@ -94,18 +94,35 @@ def session_layer():
     return layer
 
 
-def open_with_options(root):
+def open_with_options(root, load=Usd.Stage.LoadAll, mask=None):
     """`Usd.Stage.Open` of a path or root layer with the session's variant
-    selections; payloads loaded. A path opens as `Usd.Stage.Open(path)`
-    does (pxr has no path-and-session-layer overload): its layer, with the
-    resolver's default context for it; None if it is not a layer."""
+    selections; payloads loaded (`load`: `Usd.Stage.LoadNone` for none, as
+    a read in parts opens it, parts.py; `mask`: a Usd.StagePopulationMask,
+    the prims a read in parts composes first). A path opens as
+    `Usd.Stage.Open(path)` does (pxr has no path-and-session-layer
+    overload): its layer, with the resolver's default context for it; None
+    if it is not a layer."""
     if isinstance(root, str):
         layer = Sdf.Layer.FindOrOpen(root)
         if layer is None:
             return None
         context = Ar.GetResolver().CreateDefaultContextForAsset(root)
-        return Usd.Stage.Open(layer, session_layer(), context, Usd.Stage.LoadAll)
-    return Usd.Stage.Open(root, session_layer(), Usd.Stage.LoadAll)
+        if mask is not None:
+            return Usd.Stage.OpenMasked(layer, session_layer(), context, mask, load)
+        return Usd.Stage.Open(layer, session_layer(), context, load)
+    return Usd.Stage.Open(root, session_layer(), load)
+
+
+def prim_indices(path):
+    """A `Pcp.Cache` of the stage at `path` as `open_with_options` composes
+    it (its layer, a session layer and the default context), or None if
+    it is not a layer: prim indices composed without a stage (parts.py
+    cuts a set by them before anything of it is populated)."""
+    layer = Sdf.Layer.FindOrOpen(path)
+    if layer is None:
+        return None
+    context = Ar.GetResolver().CreateDefaultContextForAsset(path)
+    return Pcp.Cache(Pcp.LayerStackIdentifier(layer, session_layer(), context), usd=True)
 
 
 def check_variants(stage):
@@ -218,6 +235,20 @@ def sort_errors(stage):
             continue
         seen.add(key)
         issues.append({"severity": classify(stage, prim, asset), "prim": prim, "asset": asset, "arc": arc, "message": message})
+    issues.sort(key=lambda i: (i["severity"] != WARNING, i["prim"], i["asset"], i["arc"]))
+    return issues
+
+
+def merge_errors(lists):
+    """One list of `sort_errors` lists, each of a part of the same stage
+    (parts.py): deduplicated and in `sort_errors`' order, so that the
+    parts together give what the whole stage gives."""
+    seen, issues = set(), []
+    for issue in (i for errors in lists for i in errors):
+        key = (issue["prim"], issue["asset"], issue["arc"])
+        if key not in seen:
+            seen.add(key)
+            issues.append(issue)
     issues.sort(key=lambda i: (i["severity"] != WARNING, i["prim"], i["asset"], i["arc"]))
     return issues
 

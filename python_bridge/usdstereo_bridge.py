@@ -40,6 +40,7 @@ from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt  # noqa: E402
 # bridge: they are imported by the review requests that use them.
 
 import drawn  # noqa: E402
+import parts  # noqa: E402
 import skinning  # noqa: E402
 import workers  # noqa: E402
 
@@ -66,8 +67,10 @@ MESH_BATCH_BYTES = 2 << 20
 # frame's cache): they keep every prim they were asked about (about 0.4 kB
 # each, 100 MB on 250,000 prims; 60 MB for bench h's 250 moving assets
 # when animated ones counted once), while the pass needs only the current
-# prim's ancestors, cached again on the next ask.
-XFORM_CACHE_PRIMS = 8192
+# prim's ancestors, cached again on the next ask. 8192 cost bench h, read
+# in parts, 13 MB more than this (237 against 224 MB, bridge and worker);
+# 256 saved 1 MB more.
+XFORM_CACHE_PRIMS = 1024
 # `_emit_mesh`'s mark for a mesh whose per-frame points follow its batch.
 STREAMED = object()
 _END = object()
@@ -153,7 +156,10 @@ class BridgeError(Exception):
 # ---------------------------------------------------------------- reading
 
 
-def open_stage(path):
+def open_stage(path, load=Usd.Stage.LoadAll, mask=None):
+    """The composed stage at `path` (`load`: its payloads loaded, or none
+    for a read in parts; `mask`: only the prims a read in parts composes
+    first), or a BridgeError saying why it cannot be."""
     if not os.path.exists(path):
         raise BridgeError("stage", f"{path}: no such file")
     if os.path.isdir(path):
@@ -161,13 +167,32 @@ def open_stage(path):
     if not os.access(path, os.R_OK):
         raise BridgeError("stage", f"{path}: cannot be read (permission denied)")
     try:
-        stage = composition.open_with_options(path)
+        stage = composition.open_with_options(path, load, mask)
     except Tf.ErrorException as e:
         raise BridgeError("stage", f"{path}: not a readable USD stage ({_first_line(e)})")
     if stage is None:
         raise BridgeError("stage", f"{path}: not a readable USD stage")
     _check_composition(stage, path)
     return stage
+
+
+def open_in_parts(path, processes, camera=None):
+    """The stage at `path` opened for a read in parts by `processes`
+    processes, and its `parts.Layout`; the whole stage and None when it is
+    not to be cut. A set of references is cut by population masks, found
+    from prim indices before anything is populated (`parts.open_masked`);
+    a set of payloads by its payload prims, on the stage opened with none
+    loaded (`parts.cut`). The indices' layer stays open for the stage, so
+    it is not read twice."""
+    try:
+        indices = composition.prim_indices(path) if os.path.isfile(path) and os.access(path, os.R_OK) else None
+    except Tf.ErrorException:
+        indices = None  # not a readable layer: `open_stage` says so, as a whole read would
+    layout = parts.open_masked(indices, processes, camera) if indices is not None else None
+    if layout is not None:
+        return open_stage(path, Usd.Stage.LoadAll, layout.mask), layout
+    stage = open_stage(path, Usd.Stage.LoadNone)
+    return stage, parts.cut(stage, processes, camera)
 
 
 def _check_composition(stage, what):
@@ -794,6 +819,9 @@ class SceneReader:
         # No prim of a stage without prototypes is an instance: the walks
         # ask none (0.8 µs a prim).
         self.has_instances = bool(stage.GetPrototypes())
+        # A read in parts: composes the block of a prim a worker left to
+        # this process (`replay`).
+        self.load_for = None
         self._new_batch()
 
     def display_color(self, prim):
@@ -1156,8 +1184,60 @@ class SceneReader:
         point instancer's prototypes, a unit's descendants), planning
         nothing there. A `SearchAside` is started once the walk has met its
         FORK_PRIMS prims."""
-        jobs, chunk = [], Chunk()
         root = self.stage.GetPseudoRoot()
+        return self._plan([(root, (self.state_above(root, False), False, False))], search, search_aside)
+
+    def plan_roots(self, paths, search=None):
+        """`plan_stage`'s jobs of the subtrees at `paths` alone (prim paths in
+        the walk's order, none below another or below a prim that draws: a
+        block of a read in parts, parts.py), each walked from its prim with
+        its ancestors' states as the whole walk has them (`entry_above`). A
+        run of sibling units ends where one root's subtree does. A path
+        with no prim on the stage (an inactive root) plans nothing."""
+        starts = []
+        for path in paths:
+            prim = self.stage.GetPrimAtPath(path)
+            if prim and prim.IsActive():
+                starts.append((prim, self.entry_above(prim)))
+        return self._plan(starts, search, None)
+
+    def entry_above(self, prim):
+        """The walk's stack entry of `prim`'s parent, when nothing above
+        `prim` draws (its ancestors only group): each ancestor `Pending`,
+        from the pseudo-root down, as `plan_stage` leaves them."""
+        ancestors = []
+        p = prim.GetParent()
+        while p and not p.IsPseudoRoot():
+            ancestors.append(p)
+            p = p.GetParent()
+        entry = (self.state_above(self.stage.GetPseudoRoot(), False), False, False)
+        for a in reversed(ancestors):
+            entry = Pending(a, self.kind(a), entry)
+        return entry
+
+    def forget_transforms(self):
+        """Empties the frames' XformCaches: a read in parts composes another
+        block, and the prims the caches hold may be gone."""
+        self.cached_transforms = 0
+        for cache in self.caches:
+            cache.Clear()
+
+    def _plan(self, starts, search, search_aside):
+        """`plan_stage`'s walk from each (prim, the stack entry of its
+        parent) of `starts` in turn, one list of jobs."""
+        jobs, chunk = [], Chunk()
+        kinds = self.kinds
+        has_instances = self.has_instances
+        fork_at = search_aside.FORK_PRIMS if search_aside is not None else -1
+        for start, entry in starts:
+            chunk, fork_at = self._plan_from(start, entry, search, search_aside, jobs, chunk, kinds, has_instances, fork_at)
+        if chunk:
+            jobs.append(chunk)
+        return jobs
+
+    def _plan_from(self, root, entry, search, search_aside, jobs, chunk, kinds, has_instances, fork_at):
+        """The walk of `_plan` below one start; the chunk it leaves open and
+        the prims left before the search aside starts."""
         # The depth of the last unit met, while nothing but its descendants
         # has been met since: a unit met next at that depth is its next
         # sibling.
@@ -1166,13 +1246,10 @@ class SceneReader:
         # a prim that only groups, its state not read yet, as Pending (read
         # when a job of its own is met below it); a unit and each prim below
         # it as BELOW_UNIT.
-        stack = [(self.state_above(root, False), False, False)]
-        kinds = self.kinds
-        has_instances = self.has_instances
+        stack = [entry]
         # The chunk of the last unit met, and its prim, which the prims
         # below it (met next) belong to.
         unit_chunk = unit_prim = None
-        fork_at = search_aside.FORK_PRIMS if search_aside is not None else -1
         it = iter(Usd.PrimRange.PreAndPostVisit(root, Usd.PrimDefaultPredicate))
         # Looked up once: the loop runs two to three times a prim.
         post_visit, push, pop = it.IsPostVisit, stack.append, stack.pop
@@ -1247,9 +1324,7 @@ class SceneReader:
                     jobs.append(chunk)
                     chunk = Chunk()
                 jobs.append((prim, path, kind, state, names))
-        if chunk:
-            jobs.append(chunk)
-        return jobs
+        return chunk, fork_at
 
     @staticmethod
     def without(jobs, paths):
@@ -1275,6 +1350,58 @@ class SceneReader:
             elif not under(job[0]):
                 kept.append(job)
         return kept
+
+    @staticmethod
+    def by_block(jobs, layout):
+        """`jobs` (`plan_stage`'s) as (block, job) in the same order, each
+        chunk cut where its runs pass from one block of `layout` to another
+        (block None: the skeleton's, parts.py). A run of a chunk is
+        siblings, so its first prim says for all of them, unless they are
+        roots themselves (`_runs_by_block`)."""
+        out = []
+        for job in jobs:
+            if not isinstance(job, Chunk):
+                out.append((layout.block_of(job[0].GetPath()), job))
+                continue
+            piece, piece_block = None, None
+            for part_block, run in SceneReader._runs_by_block(job.runs, layout):
+                if piece is None or part_block != piece_block:
+                    piece, piece_block = Chunk(), part_block
+                    piece.below = job.below
+                    out.append((part_block, piece))
+                piece.runs.append(run)
+                piece.units += run[3]
+        return out
+
+    @staticmethod
+    def _runs_by_block(runs, layout):
+        """(block, run) of each run, a run of roots (gprims a masked set
+        references, each a root of its own) cut where its roots' blocks
+        change; any other run lies below one root, or none."""
+        for run in runs:
+            first, kind, parent, count = run
+            block = layout.block_of(first.GetPath())
+            if count == 1 or first.GetPath() not in layout.block_of_root:
+                yield block, run
+                continue
+            start, n, prim = first, 0, first
+            for k in range(count):
+                if k:
+                    prim = prim.GetFilteredNextSibling(Usd.PrimDefaultPredicate)
+                    here = layout.block_of(prim.GetPath())
+                    if here != block:
+                        yield block, (start, kind, parent, n)
+                        start, n, block = prim, 0, here
+                n += 1
+            yield block, (start, kind, parent, n)
+
+    def unit_at(self, path):
+        """The `Unit` of the plain gprim at `path` as `plan_stage` would make
+        it: its ancestors, prims that only group (a unit lies below no
+        gprim, instance, point instancer or SkelRoot), as `Pending` from
+        the pseudo-root down."""
+        prim = self.stage.GetPrimAtPath(path)
+        return Unit(prim, self.kind(prim), self.entry_above(prim))
 
     def read_units(self, units):
         """Reads a chunk of plain gprims (`plan_stage`) into a `Captured`:
@@ -1384,6 +1511,13 @@ class SceneReader:
             if isinstance(record, int):
                 unit = units.unit(record)
                 self.read_unit(unit, self.placed, units.below_of(unit.prim))
+            elif isinstance(record, tuple):
+                # ("alone", path, below): a unit a worker of a read in parts
+                # left, in a block this process composes now (PartReader).
+                _, unit_path, below = record
+                self.load_for(unit_path)
+                self.read_unit(self.unit_at(unit_path), self.placed, below)
+                self.stats["parts_units_left"] = self.stats.get("parts_units_left", 0) + 1
             elif "paths" in record:
                 first = self.add_batch(record)
                 ids.extend(range(first, first + len(record["paths"])))
@@ -2016,11 +2150,259 @@ def render_settings(out, request):
 _LAST_READ = []
 
 
+def _gprims(jobs):
+    """What `read_stage`'s "expect" counts of `jobs`: each chunk's units and
+    each job of its own."""
+    return sum(len(j) if isinstance(j, Chunk) else 1 for j in jobs)
+
+
+class PartReader:
+    """A worker's share of a read in parts (parts.py), as the items of a
+    `workers.InSequence`: the worker's blocks in turn, each composed alone
+    beside the prims outside the set (`parts.Layout.show`), planned and
+    read, one item per chunk (`{"block": k, "captured": Captured}`) and one
+    when the block is done (`{"block": k, "end": True, "handback", "rig",
+    "composition", "used_layers"}`); after its last block, `{"end_of_share":
+    True}` for every item asked. A chunk at a time, so that what travels
+    and what the bridge copies out is a chunk's, not a block's.
+
+    The worker is forked by the bridge's zygote, so it has none of the
+    bridge's stage: this object is pickled to it, and its first item opens
+    the stage at `path` as the bridge did (the session's search paths,
+    `asset_paths`; no payload loaded, or masked to the prims outside the
+    set, widened).
+
+    A worker reads what a chunk captures only. A block with a job of its
+    own (an instance, a point instancer, a SkelRoot, a gprim under one) is
+    handed back, before any of its chunks: the bridge composes and reads
+    it itself. A unit a chunk leaves (`ReadAlone`) goes back as a record of
+    its path, read by the bridge where the chunk is replayed. Without a
+    camera given, what the block's walk finds of a stereo camera goes back
+    too (`rig`, with the block handed back): the bridge then settles the
+    rig as the whole stage's search would."""
+
+    # How many items a worker may be asked for: its items end with
+    # `end_of_share`, which the bridge stops at.
+    ITEMS = 1 << 62
+    # Items a worker computes ahead of the bridge: more than a block's
+    # chunks (bench h's blocks of 156 placements are 7), so that it reads
+    # its next block while the bridge reads its own.
+    SLOTS = 16
+
+    def __init__(self, path, layout, who, times, exclude, colors, search):
+        self.path, self.layout, self.who, self.times = path, layout, who, times
+        self.exclude, self.colors, self.search = list(exclude), colors, search
+        self.asset_paths = list(composition.OPTIONS.asset_paths)
+        self.blocks = layout.blocks_of(who)
+        self.items = None
+
+    def __getstate__(self):
+        # What crosses to the worker: the description of its share, not
+        # what it computes from it.
+        state = dict(self.__dict__)
+        state["items"] = None
+        return state
+
+    def __call__(self, _):
+        if self.items is None:
+            self.items = self._items()
+        return next(self.items, {"end_of_share": True})
+
+    def _items(self):
+        composition.configure(self.asset_paths, [], False)
+        layout = self.layout
+        if layout.mask is not None:
+            stage = open_stage(self.path, Usd.Stage.LoadAll, layout.mask)
+        else:
+            stage = open_stage(self.path, Usd.Stage.LoadNone)
+        reader = SceneReader(stage, self.times, None, self.exclude)
+        reader.colors = self.colors
+        for k in self.blocks:
+            # The materials its review colours look up.
+            layout.show(stage, k, self.colors)
+            reader.forget_transforms()
+            search = RigSearch() if self.search else None
+            jobs = reader.without(reader.plan_roots(layout.blocks[k], search), self.exclude)
+            end = {"block": k, "end": True, "rig": search.paths() if search is not None else [], "handback": False}
+            if end["rig"] or any(not isinstance(j, Chunk) for j in jobs):
+                end["handback"] = True
+                jobs = []
+            for chunk in jobs:
+                captured = reader.read_units(chunk)
+                for n, record in enumerate(captured.records):
+                    if isinstance(record, int):
+                        prim = chunk.unit(record).prim
+                        captured.records[n] = ("alone", prim.GetPath().pathString, chunk.below_of(prim))
+                yield {"block": k, "captured": captured}
+            end.update(composition=composition.sort_errors(stage), used_layers=used_layers(stage))
+            yield end
+
+
+class NotCut(Exception):
+    """`read_in_parts` cannot settle the rig on the prims outside the set
+    (no stereo camera there, or several): the stage is read whole."""
+
+
+def _job_path(job):
+    """The path of a plan's job: its prim's, or its chunk's first unit's."""
+    return job.runs[0][0].GetPath() if isinstance(job, Chunk) else job[0].GetPath()
+
+
+def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
+    """`read_scene`'s read of a stage cut by `layout` (parts.py; `stage`
+    opened with no payload loaded, or masked to the prims outside the set).
+
+    The prims outside the set are planned once; the rig is the camera
+    given, or the one stereo camera found among them (else `NotCut`,
+    before anything is sent). The zygote forks the workers
+    (`PartReader`); each block is then composed alone by the process whose
+    it is, beside the prims outside the set, read, and let go of
+    (`parts.Layout.show`), so that no process holds more than a block of
+    the set at a time. The bridge sends `info`, the rig and an estimate of
+    the gprims (its first block's, per root, for every root), then every
+    job in the walk's order: the prims outside the set, its own blocks,
+    and each worker's block replayed as it comes (or read here, when the
+    worker hands it back). Meshes, ids and placements are those one
+    process reading the whole stage sends. The composition errors and
+    used layers of all the blocks come last, merged (`composition`
+    message). The reader, once done."""
+    layout.widen(stage)
+    reader = SceneReader(stage, times, out, [])
+    reader.colors = colors
+    search = RigSearch() if camera is None else None
+    skeleton = reader.plan_stage(search)
+    if camera is not None:
+        rig, rig_prims = read_rig(w, stage, path, camera, times)
+    else:
+        try:
+            found = search.result(path)
+        except BridgeError:
+            raise NotCut() from None
+        rig, rig_prims = rig_message(w, found, times)
+    reader.exclude = set(rig_prims)
+    skeleton = [job for block, job in reader.by_block(reader.without(skeleton, rig_prims), layout) if block is None]
+    errors, layers = [composition.sort_errors(stage)], used_layers(stage)
+
+    def settle_rig(found_in_block):
+        # A stereo camera inside the set: the whole stage's search says
+        # what the read is (several cameras, most often: an error).
+        if found_in_block and camera is None:
+            find_rig(open_stage(path), path, None)
+
+    def read_block(k, jobs=None):
+        layout.show(stage, k, True)
+        reader.forget_transforms()
+        if jobs is None:
+            block_search = RigSearch() if camera is None else None
+            jobs = reader.without(reader.plan_roots(layout.blocks[k], block_search), rig_prims)
+            settle_rig(block_search.paths() if block_search is not None else [])
+        errors.append(composition.sort_errors(stage))
+        layers.extend(used_layers(stage))
+        run_jobs(jobs)
+
+    def run_jobs(jobs):
+        for job in jobs:
+            if isinstance(job, Chunk):
+                reader.replay(reader.read_units(job), job)
+            else:
+                prim, job_path, kind, state, names = job
+                reader.visit(prim, job_path, kind, state, names, None, job_path, reader.placed)
+
+    def load_for(prim_path):
+        # A unit a worker's chunk left: its block composed here.
+        block = layout.block_of(Sdf.Path(prim_path))
+        if block is not None:
+            layout.show(stage, block, True)
+            reader.forget_transforms()
+    reader.load_for = load_for
+
+    sequences = []
+    try:
+        for who in range(1, layout.processes):
+            part = PartReader(path, layout, who, times, rig_prims, colors, camera is None)
+            sequences.append(workers.InSequence(part, PartReader.ITEMS, PartReader.SLOTS))
+        # The bridge's first block (block 0 is always its own) is planned
+        # before anything is sent: its gprims per root stand for every
+        # root's in `expect`, which sizes the tool's lists once.
+        layout.show(stage, 0, True)
+        first_search = RigSearch() if camera is None else None
+        first_jobs = reader.without(reader.plan_roots(layout.blocks[0], first_search), rig_prims)
+        settle_rig(first_search.paths() if first_search is not None else [])
+        roots = sum(len(block) for block in layout.blocks)
+        gprims = _gprims(skeleton) + -(-_gprims(first_jobs) * roots // max(1, len(layout.blocks[0])))
+        if layout.mask is not None:
+            # The default prim may have no prim outside the set (one of its
+            # roots, or above them only): looked up on the stage as it now
+            # is, and among the roots.
+            default_prim = stage.GetDefaultPrim()
+            name = stage.GetRootLayer().defaultPrim
+            info["default_prim"] = (default_prim.GetName() if default_prim else
+                                    name if name and Sdf.Path.absoluteRootPath.AppendChild(name) in layout.block_of_root else None)
+        protocol.send(out, info)
+        w.send(out, rig)
+        protocol.send(out, {"type": "expect", "gprims": gprims})
+        # The jobs outside the set and each block, in the walk's order.
+        order = [(layout.place(_job_path(job)), job) for job in skeleton]
+        order += [(layout.position[block[0]], k) for k, block in enumerate(layout.blocks)]
+        order.sort(key=lambda entry: entry[0])  # stable: the jobs outside the set keep the walk's order
+        handed_back = 0
+        for n in range(len(order)):
+            # Each job let go of once read.
+            job, order[n] = order[n][1], None
+            if not isinstance(job, int):
+                run_jobs([job])
+                continue
+            k = job
+            owner = layout.owner(k)
+            if owner == 0:
+                read_block(k, first_jobs if k == 0 else None)
+                first_jobs = None
+                continue
+            # The worker's items of block k: its chunks, then its end.
+            item = sequences[owner - 1].next()
+            while "captured" in item:
+                reader.replay(item["captured"], None)
+                item = sequences[owner - 1].next()
+            if item.get("block") != k or "end" not in item:
+                raise workers.WorkerFailed(f"a worker of the bridge sent {sorted(item)} for block {k}")
+            settle_rig(item["rig"])
+            if item["handback"]:
+                handed_back += 1
+                read_block(k)
+                continue
+            errors.append(item["composition"])
+            layers.extend(item["used_layers"])
+        if handed_back:
+            reader.stats["parts_handed_back"] = handed_back
+        reader.flush_batch()
+        if not reader.placed_sent:
+            reader.send_placements([])
+        unique = {}
+        for used in layers:
+            unique.setdefault(used["path"], used)
+        protocol.send(out, {"type": "composition", "composition": composition.merge_errors(errors),
+                            "used_layers": list(unique.values())})
+        return reader
+    finally:
+        for s in sequences:
+            s.close()
+
+
 def read_scene(out, request):
     _LAST_READ.clear()
     t_start = time.perf_counter()
     path = request["stage"]
-    stage = open_stage(path)
+    # A set is composed in parts (parts.py) when nothing asks
+    # for the whole stage before its read: no layers composed over it, no
+    # --strict or --variant (both ask every prim), and geometry read.
+    in_parts = (request.get("geometry", True) is not False and not request.get("layers")
+                and not request.get("include_generated") and not composition.OPTIONS.strict
+                and not composition.OPTIONS.variants and workers.processes() > 1
+                and workers.Zygote.running() is not None)
+    if in_parts:
+        stage, layout = open_in_parts(path, workers.processes(), request.get("camera"))
+    else:
+        stage, layout = open_stage(path), None
     # The shot's own default prim (before any layers are composed over it):
     # every layer the tool writes names it too.
     default_prim = stage.GetDefaultPrim()
@@ -2050,12 +2432,24 @@ def read_scene(out, request):
         w.send(out, rig)
         protocol.send(out, {"type": "done", "stats": {"geometry": False, "seconds": time.perf_counter() - t_start}})
         return
-    reader = SceneReader(stage, times, out, [])
     shared_before = protocol.shared_blobs_sent()
-    reader.include_generated = bool(request.get("include_generated"))
-    reader.colors = request.get("display_colors", True) is not False
+    colors = request.get("display_colors", True) is not False
 
     def read():
+        nonlocal stage, layout
+        if layout is not None:
+            try:
+                return read_in_parts(out, stage, layout, path, times, camera, colors, info, w)
+            except NotCut:
+                # Nothing was sent: the whole stage is read as one process
+                # reads it, and stage_info says what it composes.
+                stage, layout = open_stage(path), None
+                default_prim = stage.GetDefaultPrim()
+                info.update(composition=composition.sort_errors(stage), used_layers=used_layers(stage),
+                            default_prim=default_prim.GetName() if default_prim else None)
+        reader = SceneReader(stage, times, out, [])
+        reader.include_generated = bool(request.get("include_generated"))
+        reader.colors = colors
         # The rig comes before any geometry. Without --camera it is searched
         # for in the walk that plans the read (one walk of the stage, not
         # two), and what lies below it is left out of the plan.
@@ -2080,11 +2474,14 @@ def read_scene(out, request):
         protocol.send(out, info)
         w.send(out, rig)
         reader.run(jobs)
+        return reader
     try:
-        workers.in_own_arena(read)
+        reader = workers.in_own_arena(read)
     except drawn.BadGeometry as e:
         raise BridgeError("geometry", f"{path}: {e}") from None
     reader.stats["seconds"] = time.perf_counter() - t_start
+    if layout is not None:
+        reader.stats["parts"] = len(layout.blocks)
     if protocol.shared_blobs_sent() > shared_before:
         reader.stats["shared_blobs"] = protocol.shared_blobs_sent() - shared_before
     protocol.send(out, {"type": "done", "stats": reader.stats})
@@ -2341,6 +2738,10 @@ def main(streams):
     quits; the exit code."""
     # pxr and numpy never write to the protocol stream: it is not fd 1.
     inp, out = streams
+    # Before anything of pxr runs beyond its import: the zygote's workers
+    # compose, which a fork of a process that has composed must not
+    # (workers.Zygote).
+    workers.Zygote.start(keep_out=streams)
     shared = protocol.SharedBlobs.offer()
     protocol.send(out, {"type": "hello", "protocol": protocol.VERSION, "usd_version": list(Usd.GetVersion()),
                         "schema_registered": _schema_registered(),

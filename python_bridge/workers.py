@@ -1,22 +1,26 @@
 """Forked worker processes for the bridge's heavy reading: skinning a
 character's frames (`skinning.SkinnedFrames.blocks`), reading an FX
 cache's frames (`SceneReader.add_mesh`) and the chunks of a stage of many
-gprims (`SceneReader.read_stage`), spread over the cores; and one piece of
+gprims (`SceneReader.read_stage`), spread over the cores; one piece of
 work beside this process's own (`InBackground`: the rig search while the
-read is planned, `SearchAside`).
+read is planned, `SearchAside`); and a worker's own share of a stage read
+in parts, in its order (`InSequence`, parts.py), which the worker composes
+itself and so is forked not by this process but by its `Zygote`.
 
 pxr's Python bindings hold the GIL and the work they do per frame (UsdSkel's
 SkinPoints, a crate file's decompression) runs on one core
 (docs/PLATFORM.md), so threads do not pay: processes do. A worker is a
 fork of the bridge taken when the work starts, so it has the composed stage
-and every query already made; whenever it is free it claims the next item
+and every query already made (a worker that composes is the zygote's, and
+opens its stage itself); whenever it is free it claims the next item
 no process has claimed (`_Claims`), computes it and hands it to this
 process, which yields the items in order. It never writes to the protocol
 stream and ends with `os._exit` (nothing of the bridge's runs in it after
 its work).
 
 How an item travels: its numpy arrays are copied into one of the worker's
-two shared memory slots (`SLOT_BYTES` each, mapped before the fork) and
+two shared memory slots (`SLOT_BYTES` each, mapped before the fork, or
+memfds whose descriptors the zygote passes on to its worker) and
 the rest (the item with each array replaced by its place in the slot) is
 pickled after them in the slot; the pipe carries only the pickle's size
 and place, flushed at once (a pickle that does not fit travels in the
@@ -45,6 +49,8 @@ import mmap
 import os
 import pickle
 import select
+import signal
+import socket
 import struct
 import threading
 
@@ -56,6 +62,9 @@ MAX_PROCESSES = 4
 # Bytes of one shared slot: a block of a character's frames (the bridge's
 # 16 MiB messages) or an FX cache's frame fits.
 SLOT_BYTES = 24 << 20
+# Slots a worker may have at most (`InSequence`'s, which hand over many
+# small items).
+MAX_SLOTS = 32
 # Each array's offset in a slot is a multiple of this.
 _ALIGN = 64
 # A frame's size with this bit: its pickle is in the item's slot, at the
@@ -305,6 +314,173 @@ class InBackground:
         self.compute = None
 
 
+class InSequence:
+    """`compute(0)`, `compute(1)`, ... `compute(count - 1)` in a fresh
+    worker (forked by the `Zygote`, not by this process), started now, each
+    handed over in turn by `next()` (raising what it raised); the worker
+    computes at most `slots` ahead of what was taken (one item a slot; a
+    slot's pages are resident once written, so many slots suit small
+    items). For a
+    read in parts (parts.py), whose worker composes and reads its own share
+    of the stage in its own order. `compute` must pickle: the worker has
+    nothing of this process's but what the zygote had (the bridge as it
+    started). `close` ends it, whether or not every item was taken. Only
+    when `Zygote.running()`."""
+
+    def __init__(self, compute, count, slots=2):
+        self.worker = _Worker(compute, range(count), [], False, zygote=Zygote.running(), slots=min(slots, MAX_SLOTS))
+
+    def next(self):
+        _, ok, value = self.worker.next()
+        if not ok:
+            raise value
+        return value
+
+    def close(self):
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
+
+class Zygote:
+    """A process forked when the bridge starts, before pxr has composed
+    anything, that forks the workers of a read in parts (`InSequence`).
+
+    Why: a worker forked after this process composed in parallel can hang
+    in its own first composition, on a lock of TBB's (the library under
+    pxr's parallel work) that one of this process's threads held at the
+    fork (docs/PLATFORM.md, "A forked child must not compose"). The
+    zygote's TBB has never run, so neither has its children's: they
+    compose as a process just started does, and share with the zygote (and
+    the bridge) the pages of the imports, so that each costs only what it
+    composes and reads.
+
+    How: a Unix socket of sequenced packets; each packet asks for one
+    worker, with its descriptors (`_Worker`: the pipe it writes, the pipe
+    that frees its slots, its slots, memfds) and the size of its work's
+    pickle, which is in its first slot. The zygote forks, the child
+    unpickles its work and serves it, and the zygote, which reaps its
+    children as they end (SIGCHLD ignored), waits for the next packet. It
+    ends when the bridge's end of the socket closes (the bridge ended), and
+    never imports, opens or composes anything itself."""
+
+    _running = None
+
+    def __init__(self, sock, pid):
+        self.sock, self.pid = sock, pid
+
+    @classmethod
+    def start(cls, keep_out=()):
+        """Forks the zygote (once; not where `processes()` is 1, or where the
+        platform has no memfd or descriptor passing). `keep_out`: streams
+        of this process the zygote must not hold open (the protocol's: the
+        tool sees the bridge end when they close). Must run before this
+        process composes anything, in parallel or not."""
+        if cls._running is not None or not (hasattr(os, "memfd_create") and hasattr(socket, "send_fds")):
+            return
+        try:
+            if processes() <= 1:
+                return
+        except SettingError:
+            pass  # said where a request asks for processes
+        # The imports' objects are left out of the collector's passes from
+        # now on, here, in the zygote and in its workers: a pass writes to
+        # every object it looks at, and each page it writes then stops
+        # being shared.
+        gc.freeze()
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        pid = os.fork()
+        if pid == 0:
+            ours.close()
+            for stream in keep_out:
+                try:
+                    os.close(stream.fileno())
+                except OSError:
+                    pass
+            _zygote_serve(theirs)  # never returns
+        theirs.close()
+        cls._running = cls(ours, pid)
+        # Nothing else this process forks holds the zygote's socket: the
+        # zygote must see it close when the bridge ends.
+        os.register_at_fork(after_in_child=cls._forget)
+
+    @classmethod
+    def _forget(cls):
+        if cls._running is not None:
+            cls._running.sock.close()
+            cls._running = None
+
+    @classmethod
+    def running(cls):
+        """The zygote, or None when there is none (never started, or it
+        ended: a read is then composed whole)."""
+        zygote = cls._running
+        if zygote is not None:
+            try:
+                ended = os.waitpid(zygote.pid, os.WNOHANG)[0] == zygote.pid
+            except ChildProcessError:
+                ended = True
+            if ended:
+                zygote.sock.close()
+                cls._running = None
+        return cls._running
+
+    def spawn(self, work_size, count, fds):
+        """Asks for a worker: its work's pickle (`work_size` bytes at the
+        start of its first slot), its `count` items and its descriptors;
+        the worker's pid (the zygote's child, not this process's)."""
+        try:
+            socket.send_fds(self.sock, [struct.pack("<QQ", work_size, count)], fds)
+            answer = self.sock.recv(8)
+        except OSError as e:
+            raise WorkerFailed(f"the bridge's zygote is gone ({e})") from None
+        if len(answer) != 8:
+            raise WorkerFailed("the bridge's zygote is gone")
+        return struct.unpack("<q", answer)[0]
+
+
+def _zygote_serve(sock):
+    """The zygote's loop (`Zygote`); ends the process."""
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the bridge decides; its end ends this
+    try:
+        while True:
+            message, fds, _, _ = socket.recv_fds(sock, 64, 2 + MAX_SLOTS)
+            if not message:
+                break
+            work_size, count = struct.unpack("<QQ", message)
+            pid = os.fork()
+            if pid == 0:
+                sock.close()
+                signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+                signal.signal(signal.SIGINT, signal.SIG_DFL)
+                os._exit(_fresh_worker(work_size, count, fds))
+            for fd in fds:
+                os.close(fd)
+            sock.send(struct.pack("<q", pid))
+    except BaseException:  # noqa: B036 - the zygote never returns into the bridge
+        pass
+    os._exit(0)
+
+
+def _fresh_worker(work_size, count, fds):
+    """A worker the zygote forked: maps its slots, unpickles its work from
+    the first and serves it (`_serve`); its exit code."""
+    global _IN_WORKER
+    _IN_WORKER = True
+    write_end, freed_read, *slot_fds = fds
+    slots = [mmap.mmap(fd, SLOT_BYTES) for fd in slot_fds]
+    for fd in slot_fds:
+        os.close(fd)
+    try:
+        compute = pickle.loads(slots[0][:work_size])
+    except BaseException:  # noqa: B036 - reported, and the bridge sees the worker end
+        import traceback
+        traceback.print_exc()
+        return 1
+    return in_own_arena(lambda: _serve(slots, compute, range(count), write_end, freed_read))
+
+
 def is_borrowed(array):
     """Whether `array` is a view of a worker's slot (`in_order(...,
     borrowed=True)`), valid only for a while."""
@@ -391,6 +567,49 @@ def _unpack(value, slot, borrowed):
     return value
 
 
+def _serve(slots, compute, items, write_end, freed_read):
+    """A worker's loop (`_Worker`): waits for a free slot of `slots`, takes
+    its next item, computes it into the slot and sends it; its exit code."""
+    code = 0
+    items = iter(items)
+    try:
+        with os.fdopen(write_end, "wb", buffering=1 << 16) as out:
+            for n in itertools.count():
+                if not os.read(freed_read, 1):
+                    raise BrokenPipeError
+                i = next(items, None)
+                if i is None:
+                    break
+                slot = slots[n % len(slots)]
+                try:
+                    item = compute(i)
+                except Exception as e:
+                    # Raised again where the bridge asks for the item,
+                    # so the user reads what one process would report.
+                    _send_raised(i, e, out)
+                    code = 1
+                    break
+                packed, used = _pack(item, slot)
+                data = pickle.dumps((i, packed), protocol=pickle.HIGHEST_PROTOCOL)
+                if used + len(data) <= len(slot):
+                    # The pickle too goes in the slot, after the arrays:
+                    # a chunk of small meshes pickles to some 60 KB (its
+                    # paths and labels), and through the pipe the
+                    # worker would wait for the bridge to read each.
+                    slot[used:used + len(data)] = data
+                    out.write(struct.pack("<QQ", len(data) | _PICKLE_IN_SLOT, used))
+                    out.flush()
+                else:
+                    _send_frame(data, out)
+    except BrokenPipeError:
+        code = 1  # the bridge stopped reading (it failed or ended early)
+    except BaseException:  # noqa: B036 - a worker never returns into the bridge
+        import traceback
+        traceback.print_exc()
+        code = 1
+    return code
+
+
 def in_own_arena(work):
     """`work()`'s result (or its exception), computed in a new thread,
     which glibc's malloc serves from an arena other than the main one.
@@ -421,81 +640,62 @@ def in_own_arena(work):
 
 
 class _Worker:
-    """One forked worker: computes the items `items` yields (claimed as it
-    is free to compute each, `_Claims.for_worker`), in that order, each into
-    the next of its two slots, and sends each as a frame of (item number,
-    the item packed): its pickle's size (8 bytes, little-endian) and then
-    the pickle, or, with `_PICKLE_IN_SLOT` in the size, the pickle's offset
-    in the slot (8 bytes)."""
+    """One worker: computes the items `items` yields (claimed as it is free
+    to compute each, `_Claims.for_worker`), in that order, each into the
+    next of its slots (two, or `slots`), and sends each as a frame of (item number, the
+    item packed): its pickle's size (8 bytes, little-endian) and then the
+    pickle, or, with `_PICKLE_IN_SLOT` in the size, the pickle's offset in
+    the slot (8 bytes) (`_serve`). Forked here, or, given the `zygote`, by
+    it (`compute` then pickles, and travels in the first slot)."""
 
-    def __init__(self, compute, items, earlier_pipes, borrowed):
-        # Two slots: the worker fills one while this process empties the
-        # other. A token on `freed` gives a slot back, in turn.
-        self.slots = [mmap.mmap(-1, SLOT_BYTES), mmap.mmap(-1, SLOT_BYTES)]
+    def __init__(self, compute, items, earlier_pipes, borrowed, zygote=None, slots=2):
+        # Two slots (or `slots`): the worker fills one while this process
+        # empties another. A token on `freed` gives a slot back, in turn.
         read_end, write_end = os.pipe()
         freed_read, freed_write = os.pipe()
-        os.write(freed_write, b"\x01" * len(self.slots))
-        self.pid = os.fork()
-        if self.pid == 0:
-            global _IN_WORKER
-            _IN_WORKER = True
-            os.close(read_end)
-            os.close(freed_write)
-            # The earlier workers' pipes are the bridge's to use, not this
-            # one's: held open here, they would not break when it stops.
-            for pipe in earlier_pipes:
-                pipe.close()
-            os._exit(in_own_arena(lambda: self._serve(compute, items, write_end, freed_read)))
-        os.close(write_end)
-        os.close(freed_read)
+        os.write(freed_write, b"\x01" * slots)
+        self.pid = self.zygote_child = None
+        if zygote is not None:
+            # The slots are memfds: the zygote's worker maps them from the
+            # descriptors it is sent.
+            slot_fds = [os.memfd_create("usdstereo-slot") for _ in range(slots)]
+            try:
+                for fd in slot_fds:
+                    os.ftruncate(fd, SLOT_BYTES)
+                self.slots = [mmap.mmap(fd, SLOT_BYTES) for fd in slot_fds]
+                work = pickle.dumps(compute, protocol=pickle.HIGHEST_PROTOCOL)
+                if len(work) > SLOT_BYTES:
+                    raise WorkerFailed(f"a worker's work pickles to {len(work)} bytes, more than a slot")
+                self.slots[0][:len(work)] = work
+                self.zygote_child = zygote.spawn(len(work), len(items), [write_end, freed_read] + slot_fds)
+            except BaseException:
+                os.close(read_end)
+                os.close(freed_write)
+                raise
+            finally:
+                for fd in slot_fds + [write_end, freed_read]:
+                    os.close(fd)
+        else:
+            self.slots = [mmap.mmap(-1, SLOT_BYTES) for _ in range(slots)]
+            self.pid = os.fork()
+            if self.pid == 0:
+                global _IN_WORKER
+                _IN_WORKER = True
+                os.close(read_end)
+                os.close(freed_write)
+                # The earlier workers' pipes are the bridge's to use, not this
+                # one's: held open here, they would not break when it stops.
+                for pipe in earlier_pipes:
+                    pipe.close()
+                os._exit(in_own_arena(lambda: _serve(self.slots, compute, items, write_end, freed_read)))
+            os.close(write_end)
+            os.close(freed_read)
         self.pipe = os.fdopen(read_end, "rb", buffering=0)
         self.freed = os.fdopen(freed_write, "wb", buffering=0)
         self.received = 0
         # Borrowed: the slot of the item last handed out, freed when the
         # next one is asked for.
         self.borrowed, self.lent = borrowed, False
-
-    def _serve(self, compute, items, write_end, freed_read):
-        """The worker's loop: waits for a free slot, takes its next item,
-        computes it into the slot and sends it; its exit code."""
-        code = 0
-        items = iter(items)
-        try:
-            with os.fdopen(write_end, "wb", buffering=1 << 16) as out:
-                for n in itertools.count():
-                    if not os.read(freed_read, 1):
-                        raise BrokenPipeError
-                    i = next(items, None)
-                    if i is None:
-                        break
-                    slot = self.slots[n % len(self.slots)]
-                    try:
-                        item = compute(i)
-                    except Exception as e:
-                        # Raised again where the bridge asks for the item,
-                        # so the user reads what one process would report.
-                        _send_raised(i, e, out)
-                        code = 1
-                        break
-                    packed, used = _pack(item, slot)
-                    data = pickle.dumps((i, packed), protocol=pickle.HIGHEST_PROTOCOL)
-                    if used + len(data) <= len(slot):
-                        # The pickle too goes in the slot, after the arrays:
-                        # a chunk of small meshes pickles to some 60 KB (its
-                        # paths and labels), and through the pipe the
-                        # worker would wait for the bridge to read each.
-                        slot[used:used + len(data)] = data
-                        out.write(struct.pack("<QQ", len(data) | _PICKLE_IN_SLOT, used))
-                        out.flush()
-                    else:
-                        _send_frame(data, out)
-        except BrokenPipeError:
-            code = 1  # the bridge stopped reading (it failed or ended early)
-        except BaseException:  # noqa: B036 - a worker never returns into the bridge
-            import traceback
-            traceback.print_exc()
-            code = 1
-        return code
 
     def ready(self):
         """Whether the next item has begun to arrive (`next` would not wait
@@ -571,7 +771,9 @@ class _Worker:
 
     def wait(self):
         # The slots are unmapped when the last view of them goes (a
-        # borrowed item may outlive the workers).
+        # borrowed item may outlive the workers). The zygote reaps its own.
+        if self.pid is None:
+            return
         try:
             os.waitpid(self.pid, 0)
         except ChildProcessError:

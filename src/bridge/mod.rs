@@ -535,6 +535,13 @@ impl Bridge {
                         colors.resize(scene.meshes.len(), GREY);
                     }
                 }
+                "composition" => {
+                    // A set read in parts composes a block at a time, and
+                    // knows what the whole stage composes only at the end:
+                    // this replaces what `stage_info` said (PROTOCOL.md).
+                    scene.stage.composition = Composition::from_json(m.get("composition"));
+                    self.used_layers = decode_used_layers(&m);
+                }
                 "done" => {
                     stats = ReadStats { bridge: m.get("stats").clone() };
                     break;

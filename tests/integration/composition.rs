@@ -386,3 +386,145 @@ fn transform_ops_of_production_exports_match_the_reference() {
     let offset = counts_at("Offset");
     assert!(offset.iter().all(|f| *f > 1008) && offset.contains(&1024), "the layer offset's timing: {offset:?}");
 }
+
+/// The bridge's stats line of an `annotate -v` run (`read N meshes, ...:
+/// {stats}`).
+fn read_stats(stderr: &str) -> Value {
+    let line = stderr.lines().find(|l| l.contains(" triangles placed): ")).unwrap_or_else(|| panic!("no stats line: {stderr}"));
+    serde_json::from_str(&line[line.find('{').unwrap()..]).unwrap()
+}
+
+/// A set of 200 payloads is composed in parts (python_bridge/parts.py):
+/// blocks of 32 payloads, dealt in turn to the bridge and its workers,
+/// each loaded, planned, read and let go of by its own process, one block
+/// at a time. Read so, the set
+/// agrees with the reference. Every shot that takes the read down another
+/// path (tests/support/make_layout_set.py lists them) gives, with two and
+/// three processes, the same layer and report bytes and the same warnings
+/// as one process reading the whole stage: the set's own prims among the
+/// payloads, a hidden district and a point instancer beside the set; a
+/// point instancer in a worker's block (handed back at the plan); a mesh
+/// whose points move in one (left to the bridge, which composes its
+/// block); payloads that do not compose on both sides; a hundred sibling
+/// placements of a mesh asset; the stereo camera inside a worker's payload
+/// and none outside the set (read whole); and a second stereo camera
+/// inside a worker's payload (the same error). The meshes come in one
+/// process's order (their ids are that order).
+#[test]
+fn a_payload_set_read_in_parts_gives_what_one_process_reads() {
+    read_in_parts_gives_what_one_process_reads(false);
+}
+
+/// The same set with references instead of payloads (a studio's set, bench
+/// case f) is cut by population masks: each process masks its stage to
+/// the prims outside the set and one of its blocks' placements at a time. The
+/// hundred sibling placements of a mesh asset are then roots that are
+/// gprims, in runs across blocks, and are read in their order too.
+#[test]
+fn a_set_of_references_read_in_parts_gives_what_one_process_reads() {
+    read_in_parts_gives_what_one_process_reads(true);
+}
+
+fn read_in_parts_gives_what_one_process_reads(references: bool) {
+    let dir = tempdir();
+    let mut args = vec![s(dir.path()), "--placements".into(), "200".into()];
+    if references {
+        args.push("--references".into());
+    }
+    let v = py_json("tests/support/make_layout_set.py", args);
+    let set = PathBuf::from(v["set"].as_str().unwrap());
+    let frames = ["--frames", "1001:1012"];
+    let reference = reference(&set, &frames);
+    let run = |stage: &Path, processes: &str| -> (Run, Vec<u8>, Vec<u8>) {
+        let name = stage.file_stem().unwrap().to_string_lossy().into_owned();
+        let out = dir.path().join(format!("{name}.p{processes}.stereo.usda"));
+        let report = dir.path().join(format!("{name}.p{processes}.json"));
+        let r = usdstereo_env(
+            ["annotate", &s(stage), frames[0], frames[1], "-o", &s(&out), "--report", &s(&report), "-v"],
+            &[("USDSTEREO_BRIDGE_PROCESSES", processes)],
+        );
+        r.ok();
+        (r, std::fs::read(&out).unwrap(), std::fs::read(&report).unwrap())
+    };
+    let (parts, _, report) = run(&set, "2");
+    assert_eq!(read_stats(&parts.stderr)["parts"], 7, "the set was not read in parts: {}", parts.stderr);
+    assert_matches(&serde_json::from_slice(&report).unwrap(), &reference, "read in parts");
+    let warnings = |r: &Run| -> Vec<String> { r.stderr.lines().filter(|l| l.starts_with("usdstereo: warning")).map(String::from).collect() };
+    let mut cases = vec![("set".to_string(), set.clone())];
+    cases.extend(v["parts"].as_object().unwrap().iter().map(|(k, p)| (k.clone(), PathBuf::from(p.as_str().unwrap()))));
+    for (name, path) in &cases {
+        let (name, path) = (name.as_str(), path.as_path());
+        if name == "two_rigs" {
+            // Two stereo cameras, one inside a worker's block: the read
+            // fails as one process reading the whole stage fails.
+            let fails = |processes: &str| {
+                let r = usdstereo_env(["annotate", &s(path), frames[0], frames[1], "-o", &s(&dir.path().join("two.usda"))],
+                                      &[("USDSTEREO_BRIDGE_PROCESSES", processes)]);
+                assert_eq!(r.code, 2, "{name}, {processes} processes: {}", r.stderr);
+                r.stderr
+            };
+            let one = fails("1");
+            assert!(one.contains("several stereo cameras"), "{one}");
+            assert_eq!(fails("2"), one);
+            assert_eq!(fails("3"), one);
+            continue;
+        }
+        let (one, layer, report) = run(path, "1");
+        assert!(read_stats(&one.stderr).get("parts").is_none(), "{name}: one process read in parts");
+        for processes in ["2", "3"] {
+            let (many, many_layer, many_report) = run(path, processes);
+            let stats = read_stats(&many.stderr);
+            if name == "rig" {
+                // The stereo camera inside the set: the rig cannot be found
+                // outside it, and the stage is read whole.
+                assert!(stats.get("parts").is_none(), "{name}, {processes} processes: read in parts: {stats}");
+            } else {
+                // 200 placements in blocks of 32 (the set's own prims among them break some).
+                assert!(stats["parts"].as_u64().is_some_and(|n| n >= 7), "{name}, {processes} processes: not read in parts: {stats}");
+            }
+            assert!(many_layer == layer, "{name}, {processes} processes: the layer differs from one process's");
+            assert!(many_report == report, "{name}, {processes} processes: the report differs from one process's");
+            assert_eq!(warnings(&many), warnings(&one), "{name}, {processes} processes: the warnings differ");
+            let count = |key: &str| stats.get(key).and_then(Value::as_u64).unwrap_or(0);
+            match name {
+                "instancer" => assert!(count("parts_handed_back") > 0, "{name}: nothing was handed back: {stats}"),
+                "alone" => assert_eq!(count("parts_units_left"), 1, "{name}: {stats}"),
+                _ => assert_eq!(count("parts_handed_back") + count("parts_units_left"), 0, "{name}: {stats}"),
+            }
+        }
+        // The meshes in one process's order (their ids), the same
+        // placements (tests/support/check_read_paths.py).
+        if name != "missing" && name != "rig" {
+            let paths = py_json("tests/support/check_read_paths.py", [s(path), "--parts".into(), "2".into()]);
+            assert!(paths["parts"].as_u64().is_some_and(|n| n >= 7), "{name}: {paths}");
+            assert_eq!(paths["equal"], true, "{name}: read in parts, the meshes or placements differ from one pass's: {paths}");
+        }
+        match name {
+            "missing" => assert_eq!(warnings(&one).iter().filter(|w| w.contains("missing.usdc")).count(), 2, "{:?}", warnings(&one)),
+            "skeleton" => assert!(read_stats(&one.stderr)["meshes"].as_u64().unwrap() < 600, "the hidden district still counts"),
+            _ => {}
+        }
+    }
+}
+
+/// The workers of a read in parts compose, and a fork of a process that
+/// has composed can hang in its own first composition, on a lock of TBB's
+/// copied mid-use (docs/PLATFORM.md, "A forked child must not compose").
+/// So they are forked by the bridge's zygote, forked before anything of
+/// pxr ran. Thirty reads of a set of payloads, each by three processes
+/// while the reading process also composes the set in a thread of its
+/// own (tests/support/check_zygote.py): none hangs or fails, every part
+/// holds what it should, and every worker's parent is the zygote. (Forked
+/// from the reading process instead, 7 of 100 such reads hung or failed.)
+#[test]
+fn workers_that_compose_are_forked_by_the_zygote_and_do_not_hang() {
+    let dir = tempdir();
+    let v = py_json("tests/support/make_layout_set.py", [s(dir.path()), "--placements".into(), "200".into()]);
+    let set = v["set"].as_str().unwrap().to_string();
+    let r = py_json("tests/support/check_zygote.py", [set, "--reads".into(), "30".into()]);
+    assert_eq!(r["hung"], 0, "{r}");
+    assert_eq!(r["failures"], 0, "{r}");
+    assert_eq!(r["wrong"], 0, "{r}");
+    assert!(r["zygote"].is_u64() && r["zygote"] != r["this"], "{r}");
+    assert_eq!(r["parents"], serde_json::json!([r["zygote"]]), "a worker was not the zygote's: {r}");
+}

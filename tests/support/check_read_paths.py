@@ -7,7 +7,14 @@ a review render uses). Both must send the same meshes, shapes and
 placements, in the same order: a capture the bridge takes back and reads
 again (a mesh below a mesh that streams its frames) sends nothing twice.
 
-    check_read_paths.py SHOT
+    check_read_paths.py SHOT [--parts N]
+
+With `--parts N` the first read is a read in parts by N processes
+(`read_in_parts`, python_bridge/parts.py: the stage opened with no
+payload loaded, or masked to the prims outside the set, each process
+composing its own blocks one at a time), against the one pass over the
+whole stage; it says so in "parts" (the blocks; null when the stage was
+not cut).
 
 Prints {"meshes": N, "shapes": N, "placements": N, "equal": bool,
 "first_difference": [what, index, chunked, one pass] or null,
@@ -70,18 +77,45 @@ def read(stage, times, one_pass):
     return list(SENT)
 
 
+def read_in_parts(path, times, processes):
+    """What a read in parts of the stage at `path` sends, and its layout's
+    block count (None: not cut, nothing read)."""
+    SENT.clear()
+    ANIMATED.clear()
+    stage, layout = bridge.open_in_parts(path, processes)
+    if layout is None:
+        return [], None
+    with open(os.devnull, "wb") as out:
+        info = {"type": "stage_info"}
+        try:
+            bridge.read_in_parts(out, stage, layout, path, times, None, False, info, protocol.Writer())
+        except bridge.NotCut:
+            return [], None  # the rig is not outside the set: read whole
+    return list(SENT), len(layout.blocks)
+
+
 def main():
+    if "--parts" in sys.argv:
+        # The bridge starts its zygote before it composes anything; so does
+        # this check (workers.Zygote).
+        bridge.workers.Zygote.start()
     stage = Usd.Stage.Open(sys.argv[1])
     times = [float(t) for t in range(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)]
     protocol.Writer.send = recording_send
+    blocks = None
+    if "--parts" in sys.argv:
+        sent, blocks = read_in_parts(sys.argv[1], times, int(sys.argv[sys.argv.index("--parts") + 1]))
+        chunked = split(sent)
+        animated_placements, animated_blobs = len(ANIMATED), len(set(ANIMATED))
     # The meshes and shapes in order (their ids are that order); the
     # placements as a set with their counts: the chunked read sends a
     # chunk's placements after its meshes, the one pass all at the end,
     # and a unit the bridge read for a chunk has its placements sent
     # before the chunk's others (mesh ids, not placement order, are what
     # the tool goes by).
-    chunked = split(read(stage, times, False))
-    animated_placements, animated_blobs = len(ANIMATED), len(set(ANIMATED))
+    else:
+        chunked = split(read(stage, times, False))
+        animated_placements, animated_blobs = len(ANIMATED), len(set(ANIMATED))
     one_pass = split(read(stage, times, True))
     first = None
     for name in ("geometry", "placements"):
@@ -99,6 +133,7 @@ def main():
         "first_difference": first,
         "animated_placements": animated_placements,
         "animated_blobs": animated_blobs,
+        "parts": blocks,
     }))
 
 
