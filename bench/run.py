@@ -175,10 +175,14 @@ class TreeSampler(threading.Thread):
     that is not a Python process's child (the bridge, or the pxr floor)
     plus the private pages of those that are (the bridge's forked workers),
     so that a page a worker shares with the bridge counts once; and beside
-    it the sum of the Python processes' proportional set sizes, which
-    counts once a page any of them share (the bridge's zygote and the
-    workers it forks share pages the bridge no longer maps, which the
-    first sum would not count). The footprint is the larger of the two.
+    it the sum of the Python processes' proportional set sizes, all read
+    at one moment every `pss_period` (0.25 s), which counts once a page
+    any of them share: workers may share pages the bridge no longer maps
+    (a worker and the bridge's zygote, both forked from it), which the
+    first sum does not count. The footprint is the larger of the two. (A
+    sum of each process's largest proportional set, read at different
+    moments, counts a page twice when a process that shared it ends: it
+    gave bench e 850 MB where both sums of one moment give about 740.)
 
     The sampler must not slow what it measures. A worker's private pages
     come from /proc/PID/smaps_rollup, which walks its whole address space
@@ -187,18 +191,20 @@ class TreeSampler(threading.Thread):
     2 cores, annotate on bench d took 4.9 to 5.8 s sampled against 4.2 to
     4.4 s alone; the FX cache of bench/drawn.py 0.6 to 1 s more). So the
     tree is sampled every `period` (50 ms: the peaks are plateaus of
-    seconds) and a Python process's private and proportional pages
-    (`_private`) when first seen and then after
+    seconds) and a worker's private pages (`_private`) when first seen
+    and then after
     25 times what its last read took (at least `period`: 2 ms a read of a
     stage reader's worker, every 50 ms; 8 ms on an FX cache's, every
     0.2 s), the largest value seen so far standing for them between reads
     (a peak is never under-counted for that); sampled runs take the time
     of unsampled ones, within the noise."""
 
-    def __init__(self, root, period=0.05):
+    def __init__(self, root, period=0.05, pss_period=0.25):
         super().__init__(daemon=True)
         self.root, self.period = root, period
-        self.private = {}  # Python pid -> (time of the last read, largest (private, pss) kB seen, period)
+        self.private = {}  # worker pid -> (time of the last read, largest private kB seen, period)
+        # The proportional sets are read together, every `pss_period`.
+        self.pss_at, self.pss_period = float("-inf"), pss_period
         self.peak_sum_kb = 0
         self.peak_python_kb = 0
         self.peak_python_pss_kb = 0
@@ -215,6 +221,7 @@ class TreeSampler(threading.Thread):
     def run(self):
         while not self.stop.is_set():
             todo, total, python, python_pss, others = [(c, False) for c in _children(self.root)], 0, 0, 0, 0
+            pythons = []
             while todo:
                 pid, under_python = todo.pop()
                 st = _status_kb(pid)
@@ -230,11 +237,18 @@ class TreeSampler(threading.Thread):
                 h = self.hwm.get(pid, ("?", 0))[1]
                 self.hwm[pid] = (st.get("Name", "?"), max(h, st.get("VmHWM", 0)))
                 if is_python:
-                    private, pss = self._private(pid)
-                    python += private if under_python else st["VmRSS"]
-                    python_pss += pss
+                    python += self._private(pid) if under_python else st["VmRSS"]
+                    pythons.append(pid)
                 else:
                     others += st["VmRSS"]
+            now = time.perf_counter()
+            if now - self.pss_at >= self.pss_period:
+                # Every Python process's proportional set read now, so that
+                # the sum is of one moment: a process's set grows when
+                # another that shared its pages ends.
+                self.pss_at = now
+                python_pss = sum(_private_and_pss_kb(pid)[1] for pid in pythons)
+                self.peak_python_pss_kb = max(self.peak_python_pss_kb, python_pss)
             self.peak_sum_kb = max(self.peak_sum_kb, total)
             self.peak_python_kb = max(self.peak_python_kb, python, python_pss)
             self.peak_rss_private_kb = max(self.peak_rss_private_kb, python)
@@ -243,13 +257,12 @@ class TreeSampler(threading.Thread):
             self.stop.wait(self.period)
 
     def _private(self, pid):
-        """(private, proportional) kB of Python process `pid`: the largest
-        seen, read again when its period is past."""
+        """The private kB of worker `pid`: the largest seen, read again when
+        its period is past."""
         now = time.perf_counter()
-        read_at, kb, period = self.private.get(pid, (None, (0, 0), None))
+        read_at, kb, period = self.private.get(pid, (None, 0, None))
         if read_at is None or now - read_at >= period:
-            private, pss = _private_and_pss_kb(pid)
-            kb = (max(kb[0], private), max(kb[1], pss))
+            kb = max(kb, _private_and_pss_kb(pid)[0])
             # Read again after 25 reads' time (at least `period` of the
             # tree): a read then costs at most 4 % of a core, and a
             # short-lived worker (2 ms a read: every 50 ms) is seen growing.

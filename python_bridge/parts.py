@@ -62,10 +62,12 @@ from pxr import Sdf, Usd, UsdGeom, UsdSkel
 BLOCK_ROOTS = 32
 # Blocks per process, about, on a set of more roots (`block_roots`): each
 # block composed costs a fixed part (the change processing of a load or a
-# mask), 0.86 s for bench h's 2,500 payloads in blocks of 32 against 0.69 s
-# in blocks of 128, measured in one process; and a process holds a block
-# at a time, an eighth of its share.
-BLOCKS_PER_PROCESS = 8
+# mask): 0.86 s for bench h's 2,500 payloads in blocks of 32 against 0.69 s
+# in blocks of 128, measured in one process. Fewer, larger blocks leave a
+# process idle longer at the end of the read (the blocks are dealt before
+# it, not claimed), and a process holds one block at a time: 16 gave
+# bench g and h 2 to 3 % less time than 8 (one round each, alternating).
+BLOCKS_PER_PROCESS = 16
 
 
 def block_roots(roots, processes):

@@ -2185,7 +2185,7 @@ class PartReader:
     # `end_of_share`, which the bridge stops at.
     ITEMS = 1 << 62
     # Items a worker computes ahead of the bridge: more than a block's
-    # chunks (bench h's blocks of 156 placements are 7), so that it reads
+    # chunks (bench h's blocks of 78 placements are 4), so that it reads
     # its next block while the bridge reads its own.
     SLOTS = 16
 
@@ -2267,6 +2267,21 @@ def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
     used layers of all the blocks come last, merged (`composition`
     message). The reader, once done."""
     layout.widen(stage)
+    # The workers start now, while the bridge plans what lies outside the
+    # set and reads the rig: their blocks hold none of the rig's prims
+    # (the camera given lies outside the set, or the one found there).
+    sequences = [workers.InSequence(PartReader(path, layout, who, times, [], colors, camera is None),
+                                    PartReader.ITEMS, PartReader.SLOTS)
+                 for who in range(1, layout.processes)]
+    try:
+        return _read_in_parts(out, stage, layout, path, times, camera, colors, info, w, sequences)
+    finally:
+        for s in sequences:
+            s.close()
+
+
+def _read_in_parts(out, stage, layout, path, times, camera, colors, info, w, sequences):
+    """`read_in_parts` once its workers are started (`sequences`)."""
     reader = SceneReader(stage, times, out, [])
     reader.colors = colors
     search = RigSearch() if camera is None else None
@@ -2316,76 +2331,68 @@ def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
             reader.forget_transforms()
     reader.load_for = load_for
 
-    sequences = []
-    try:
-        for who in range(1, layout.processes):
-            part = PartReader(path, layout, who, times, rig_prims, colors, camera is None)
-            sequences.append(workers.InSequence(part, PartReader.ITEMS, PartReader.SLOTS))
-        # The bridge's first block (block 0 is always its own) is planned
-        # before anything is sent: its gprims per root stand for every
-        # root's in `expect`, which sizes the tool's lists once.
-        layout.show(stage, 0, True)
-        first_search = RigSearch() if camera is None else None
-        first_jobs = reader.without(reader.plan_roots(layout.blocks[0], first_search), rig_prims)
-        settle_rig(first_search.paths() if first_search is not None else [])
-        roots = sum(len(block) for block in layout.blocks)
-        gprims = _gprims(skeleton) + -(-_gprims(first_jobs) * roots // max(1, len(layout.blocks[0])))
-        if layout.mask is not None:
-            # The default prim may have no prim outside the set (one of its
-            # roots, or above them only): looked up on the stage as it now
-            # is, and among the roots.
-            default_prim = stage.GetDefaultPrim()
-            name = stage.GetRootLayer().defaultPrim
-            info["default_prim"] = (default_prim.GetName() if default_prim else
-                                    name if name and Sdf.Path.absoluteRootPath.AppendChild(name) in layout.block_of_root else None)
-        protocol.send(out, info)
-        w.send(out, rig)
-        protocol.send(out, {"type": "expect", "gprims": gprims})
-        # The jobs outside the set and each block, in the walk's order.
-        order = [(layout.place(_job_path(job)), job) for job in skeleton]
-        order += [(layout.position[block[0]], k) for k, block in enumerate(layout.blocks)]
-        order.sort(key=lambda entry: entry[0])  # stable: the jobs outside the set keep the walk's order
-        handed_back = 0
-        for n in range(len(order)):
-            # Each job let go of once read.
-            job, order[n] = order[n][1], None
-            if not isinstance(job, int):
-                run_jobs([job])
-                continue
-            k = job
-            owner = layout.owner(k)
-            if owner == 0:
-                read_block(k, first_jobs if k == 0 else None)
-                first_jobs = None
-                continue
-            # The worker's items of block k: its chunks, then its end.
+    # The bridge's first block (block 0 is always its own) is planned
+    # before anything is sent: its gprims per root stand for every
+    # root's in `expect`, which sizes the tool's lists once.
+    layout.show(stage, 0, True)
+    first_search = RigSearch() if camera is None else None
+    first_jobs = reader.without(reader.plan_roots(layout.blocks[0], first_search), rig_prims)
+    settle_rig(first_search.paths() if first_search is not None else [])
+    roots = sum(len(block) for block in layout.blocks)
+    gprims = _gprims(skeleton) + -(-_gprims(first_jobs) * roots // max(1, len(layout.blocks[0])))
+    if layout.mask is not None:
+        # The default prim may have no prim outside the set (one of its
+        # roots, or above them only): looked up on the stage as it now
+        # is, and among the roots.
+        default_prim = stage.GetDefaultPrim()
+        name = stage.GetRootLayer().defaultPrim
+        info["default_prim"] = (default_prim.GetName() if default_prim else
+                                name if name and Sdf.Path.absoluteRootPath.AppendChild(name) in layout.block_of_root else None)
+    protocol.send(out, info)
+    w.send(out, rig)
+    protocol.send(out, {"type": "expect", "gprims": gprims})
+    # The jobs outside the set and each block, in the walk's order.
+    order = [(layout.place(_job_path(job)), job) for job in skeleton]
+    order += [(layout.position[block[0]], k) for k, block in enumerate(layout.blocks)]
+    order.sort(key=lambda entry: entry[0])  # stable: the jobs outside the set keep the walk's order
+    handed_back = 0
+    for n in range(len(order)):
+        # Each job let go of once read.
+        job, order[n] = order[n][1], None
+        if not isinstance(job, int):
+            run_jobs([job])
+            continue
+        k = job
+        owner = layout.owner(k)
+        if owner == 0:
+            read_block(k, first_jobs if k == 0 else None)
+            first_jobs = None
+            continue
+        # The worker's items of block k: its chunks, then its end.
+        item = sequences[owner - 1].next()
+        while "captured" in item:
+            reader.replay(item["captured"], None)
             item = sequences[owner - 1].next()
-            while "captured" in item:
-                reader.replay(item["captured"], None)
-                item = sequences[owner - 1].next()
-            if item.get("block") != k or "end" not in item:
-                raise workers.WorkerFailed(f"a worker of the bridge sent {sorted(item)} for block {k}")
-            settle_rig(item["rig"])
-            if item["handback"]:
-                handed_back += 1
-                read_block(k)
-                continue
-            errors.append(item["composition"])
-            layers.extend(item["used_layers"])
-        if handed_back:
-            reader.stats["parts_handed_back"] = handed_back
-        reader.flush_batch()
-        if not reader.placed_sent:
-            reader.send_placements([])
-        unique = {}
-        for used in layers:
-            unique.setdefault(used["path"], used)
-        protocol.send(out, {"type": "composition", "composition": composition.merge_errors(errors),
-                            "used_layers": list(unique.values())})
-        return reader
-    finally:
-        for s in sequences:
-            s.close()
+        if item.get("block") != k or "end" not in item:
+            raise workers.WorkerFailed(f"a worker of the bridge sent {sorted(item)} for block {k}")
+        settle_rig(item["rig"])
+        if item["handback"]:
+            handed_back += 1
+            read_block(k)
+            continue
+        errors.append(item["composition"])
+        layers.extend(item["used_layers"])
+    if handed_back:
+        reader.stats["parts_handed_back"] = handed_back
+    reader.flush_batch()
+    if not reader.placed_sent:
+        reader.send_placements([])
+    unique = {}
+    for used in layers:
+        unique.setdefault(used["path"], used)
+    protocol.send(out, {"type": "composition", "composition": composition.merge_errors(errors),
+                        "used_layers": list(unique.values())})
+    return reader
 
 
 def read_scene(out, request):
