@@ -90,8 +90,8 @@ def main():
         if direct:
             started = [workers._Worker(LoadPart(path, part), range(1), [], False) for part in thirds[1:]]
         else:
-            started = [workers._Worker(LoadPart(path, part), range(1), [], False, zygote=zygote)
-                       for part in thirds[1:]]
+            # As a read in parts starts its workers (read_in_parts).
+            started = [workers.InSequence(LoadPart(path, part), 1).worker for part in thirds[1:]]
         stage.LoadAndUnload([Sdf.Path(p) for p in thirds[0]], [])
         counts = [sum(1 for _ in stage.Traverse())]
         for worker in started:
