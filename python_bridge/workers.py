@@ -281,54 +281,57 @@ class InBackground:
     """`compute()` in a forked worker, started now, while this process goes
     on (`result` waits for it, raising what it raised); with one process
     (`processes()`), computed here when `result` asks. The result must
-    pickle. While the worker runs, what exists now is left out of the
-    collector's passes, as in `in_order`. `close` ends it (waited for),
-    whether or not its result was asked for."""
+    pickle. The worker is this process's fork (`InSequence(...,
+    fresh=False)`), so it has everything this process has composed.
+    `close` ends it (waited for), whether or not its result was asked
+    for."""
 
     def __init__(self, compute):
-        self.compute, self.worker, self.froze = compute, None, False
-        if processes() > 1:
-            self.froze = gc.get_freeze_count() == 0
-            if self.froze:
-                gc.freeze()
-            self.worker = _Worker(lambda _: compute(), range(1), [], False)
+        self.compute = compute
+        self.sequence = InSequence(lambda _: compute(), 1, fresh=False) if processes() > 1 else None
 
     def result(self):
-        if self.worker is None:
+        if self.sequence is None:
             return self.compute()
         try:
-            _, ok, value = self.worker.next()
+            return self.sequence.next()
         finally:
             self.close()
-        if not ok:
-            raise value
-        return value
 
     def close(self):
-        if self.worker is not None:
-            self.worker.close()
-            self.worker.wait()
-            self.worker = None
-            if self.froze:
-                gc.unfreeze()
+        if self.sequence is not None:
+            self.sequence.close()
+            self.sequence = None
         self.compute = None
 
 
 class InSequence:
-    """`compute(0)`, `compute(1)`, ... `compute(count - 1)` in a fresh
-    worker (forked by the `Zygote`, not by this process), started now, each
-    handed over in turn by `next()` (raising what it raised); the worker
-    computes at most `slots` ahead of what was taken (one item a slot; a
-    slot's pages are resident once written, so many slots suit small
-    items). For a
-    read in parts (parts.py), whose worker composes and reads its own share
-    of the stage in its own order. `compute` must pickle: the worker has
-    nothing of this process's but what the zygote had (the bridge as it
-    started). `close` ends it, whether or not every item was taken. Only
-    when `Zygote.running()`."""
+    """`compute(0)`, `compute(1)`, ... `compute(count - 1)` in a worker
+    started now, each handed over in turn by `next()` (raising what it
+    raised); the worker computes at most `slots` ahead of what was taken
+    (one item a slot; a slot's pages are resident once written, so many
+    slots suit small items). `close` ends it, whether or not every item
+    was taken.
 
-    def __init__(self, compute, count, slots=2):
-        self.worker = _Worker(compute, range(count), [], False, zygote=Zygote.running(), slots=min(slots, MAX_SLOTS))
+    `fresh` (a read in parts, parts.py, whose worker composes and reads
+    its own share of the stage): forked by the `Zygote`, not by this
+    process, so `compute` must pickle, and the worker has nothing of this
+    process's but what the zygote had (the bridge as it started); only
+    when `Zygote.running()`. Otherwise forked here, with everything this
+    process has; while it runs, what exists now is left out of the
+    collector's passes, as in `in_order`."""
+
+    def __init__(self, compute, count, slots=2, fresh=True):
+        self.froze = False
+        zygote = Zygote.running() if fresh else None
+        if fresh and zygote is None:
+            # Never forked from here instead: see `Zygote`.
+            raise WorkerFailed("the bridge has no zygote to fork a worker that composes")
+        if not fresh:
+            self.froze = gc.get_freeze_count() == 0
+            if self.froze:
+                gc.freeze()
+        self.worker = _Worker(compute, range(count), [], False, zygote=zygote, slots=min(slots, MAX_SLOTS))
 
     def next(self):
         _, ok, value = self.worker.next()
@@ -339,7 +342,10 @@ class InSequence:
     def close(self):
         if self.worker is not None:
             self.worker.close()
+            self.worker.wait()  # nothing for the zygote's: it reaps its own
             self.worker = None
+            if self.froze:
+                gc.unfreeze()
 
 
 class Zygote:
