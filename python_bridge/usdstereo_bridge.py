@@ -1192,14 +1192,26 @@ class SceneReader:
         the walk's order, none below another or below a prim that draws: a
         block of a read in parts, parts.py), each walked from its prim with
         its ancestors' states as the whole walk has them (`entry_above`). A
-        run of sibling units ends where one root's subtree does. A path
-        with no prim on the stage (an inactive root) plans nothing."""
+        run of sibling units ends where one root's subtree does. A root
+        the whole walk does not reach plans nothing: no prim on the stage,
+        or it or an ancestor left out by the walk's predicate (inactive,
+        undefined, abstract)."""
         starts = []
         for path in paths:
             prim = self.stage.GetPrimAtPath(path)
-            if prim and prim.IsActive():
+            if prim and self._walked(prim):
                 starts.append((prim, self.entry_above(prim)))
         return self._plan(starts, search, None)
+
+    @staticmethod
+    def _walked(prim):
+        """Whether the walk from the pseudo-root (`Usd.PrimDefaultPredicate`)
+        reaches `prim`: it and each of its ancestors pass."""
+        while prim and not prim.IsPseudoRoot():
+            if not Usd.PrimDefaultPredicate(prim):
+                return False
+            prim = prim.GetParent()
+        return True
 
     def entry_above(self, prim):
         """The walk's stack entry of `prim`'s parent, when nothing above

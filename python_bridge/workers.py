@@ -133,10 +133,11 @@ def in_order(compute, count, borrowed=False):
     finished = []  # the others, waited for at the end
     # The collector would write to every object the workers inherit (and
     # so copy each page of them into each worker): what exists now is left
-    # out of its passes, here and in the workers (once, for nested calls).
+    # out of its passes, here and in the workers. Unfrozen at the end only
+    # if nothing was frozen before (a nested call, or the imports' objects
+    # the zygote froze when the bridge started).
     froze = gc.get_freeze_count() == 0
-    if froze:
-        gc.freeze()
+    gc.freeze()
 
     # Items computed here early, or received early from a worker: item ->
     # (computed, value or exception); at most HELD (borrowed: one computed
@@ -328,9 +329,9 @@ class InSequence:
             # Never forked from here instead: see `Zygote`.
             raise WorkerFailed("the bridge has no zygote to fork a worker that composes")
         if not fresh:
+            # As in `in_order`.
             self.froze = gc.get_freeze_count() == 0
-            if self.froze:
-                gc.freeze()
+            gc.freeze()
         self.worker = _Worker(compute, range(count), [], False, zygote=zygote, slots=min(slots, MAX_SLOTS))
 
     def next(self):
@@ -648,11 +649,12 @@ def in_own_arena(work):
 class _Worker:
     """One worker: computes the items `items` yields (claimed as it is free
     to compute each, `_Claims.for_worker`), in that order, each into the
-    next of its slots (two, or `slots`), and sends each as a frame of (item number, the
-    item packed): its pickle's size (8 bytes, little-endian) and then the
-    pickle, or, with `_PICKLE_IN_SLOT` in the size, the pickle's offset in
-    the slot (8 bytes) (`_serve`). Forked here, or, given the `zygote`, by
-    it (`compute` then pickles, and travels in the first slot)."""
+    next of its slots (two, or `slots`), and sends each as a frame of
+    (item number, the item packed): its pickle's size (8 bytes,
+    little-endian) and then the pickle, or, with `_PICKLE_IN_SLOT` in the
+    size, the pickle's offset in the slot (8 bytes) (`_serve`). Forked
+    here, or, given the `zygote`, by it (`compute` then pickles, and
+    travels in the first slot)."""
 
     def __init__(self, compute, items, earlier_pipes, borrowed, zygote=None, slots=2):
         # Two slots (or `slots`): the worker fills one while this process
@@ -664,10 +666,11 @@ class _Worker:
         if zygote is not None:
             # The slots are memfds: the zygote's worker maps them from the
             # descriptors it is sent.
-            slot_fds = [os.memfd_create("usdstereo-slot") for _ in range(slots)]
+            slot_fds = []
             try:
-                for fd in slot_fds:
-                    os.ftruncate(fd, SLOT_BYTES)
+                for _ in range(slots):
+                    slot_fds.append(os.memfd_create("usdstereo-slot"))
+                    os.ftruncate(slot_fds[-1], SLOT_BYTES)
                 self.slots = [mmap.mmap(fd, SLOT_BYTES) for fd in slot_fds]
                 work = pickle.dumps(compute, protocol=pickle.HIGHEST_PROTOCOL)
                 if len(work) > SLOT_BYTES:
