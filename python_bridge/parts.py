@@ -136,6 +136,13 @@ class Layout:
                 stage.ExpandPopulationMask()
         self.shown = block
 
+    def widen_shown(self, stage):
+        """The masked stage with the block shown grown by what its prims
+        target (`Usd.Stage.ExpandPopulationMask`), until the next `show`;
+        nothing for payloads."""
+        if self.mask is not None:
+            stage.ExpandPopulationMask()
+
     def widen(self, stage):
         """The masked stage outside the set (nothing shown yet) with every
         prim its relationships target added (`Usd.Stage.ExpandPopulationMask`:

@@ -2316,13 +2316,23 @@ def _read_in_parts(out, stage, layout, path, times, camera, colors, info, w, seq
         if found_in_block and camera is None:
             find_rig(open_stage(path), path, None)
 
-    def read_block(k, jobs=None):
-        layout.show(stage, k, True)
+    def plan_block(k):
+        # A block's plan walks its roots only, so the mask need not be
+        # widened for it; a job of its own (a point instancer's
+        # prototypes, a skeleton elsewhere) may need what its prims
+        # target, and review colours the materials: widened then.
+        layout.show(stage, k, colors)
         reader.forget_transforms()
+        block_search = RigSearch() if camera is None else None
+        jobs = reader.without(reader.plan_roots(layout.blocks[k], block_search), rig_prims)
+        settle_rig(block_search.paths() if block_search is not None else [])
+        if not colors and any(not isinstance(job, Chunk) for job in jobs):
+            layout.widen_shown(stage)
+        return jobs
+
+    def read_block(k, jobs=None):
         if jobs is None:
-            block_search = RigSearch() if camera is None else None
-            jobs = reader.without(reader.plan_roots(layout.blocks[k], block_search), rig_prims)
-            settle_rig(block_search.paths() if block_search is not None else [])
+            jobs = plan_block(k)
         errors.append(composition.sort_errors(stage))
         layers.extend(used_layers(stage))
         run_jobs(jobs)
@@ -2338,18 +2348,15 @@ def _read_in_parts(out, stage, layout, path, times, camera, colors, info, w, seq
     def load_for(prim_path):
         # A unit a worker's chunk left: its block composed here.
         block = layout.block_of(Sdf.Path(prim_path))
-        if block is not None:
-            layout.show(stage, block, True)
+        if block is not None and block != layout.shown:
+            layout.show(stage, block, colors)
             reader.forget_transforms()
     reader.load_for = load_for
 
     # The bridge's first block (block 0 is always its own) is planned
     # before anything is sent: its gprims per root stand for every
     # root's in `expect`, which sizes the tool's lists once.
-    layout.show(stage, 0, True)
-    first_search = RigSearch() if camera is None else None
-    first_jobs = reader.without(reader.plan_roots(layout.blocks[0], first_search), rig_prims)
-    settle_rig(first_search.paths() if first_search is not None else [])
+    first_jobs = plan_block(0)
     roots = sum(len(block) for block in layout.blocks)
     gprims = _gprims(skeleton) + -(-_gprims(first_jobs) * roots // max(1, len(layout.blocks[0])))
     if layout.mask is not None:

@@ -120,4 +120,15 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    # Ended with os._exit: an interpreter's teardown with the composing
+    # thread inside pxr can hang.
+    try:
+        main()
+        code = 0
+    except BaseException:  # noqa: B036 - reported, and the exit code says so
+        import traceback
+        traceback.print_exc()
+        code = 1
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
