@@ -252,7 +252,6 @@ class TreeSampler(threading.Thread):
             self.peak_sum_kb = max(self.peak_sum_kb, total)
             self.peak_python_kb = max(self.peak_python_kb, python, python_pss)
             self.peak_rss_private_kb = max(self.peak_rss_private_kb, python)
-            self.peak_python_pss_kb = max(self.peak_python_pss_kb, python_pss)
             self.peak_footprint_kb = max(self.peak_footprint_kb, others + max(python, python_pss))
             self.stop.wait(self.period)
 
