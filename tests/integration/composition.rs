@@ -397,13 +397,13 @@ fn read_stats(stderr: &str) -> Value {
 /// A set of 200 payloads is composed in parts (python_bridge/parts.py):
 /// blocks of 32 payloads, dealt in turn to the bridge and its workers,
 /// each loaded, planned, read and let go of by its own process, one block
-/// at a time. Read so, the set
-/// agrees with the reference. Every shot that takes the read down another
+/// at a time. Read so, the set agrees with the reference. Every shot that
+/// takes the read down another
 /// path (tests/support/make_layout_set.py lists them) gives, with two and
 /// three processes, the same layer and report bytes and the same warnings
 /// as one process reading the whole stage: the set's own prims among the
 /// payloads, a hidden district and a point instancer beside the set; a
-/// point instancer in a worker's block (handed back at the plan); a mesh
+/// point instancer in a worker's block (handed back to the bridge); a mesh
 /// whose points move in one (left to the bridge, which composes its
 /// block); payloads that do not compose on both sides; a hundred sibling
 /// placements of a mesh asset; the stereo camera inside a worker's payload
