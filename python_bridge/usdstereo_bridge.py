@@ -2282,10 +2282,11 @@ def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
     # The workers start now, while the bridge plans what lies outside the
     # set and reads the rig: their blocks hold none of the rig's prims
     # (the camera given lies outside the set, or the one found there).
-    sequences = [workers.InSequence(PartReader(path, layout, who, times, [], colors, camera is None),
-                                    PartReader.ITEMS, PartReader.SLOTS)
-                 for who in range(1, layout.processes)]
+    sequences = []
     try:
+        for who in range(1, layout.processes):
+            part = PartReader(path, layout, who, times, [], colors, camera is None)
+            sequences.append(workers.InSequence(part, PartReader.ITEMS, PartReader.SLOTS))
         return _read_in_parts(out, stage, layout, path, times, camera, colors, info, w, sequences)
     finally:
         for s in sequences:
