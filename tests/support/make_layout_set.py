@@ -29,7 +29,7 @@ k // 32, the worker's when that is odd):
   beside the set (a cut by masks must not open it up) and a hidden
   district;
 - instancer.usda: a PointInstancer inside placement 40 (a worker's block
-  hands it back at the plan);
+  hands it back to the bridge);
 - alone.usda: a mesh whose points move, inside placement 41 (its chunk
   leaves it to the bridge, which loads its payload);
 - missing.usda: placements 3 and 45 load a payload (or reference) that
