@@ -32,7 +32,7 @@ and where each block lies in the walk's order. `SceneReader`
 
 The walk's order is that of `Usd.PrimRange` over the whole stage: a
 root's subtree comes where the root is. A block is a run of up to
-BLOCK_ROOTS roots that follow each other in that order with only
+`block_roots` roots that follow each other in that order with only
 grouping prims between them. A prim outside the roots that draws or is a
 camera ends a block and is always the bridge's: a gprim, an instance, a
 point instancer, a SkelRoot. So is a root without references. The rig
@@ -75,6 +75,7 @@ def block_roots(roots, processes):
     processes: BLOCKS_PER_PROCESS blocks each, of BLOCK_ROOTS roots at
     least."""
     return max(BLOCK_ROOTS, roots // (BLOCKS_PER_PROCESS * max(1, processes)))
+
 
 # Fewer blocks than this: the stage is composed whole and read as before.
 MIN_BLOCKS = 4
@@ -133,7 +134,7 @@ class Layout:
         else:
             stage.SetPopulationMask(self.mask.GetUnion(Usd.StagePopulationMask(roots)))
             if widen:
-                stage.ExpandPopulationMask()
+                self.widen_shown(stage)
         self.shown = block
 
     def widen_shown(self, stage):
@@ -160,10 +161,6 @@ class Layout:
     def blocks_of(self, process):
         """The blocks `process` reads, in order."""
         return [k for k in range(len(self.blocks)) if self.owner(k) == process]
-
-    def roots_of(self, blocks):
-        """The root paths of `blocks`."""
-        return {p for k in blocks for p in self.blocks[k]}
 
     def block_of(self, path):
         """The block of the root at or above `path` (an Sdf.Path), or None

@@ -1195,37 +1195,34 @@ class SceneReader:
         run of sibling units ends where one root's subtree does. A root
         the whole walk does not reach plans nothing: no prim on the stage,
         or it or an ancestor left out by the walk's predicate (inactive,
-        undefined, abstract)."""
-        starts = []
+        undefined, abstract). Roots that share an ancestor share its
+        `Pending`, as in the whole walk, so its state is read once."""
+        starts, above = [], {}
         for path in paths:
             prim = self.stage.GetPrimAtPath(path)
-            if prim and self._walked(prim):
-                starts.append((prim, self.entry_above(prim)))
+            entry = self.entry_above(prim, above) if prim and Usd.PrimDefaultPredicate(prim) else None
+            if entry is not None:
+                starts.append((prim, entry))
         return self._plan(starts, search, None)
 
-    @staticmethod
-    def _walked(prim):
-        """Whether the walk from the pseudo-root (`Usd.PrimDefaultPredicate`)
-        reaches `prim`: it and each of its ancestors pass."""
-        while prim and not prim.IsPseudoRoot():
-            if not Usd.PrimDefaultPredicate(prim):
-                return False
-            prim = prim.GetParent()
-        return True
-
-    def entry_above(self, prim):
+    def entry_above(self, prim, above=None):
         """The walk's stack entry of `prim`'s parent, when nothing above
         `prim` draws (its ancestors only group): each ancestor `Pending`,
-        from the pseudo-root down, as `plan_stage` leaves them."""
-        ancestors = []
-        p = prim.GetParent()
-        while p and not p.IsPseudoRoot():
-            ancestors.append(p)
-            p = p.GetParent()
-        entry = (self.state_above(self.stage.GetPseudoRoot(), False), False, False)
-        for a in reversed(ancestors):
-            entry = Pending(a, self.kind(a), entry)
-        return entry
+        from the pseudo-root down, as `plan_stage` leaves them; None when
+        an ancestor fails the walk's predicate. `above`: the entries made
+        so far, by the path of the prim they are the entry of."""
+        above = {} if above is None else above
+        parent = prim.GetParent()
+        key = parent.GetPath()
+        if key not in above:
+            if parent.IsPseudoRoot():
+                above[key] = (self.state_above(parent, False), False, False)
+            elif not Usd.PrimDefaultPredicate(parent):
+                above[key] = None
+            else:
+                up = self.entry_above(parent, above)
+                above[key] = None if up is None else Pending(parent, self.kind(parent), up)
+        return above[key]
 
     def forget_transforms(self):
         """Empties the frames' XformCaches: a read in parts composes another
@@ -2201,9 +2198,9 @@ class PartReader:
     # its next block while the bridge reads its own.
     SLOTS = 16
 
-    def __init__(self, path, layout, who, times, exclude, colors, search):
+    def __init__(self, path, layout, who, times, colors, search):
         self.path, self.layout, self.who, self.times = path, layout, who, times
-        self.exclude, self.colors, self.search = list(exclude), colors, search
+        self.colors, self.search = colors, search
         self.asset_paths = list(composition.OPTIONS.asset_paths)
         self.blocks = layout.blocks_of(who)
         self.items = None
@@ -2227,14 +2224,15 @@ class PartReader:
             stage = open_stage(self.path, Usd.Stage.LoadAll, layout.mask)
         else:
             stage = open_stage(self.path, Usd.Stage.LoadNone)
-        reader = SceneReader(stage, self.times, None, self.exclude)
+        # Nothing of the rig lies in a worker's blocks (read_in_parts).
+        reader = SceneReader(stage, self.times, None, [])
         reader.colors = self.colors
         for k in self.blocks:
             # The materials its review colours look up.
             layout.show(stage, k, self.colors)
             reader.forget_transforms()
             search = RigSearch() if self.search else None
-            jobs = reader.without(reader.plan_roots(layout.blocks[k], search), self.exclude)
+            jobs = reader.plan_roots(layout.blocks[k], search)
             end = {"block": k, "end": True, "rig": search.paths() if search is not None else [], "handback": False}
             if end["rig"] or any(not isinstance(j, Chunk) for j in jobs):
                 end["handback"] = True
@@ -2285,7 +2283,7 @@ def read_in_parts(out, stage, layout, path, times, camera, colors, info, w):
     sequences = []
     try:
         for who in range(1, layout.processes):
-            part = PartReader(path, layout, who, times, [], colors, camera is None)
+            part = PartReader(path, layout, who, times, colors, camera is None)
             sequences.append(workers.InSequence(part, PartReader.ITEMS, PartReader.SLOTS))
         return _read_in_parts(out, stage, layout, path, times, camera, colors, info, w, sequences)
     finally:
@@ -2311,11 +2309,15 @@ def _read_in_parts(out, stage, layout, path, times, camera, colors, info, w, seq
     skeleton = [job for block, job in reader.by_block(reader.without(skeleton, rig_prims), layout) if block is None]
     errors, layers = [composition.sort_errors(stage)], used_layers(stage)
 
+    settled = []
+
     def settle_rig(found_in_block):
         # A stereo camera inside the set: the whole stage's search says
-        # what the read is (several cameras, most often: an error).
-        if found_in_block and camera is None:
+        # what the read is (several cameras, most often: an error). Asked
+        # once: it searched every block.
+        if found_in_block and camera is None and not settled:
             find_rig(open_stage(path), path, None)
+            settled.append(True)
 
     def plan_block(k):
         # A block's plan walks its roots only, so the mask need not be
