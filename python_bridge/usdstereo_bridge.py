@@ -869,9 +869,12 @@ class SceneReader:
             # TransformMightBeTimeVarying (the ops in xformOpOrder) only when
             # an authored op may vary at all: most prims have none. A clip
             # may animate an op whose attribute no layer of the prim holds.
+            # Without an xformOpOrder among its opinions a prim has no ops
+            # (the attribute has no fallback), so its names are not scanned
+            # (a production mesh has a dozen, none an op).
             if clipped:
                 varies = prim.IsA(UsdGeom.Xformable) and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
-            else:
+            elif "xformOpOrder" in names:
                 for n in names:
                     if n.startswith("xformOp:") and prim.GetAttribute(n).ValueMightBeTimeVarying():
                         varies = UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
@@ -949,14 +952,16 @@ class SceneReader:
             for cache in self.caches:
                 cache.Clear()
 
-        caches = self.caches if varies else self.caches[:1]
+        if not varies:
+            cache = self.caches[0]
+            matrix = cache.GetLocalToWorldTransform(prim) if root is None else cache.ComputeRelativeTransform(prim, root)[0]
+            return Track(np.array(matrix, dtype=np.float64))
         if root is None:
-            matrices = [cache.GetLocalToWorldTransform(prim) for cache in caches]
+            matrices = [cache.GetLocalToWorldTransform(prim) for cache in self.caches]
         else:
-            matrices = [cache.ComputeRelativeTransform(prim, root)[0] for cache in caches]
+            matrices = [cache.ComputeRelativeTransform(prim, root)[0] for cache in self.caches]
         # One conversion of the frames' Gf matrices, not one a frame.
-        frames = np.array(matrices, dtype=np.float64)
-        return Track(frames=frames) if varies else Track(frames[0])
+        return Track(frames=np.array(matrices, dtype=np.float64))
 
     # -- traversal
 
@@ -1464,8 +1469,8 @@ class SceneReader:
         only below it is read here, and left to the bridge, what it
         captured taken back, if one of them must stream its frames."""
         prim, kind, parent = unit
-        if isinstance(parent, Pending):
-            parent, pruned = self.pending_state(parent)
+        if parent.__class__ is Pending:
+            parent, pruned = parent.resolved or self.pending_state(parent)
             if pruned:
                 return
         path = prim.GetPath().pathString
@@ -1663,23 +1668,31 @@ class SceneReader:
             return points[i]
         return points
 
-    MESH_ATTRIBUTES = ("points", "faceVertexCounts", "faceVertexIndices", "holeIndices")
-
     def add_mesh(self, prim, path, points, names):
         # Only the attributes in `names` (authored) are read; the others are
         # the schema's fallbacks: no points or topology (nothing drawn), no
         # holes, right-handed.
-        attrs = [prim.GetAttribute(n) if n in names else None for n in self.MESH_ATTRIBUTES]
-        left_handed = "orientation" in names and prim.GetAttribute("orientation").Get() == UsdGeom.Tokens.leftHanded
+        # Spelled out, not a loop over the names: this runs once per mesh
+        # of a set, and in Python 3.11 each comprehension is a call.
+        attribute = prim.GetAttribute
+        attrs = (attribute("points") if "points" in names else None,
+                 attribute("faceVertexCounts") if "faceVertexCounts" in names else None,
+                 attribute("faceVertexIndices") if "faceVertexIndices" in names else None,
+                 attribute("holeIndices") if "holeIndices" in names else None)
+        left_handed = "orientation" in names and attribute("orientation").Get() == UsdGeom.Tokens.leftHanded
         color = self.display_color(prim)
         if points is None and not _any_varies(attrs):
             # Static (most meshes): each attribute read once, straight into
             # the batch (the layers of the general case below cost a fifth
             # of a plain mesh's read).
             t = self.time_codes[0]
-            pts, counts, indices, holes = [None if a is None else a.Get(t) for a in attrs]
+            pts, counts, indices, holes = attrs
+            if pts is None or counts is None or indices is None:
+                return []
+            pts, counts, indices = pts.Get(t), counts.Get(t), indices.Get(t)
             if pts is None or counts is None or indices is None or len(counts) == 0 or len(pts) == 0:
                 return []
+            holes = None if holes is None else holes.Get(t)
             data = (np.asarray(pts, dtype=np.float32).reshape(-1, 3), np.asarray(counts, dtype=np.int32),
                     np.asarray(indices, dtype=np.int32), NO_HOLES if holes is None else np.asarray(holes, dtype=np.int32))
             return [(self._emit_mesh(path, color, left_handed, data, None), None, None)]
@@ -1873,15 +1886,21 @@ class SceneReader:
             # It waits in the batch: a frame lent by a worker's slot
             # (`workers.in_order(..., borrowed=True)`) would not last. (A
             # chunk's meshes are read on one frame, never lent.)
-            data = _owned(data)
+            pts, counts, indices, holes = _owned(data)
         b = self.batch
         b["paths"].append(path)
         b["colors"].append(color)
         b["left_handed"].append(left_handed)
         b["placed_once"].append(self.placing_once)
-        for (name, length), a in zip(MESH_BLOCK_FIELDS, data):
-            b[name].append(a)
-            b[length].append(len(a))
+        # MESH_BLOCK_FIELDS, spelled out (once per mesh of a set).
+        b["points"].append(pts)
+        b["n_points"].append(len(pts))
+        b["counts"].append(counts)
+        b["n_counts"].append(len(counts))
+        b["indices"].append(indices)
+        b["n_indices"].append(len(indices))
+        b["holes"].append(holes)
+        b["n_holes"].append(len(holes))
         b["bytes"] += size
         if animated is STREAMED:
             assert not capturing, "a streamed mesh is read by the bridge itself"
