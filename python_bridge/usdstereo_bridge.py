@@ -41,6 +41,7 @@ from pxr import Gf, Plug, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt  # noqa: E402
 
 import drawn  # noqa: E402
 import parts  # noqa: E402
+import shared_assets  # noqa: E402
 import skinning  # noqa: E402
 import workers  # noqa: E402
 
@@ -71,6 +72,9 @@ MESH_BATCH_BYTES = 2 << 20
 # in parts, 13 MB more than this (237 against 224 MB, bridge and worker);
 # 256 saved 1 MB more.
 XFORM_CACHE_PRIMS = 1024
+# Placements of shared assets (SceneReader.visit_shared) waiting to be sent
+# at most, about: a thousandth of bench h's, a few MB when they move.
+SHARED_PLACEMENTS_BATCH = 2048
 # `_emit_mesh`'s mark for a mesh whose per-frame points follow its batch.
 STREAMED = object()
 _END = object()
@@ -822,6 +826,15 @@ class SceneReader:
         # A read in parts: composes the block of a prim a worker left to
         # this process (`replay`).
         self.load_for = None
+        # Placements that share an asset (shared_assets.py): the keys, a
+        # `SharedAssets`, when the read shares any (`read_scene`); the keys
+        # the plan has met; its shared jobs (path -> key); and per key the
+        # items of its asset relative to a placement, or None where it
+        # cannot share (`shared_items`).
+        self.sharing = None
+        self.shared_seen = set()
+        self.shared_jobs = {}
+        self.shared_relative = {}
         self._new_batch()
 
     def display_color(self, prim):
@@ -1067,6 +1080,9 @@ class SceneReader:
         `suffix` the label of `prim` (its path below the root). True when
         its children are not to be visited (they were drawn through it)."""
         _, vis, varies, _ = state
+        if root is None and self.shared_jobs and path in self.shared_jobs:
+            self.visit_shared(prim, path, state, names, items)
+            return True
         if kind.point_instancer:
             items.extend(self.instancer_items(prim, root, vis, suffix, varies))
             return True
@@ -1084,6 +1100,52 @@ class SceneReader:
             self.skinning.add_root(prim)
             self.skel_roots = True
         return False
+
+    def visit_shared(self, prim, path, state, names, items):
+        """`visit` for a placement whose asset an earlier one shares (the
+        plan's `shared_jobs`): the asset's items relative to a placement
+        (`shared_items`), each placed by this one's transform and seen where
+        both it and the item are visible, as an instance's are. Where the
+        asset cannot share, or this placement is under value clips or holds
+        a prim the read leaves out (the rig's), its subtree is walked from
+        its state as any other's is."""
+        _, vis, varies, clipped = state
+        relative = None if clipped or any(e.startswith(path + "/") for e in self.exclude) \
+            else self.shared_items(self.shared_jobs[path], prim)
+        if relative is None:
+            self.collect(prim, False, items, root_state=state)
+            return
+        placed = composed_with(self.placed_transform(prim, path, None, varies, names))
+        for mesh, rel, v, sub in relative:
+            items.append((mesh, placed(rel), both(v, vis), path + sub))
+        self.stats["shared_placements"] = self.stats.get("shared_placements", 0) + 1
+        # Its placements add no mesh to the batch, which flushes by its
+        # meshes' bytes: sent by their count instead, so that no more than
+        # a batch of them waits here (an animated one holds its frames).
+        if items is self.placed and len(items) >= SHARED_PLACEMENTS_BATCH:
+            self.flush_batch()
+
+    def shared_items(self, key, prim):
+        """The items (mesh id, transform relative to the placement,
+        visibility, label below it) of the asset of the placements of `key`,
+        read once, below `prim` (one of them), as from a placement visible,
+        not moving and of the default purpose: what the placement's own
+        state does is applied by `visit_shared`. None, for every placement
+        of the key, when the asset cannot share: it holds a SkelRoot (UsdSkel
+        binds per placement), a clip set, or a prim that resets the transform
+        stack (its place does not follow the placement's)."""
+        if key in self.shared_relative:
+            return self.shared_relative[key]
+        relative = None
+        below = iter(Usd.PrimRange(prim, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
+        next(below)  # the placement itself: its own transform is its own
+        if not any(self.kind(p).skel_root or p.HasAuthoredMetadata("clips")
+                   or (self.kind(p).xformable and UsdGeom.Xformable(p).GetResetXformStack()) for p in below):
+            neutral = self.state_above(self.stage.GetPseudoRoot(), False)
+            relative = self.collect(prim, False, [], root_state=neutral, frame_root=prim)
+            self.stats["shared_assets"] = self.stats.get("shared_assets", 0) + 1
+        self.shared_relative[key] = relative
+        return relative
 
     def deforms_inside(self, instance):
         """Whether UsdSkel deforms anything of `instance` (it is a SkelRoot,
@@ -1264,6 +1326,10 @@ class SceneReader:
         # The chunk of the last unit met, and its prim, which the prims
         # below it (met next) belong to.
         unit_chunk = unit_prim = None
+        # Placements that share an asset (`sharing`, None when nothing is
+        # shared): the keys met so far, and the depth of the open prim with
+        # arcs below which no prim has a key.
+        sharing, shared_seen, arcs_at = self.sharing, self.shared_seen, None
         it = iter(Usd.PrimRange.PreAndPostVisit(root, Usd.PrimDefaultPredicate))
         # Looked up once: the loop runs two to three times a prim.
         post_visit, push, pop = it.IsPostVisit, stack.append, stack.pop
@@ -1291,11 +1357,26 @@ class SceneReader:
                 push(top)
                 continue
             depth = len(stack)
+            groups = not (kind.gprim or kind.point_instancer or kind.skel_root or instance)
+            # A placement whose asset an earlier one shares (shared_assets)
+            # is a job of its own, like an instance.
+            shared = False
+            if arcs_at is not None and depth <= arcs_at:
+                arcs_at = None
+            if sharing is not None and groups and (top.__class__ is Pending or not (top[1] or top[2])):
+                if arcs_at is None:
+                    # Below a prim with arcs nothing shares: not looked up.
+                    key, arcs = sharing.key(prim.GetPath())
+                    if arcs:
+                        arcs_at = depth
+                    if key is not None:
+                        shared = key in shared_seen
+                        shared_seen.add(key)
             if top.__class__ is Pending:
                 # Below a prim that only groups: a plain gprim or another
                 # grouping prim waits for the readers; anything else has
                 # the states above it read now.
-                if kind.gprim and not instance or not (kind.point_instancer or kind.skel_root or instance):
+                if (kind.gprim and not instance or groups) and not shared:
                     parent_state, under_skel, pruned = top, False, False
                 else:
                     # Its state (and its Pending ancestors') read now, never
@@ -1321,15 +1402,16 @@ class SceneReader:
                 continue
             if last_unit is not None and depth <= last_unit:
                 last_unit = None  # the last unit's next sibling is not a unit
-            if not (under_skel or kind.gprim or kind.point_instancer or kind.skel_root or instance):
+            if groups and not under_skel and not shared:
                 push(Pending(prim, kind, top))
                 continue
             path = prim.GetPath().pathString
             state, verdict, names = self._filter(prim, path, kind, parent_state, None)
-            own_job = verdict is VISIT and (kind.gprim or kind.point_instancer or kind.skel_root or instance)
+            own_job = verdict is VISIT and (not groups or shared)
             # Nothing below is planned: hidden, or read with the job (a
-            # point instancer's prototypes, an instance's prototype).
-            closed = verdict is PRUNE or (own_job and (kind.point_instancer or instance))
+            # point instancer's prototypes, an instance's prototype, a
+            # shared asset).
+            closed = verdict is PRUNE or (own_job and (kind.point_instancer or instance or shared))
             push((state, under_skel or kind.skel_root, closed))
             if closed and search is None:
                 it.PruneChildren()
@@ -1337,6 +1419,8 @@ class SceneReader:
                 if chunk:
                     jobs.append(chunk)
                     chunk = Chunk()
+                if shared:
+                    self.shared_jobs[path] = key
                 jobs.append((prim, path, kind, state, names))
         return chunk, fork_at
 
@@ -2436,6 +2520,38 @@ def _read_in_parts(out, stage, layout, path, times, camera, colors, info, w, seq
     return reader
 
 
+# "0": no placements share their asset (shared_assets.py), every one read
+# on its own (for a comparison, or should the key ever be wrong).
+SHARED_ASSETS_VARIABLE = "USDSTEREO_SHARED_ASSETS"
+
+
+def _roots_repeat(stage, layout):
+    """Whether two of the placements a read in parts would read share an
+    asset (`shared_assets`): the roots of `layout` and the prims of the
+    set's skeleton (`stage`, as `open_in_parts` opened it) that may have a
+    key, which are those a whole read's plan asks about. Such a set is read
+    whole, each asset once; one whose placements all differ, in parts."""
+    sharing = shared_assets.SharedAssets(stage.GetLayerStack())
+    seen = set()
+
+    def repeats(path):
+        key, arcs = sharing.key(path)
+        if key is not None:
+            if key in seen:
+                return True, arcs
+            seen.add(key)
+        return False, arcs
+    it = iter(Usd.PrimRange(stage.GetPseudoRoot(), parts.SKELETON_PREDICATE))
+    for prim in it:
+        repeated, arcs = repeats(prim.GetPath())
+        if repeated:
+            return True
+        if arcs:
+            it.PruneChildren()  # nothing below a prim with arcs has a key
+    # A masked stage holds none of its roots.
+    return layout.mask is not None and any(repeats(p)[0] for block in layout.blocks for p in block)
+
+
 def read_scene(out, request):
     _LAST_READ.clear()
     t_start = time.perf_counter()
@@ -2447,8 +2563,14 @@ def read_scene(out, request):
                 and not request.get("include_generated") and not composition.OPTIONS.strict
                 and not composition.OPTIONS.variants and workers.processes() > 1
                 and workers.Zygote.running() is not None)
+    colors = request.get("display_colors", True) is not False
+    # Review colours follow material bindings and primvars that a placement
+    # and its ancestors hand down: a read with them shares no asset.
+    sharing = not colors and not request.get("include_generated") and os.environ.get(SHARED_ASSETS_VARIABLE) != "0"
     if in_parts:
         stage, layout = open_in_parts(path, workers.processes(), request.get("camera"))
+        if layout is not None and sharing and _roots_repeat(stage, layout):
+            stage, layout = open_stage(path), None
     else:
         stage, layout = open_stage(path), None
     # The shot's own default prim (before any layers are composed over it):
@@ -2481,7 +2603,6 @@ def read_scene(out, request):
         protocol.send(out, {"type": "done", "stats": {"geometry": False, "seconds": time.perf_counter() - t_start}})
         return
     shared_before = protocol.shared_blobs_sent()
-    colors = request.get("display_colors", True) is not False
 
     def read():
         nonlocal stage, layout
@@ -2498,6 +2619,8 @@ def read_scene(out, request):
         reader = SceneReader(stage, times, out, [])
         reader.include_generated = bool(request.get("include_generated"))
         reader.colors = colors
+        if sharing:
+            reader.sharing = shared_assets.SharedAssets(stage.GetLayerStack())
         # The rig comes before any geometry. Without --camera it is searched
         # for in the walk that plans the read (one walk of the stage, not
         # two), and what lies below it is left out of the plan.

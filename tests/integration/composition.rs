@@ -435,13 +435,16 @@ fn read_in_parts_gives_what_one_process_reads(references: bool) {
     let set = PathBuf::from(v["set"].as_str().unwrap());
     let frames = ["--frames", "1001:1012"];
     let reference = reference(&set, &frames);
+    // The set's 200 placements share 4 assets: read so, it is read whole,
+    // each asset once (python_bridge/shared_assets.py). Each placement is
+    // read on its own here, so that the set is read in parts.
     let run = |stage: &Path, processes: &str| -> (Run, Vec<u8>, Vec<u8>) {
         let name = stage.file_stem().unwrap().to_string_lossy().into_owned();
         let out = dir.path().join(format!("{name}.p{processes}.stereo.usda"));
         let report = dir.path().join(format!("{name}.p{processes}.json"));
         let r = usdstereo_env(
             ["annotate", &s(stage), frames[0], frames[1], "-o", &s(&out), "--report", &s(&report), "-v"],
-            &[("USDSTEREO_BRIDGE_PROCESSES", processes)],
+            &[("USDSTEREO_BRIDGE_PROCESSES", processes), ("USDSTEREO_SHARED_ASSETS", "0")],
         );
         r.ok();
         (r, std::fs::read(&out).unwrap(), std::fs::read(&report).unwrap())
@@ -459,7 +462,7 @@ fn read_in_parts_gives_what_one_process_reads(references: bool) {
             // fails as one process reading the whole stage fails.
             let fails = |processes: &str| {
                 let r = usdstereo_env(["annotate", &s(path), frames[0], frames[1], "-o", &s(&dir.path().join("two.usda"))],
-                                      &[("USDSTEREO_BRIDGE_PROCESSES", processes)]);
+                                      &[("USDSTEREO_BRIDGE_PROCESSES", processes), ("USDSTEREO_SHARED_ASSETS", "0")]);
                 assert_eq!(r.code, 2, "{name}, {processes} processes: {}", r.stderr);
                 r.stderr
             };
@@ -503,6 +506,66 @@ fn read_in_parts_gives_what_one_process_reads(references: bool) {
             "missing" => assert_eq!(warnings(&one).iter().filter(|w| w.contains("missing.usdc")).count(), 2, "{:?}", warnings(&one)),
             "skeleton" => assert!(read_stats(&one.stderr)["meshes"].as_u64().unwrap() < 600, "the hidden district still counts"),
             _ => {}
+        }
+    }
+}
+
+/// Placements that share an asset (python_bridge/shared_assets.py: the
+/// same references or payload, variant selections and nothing else of
+/// their own but their place and state) are read once per asset and each
+/// placed by its own transform and visibility. The layout set's 200
+/// placements of 4 assets, as payloads and as references, and every shot
+/// over it that makes some placements differ (a child of their own, a
+/// point instancer or a moving mesh inside, a missing asset, another `lod`
+/// variant, a stereo camera inside, a hidden district, overrides below
+/// placements of one asset that differ in one layer) give, read so with
+/// one process and with two, the layer and report bytes and the warnings
+/// of a read of every placement on its own (`USDSTEREO_SHARED_ASSETS=0`).
+#[test]
+fn placements_that_share_an_asset_give_what_each_read_alone_gives() {
+    for references in [false, true] {
+        let dir = tempdir();
+        let mut args = vec![s(dir.path()), "--placements".into(), "200".into()];
+        if references {
+            args.push("--references".into());
+        }
+        let v = py_json("tests/support/make_layout_set.py", args);
+        let frames = ["--frames", "1001:1012"];
+        let run = |stage: &Path, processes: &str, shared: &str| -> (Run, Vec<u8>, Vec<u8>) {
+            let name = stage.file_stem().unwrap().to_string_lossy().into_owned();
+            let out = dir.path().join(format!("{name}.p{processes}.s{shared}.stereo.usda"));
+            let report = dir.path().join(format!("{name}.p{processes}.s{shared}.json"));
+            let r = usdstereo_env(
+                ["annotate", &s(stage), frames[0], frames[1], "-o", &s(&out), "--report", &s(&report), "-v"],
+                &[("USDSTEREO_BRIDGE_PROCESSES", processes), ("USDSTEREO_SHARED_ASSETS", shared)],
+            );
+            r.ok();
+            (r, std::fs::read(&out).unwrap(), std::fs::read(&report).unwrap())
+        };
+        let warnings = |r: &Run| -> Vec<String> { r.stderr.lines().filter(|l| l.starts_with("usdstereo: warning")).map(String::from).collect() };
+        let mut cases = vec![("set".to_string(), PathBuf::from(v["set"].as_str().unwrap()))];
+        cases.extend(v["parts"].as_object().unwrap().iter().map(|(k, p)| (k.clone(), PathBuf::from(p.as_str().unwrap()))));
+        for (name, path) in cases.iter().filter(|(name, _)| name != "two_rigs") {
+            let what = format!("{name} ({})", if references { "references" } else { "payloads" });
+            let (alone, layer, report) = run(path, "1", "0");
+            let alone_stats = read_stats(&alone.stderr);
+            assert!(alone_stats.get("shared_placements").is_none(), "{what}: shared with USDSTEREO_SHARED_ASSETS=0");
+            for processes in ["1", "2"] {
+                let (shared, shared_layer, shared_report) = run(path, processes, "1");
+                let stats = read_stats(&shared.stderr);
+                assert!(stats.get("parts").is_none(), "{what}, {processes} processes: a set that shares its assets was read in parts: {stats}");
+                let count = |key: &str| stats.get(key).and_then(Value::as_u64).unwrap_or(0);
+                // 200 placements of 4 assets (in 8 ways, with another lod),
+                // a few made to differ, a hidden district's 20 not placed.
+                assert!(count("shared_placements") >= 150, "{what}, {processes} processes: {stats}");
+                assert!(count("shared_assets") == if name == "variants" { 8 } else { 4 }, "{what}, {processes} processes: {stats}");
+                // Each asset is sent once more, to be shared; every
+                // placement of a mesh is sent as before.
+                assert_eq!(stats["placements"], alone_stats["placements"], "{what}, {processes} processes: the placements differ");
+                assert!(shared_layer == layer, "{what}, {processes} processes: the layer differs from every placement's read on its own");
+                assert!(shared_report == report, "{what}, {processes} processes: the report differs from every placement's read on its own");
+                assert_eq!(warnings(&shared), warnings(&alone), "{what}, {processes} processes: the warnings differ");
+            }
         }
     }
 }

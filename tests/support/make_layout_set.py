@@ -40,7 +40,13 @@ k // 32, the worker's when that is odd):
   set (the rig is not found outside it: the stage is read whole);
 - two_rigs.usda: the shot's stereo camera and a second one inside
   placement 41 (several cameras, which the whole stage's search reports,
-  found by a worker's walk of its block).
+  found by a worker's walk of its block);
+- variants.usda: every third placement from the second on selects its
+  asset's low `lod` (placements of one asset that share it two ways,
+  python_bridge/shared_assets.py);
+- overrides.usda: placements 40 to 43 hold a box of their own and 44 to
+  47 hide their asset's geometry (placements of one asset that differ
+  below them, in one layer: none of them shares it).
 
     .venv/bin/python tests/support/make_layout_set.py OUT_DIR --placements 200 [--references]
 
@@ -172,13 +178,30 @@ def parts_cases(out, placements, references):
         cam.specifier = Sdf.SpecifierDef
         cam.referenceList.Prepend(Sdf.Reference("./shot_camera.usda", "/World/StereoCam"))
 
+    def variants(layer):
+        # Every third placement from the second on selects its asset's
+        # low `lod`: the same asset in two ways.
+        for k in range(1, placements, 3):
+            Sdf.CreatePrimInLayer(layer, placement(k)).variantSelections["lod"] = "low"
+
+    def overrides(layer):
+        # Placements 40 to 43 hold a box of their own, 44 to 47 hide their
+        # asset's geometry: placements of one asset (k % 4) that differ
+        # below them, in one layer.
+        for k in range(40, 48):
+            if k < 44:
+                box(layer, placement(k) + "/Extra")
+            else:
+                Sdf.AttributeSpec(Sdf.CreatePrimInLayer(layer, placement(k) + "/geo"), "visibility", T.Token).default = "invisible"
+
     def two_rigs(layer):
         cam = Sdf.CreatePrimInLayer(layer, placement(41) + "/Rig")
         cam.specifier = Sdf.SpecifierDef
         cam.referenceList.Prepend(Sdf.Reference("./shot_camera.usda", "/World/StereoCam"))
 
     for name, write in (("skeleton", skeleton), ("instancer", instancer), ("alone", alone), ("missing", missing),
-                        ("pebbles", pebbles), ("rig", rig), ("two_rigs", two_rigs)):
+                        ("pebbles", pebbles), ("rig", rig), ("two_rigs", two_rigs), ("variants", variants),
+                        ("overrides", overrides)):
         case(name, write)
     return cases
 
