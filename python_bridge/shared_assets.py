@@ -81,13 +81,14 @@ class SharedAssets:
         and the caller need not ask)."""
         if not self.enabled:
             return None, False
-        parts, arcs, shareable = [], False, True
+        parts, arcs, assets, shareable = [], False, False, True
         for layer in self.layers:
             spec = layer.GetPrimAtPath(path)
             if spec is None:
                 continue
             info = spec.ListInfoKeys()
             refs, payloads = "references" in info, "payload" in info
+            assets = assets or refs or payloads
             arcs = arcs or refs or payloads or bool(spec.variantSets) or any(k in info for k in _ANCESTOR_ARCS)
             if not shareable:
                 continue
@@ -101,7 +102,7 @@ class SharedAssets:
             selections = tuple(sorted(spec.variantSelections.items())) if "variantSelection" in info else ()
             parts.append((layer.identifier, spec.GetInfo("references") if refs else None,
                           spec.GetInfo("payload") if payloads else None, selections))
-        if not (arcs and shareable) or not self._ancestors_plain(path.GetParentPath()):
+        if not (assets and shareable) or not self._ancestors_plain(path.GetParentPath()):
             return None, arcs
         return tuple(parts), True
 
