@@ -2525,31 +2525,30 @@ def _read_in_parts(out, stage, layout, path, times, camera, colors, info, w, seq
 SHARED_ASSETS_VARIABLE = "USDSTEREO_SHARED_ASSETS"
 
 
-def _roots_repeat(stage, layout):
-    """Whether two of the placements a read in parts would read share an
-    asset (`shared_assets`): the roots of `layout` and the prims of the
-    set's skeleton (`stage`, as `open_in_parts` opened it) that may have a
-    key, which are those a whole read's plan asks about. Such a set is read
-    whole, each asset once; one whose placements all differ, in parts."""
+def _shares_enough(stage, layout):
+    """Whether a set a read in parts would cut (`layout`, on `stage` as
+    `open_in_parts` opened it) is read whole, its placements sharing their
+    assets (`shared_assets`): when at least half of its prims with a key
+    repeat an earlier one's. They are the roots of `layout` and the prims
+    of the set's skeleton that may have a key, which are those a whole
+    read's plan asks about. A set of few repeats is read in parts, each
+    placement on its own: a whole read would hold the whole stage while
+    reading most of it (ARCHITECTURE.md, "Placements that share an
+    asset")."""
     sharing = shared_assets.SharedAssets(stage.GetLayerStack())
-    seen = set()
-
-    def repeats(path):
-        key, arcs = sharing.key(path)
-        if key is not None:
-            if key in seen:
-                return True, arcs
-            seen.add(key)
-        return False, arcs
+    keys = []
     it = iter(Usd.PrimRange(stage.GetPseudoRoot(), parts.SKELETON_PREDICATE))
     for prim in it:
-        repeated, arcs = repeats(prim.GetPath())
-        if repeated:
-            return True
+        key, arcs = sharing.key(prim.GetPath())
+        if key is not None:
+            keys.append(key)
         if arcs:
             it.PruneChildren()  # nothing below a prim with arcs has a key
-    # A masked stage holds none of its roots.
-    return layout.mask is not None and any(repeats(p)[0] for block in layout.blocks for p in block)
+    if layout.mask is not None:
+        # A masked stage holds none of its roots.
+        keys.extend(key for key in (sharing.key(p)[0] for block in layout.blocks for p in block) if key is not None)
+    repeats = len(keys) - len(set(keys))
+    return repeats > 0 and 2 * repeats >= len(keys)
 
 
 def read_scene(out, request):
@@ -2559,19 +2558,28 @@ def read_scene(out, request):
     # A set is composed in parts (parts.py) when nothing asks
     # for the whole stage before its read: no layers composed over it, no
     # --strict or --variant (both ask every prim), and geometry read.
-    in_parts = (request.get("geometry", True) is not False and not request.get("layers")
+    cuttable = (request.get("geometry", True) is not False and not request.get("layers")
                 and not request.get("include_generated") and not composition.OPTIONS.strict
-                and not composition.OPTIONS.variants and workers.processes() > 1
-                and workers.Zygote.running() is not None)
+                and not composition.OPTIONS.variants)
+    in_parts = cuttable and workers.processes() > 1 and workers.Zygote.running() is not None
     colors = request.get("display_colors", True) is not False
     # Review colours follow material bindings and primvars that a placement
     # and its ancestors hand down: a read with them shares no asset.
     sharing = not colors and not request.get("include_generated") and os.environ.get(SHARED_ASSETS_VARIABLE) != "0"
     if in_parts:
         stage, layout = open_in_parts(path, workers.processes(), request.get("camera"))
-        if layout is not None and sharing and _roots_repeat(stage, layout):
-            stage, layout = open_stage(path), None
+        if layout is not None and sharing:
+            sharing = _shares_enough(stage, layout)
+            if sharing:
+                stage, layout = open_stage(path), None
     else:
+        if sharing and cuttable:
+            # Shared or not as a read by several processes would be (the
+            # same bytes whatever their number): a set they would cut
+            # shares only if enough of its placements repeat.
+            probe, probe_layout = open_in_parts(path, 2, request.get("camera"))
+            sharing = probe_layout is None or _shares_enough(probe, probe_layout)
+            del probe, probe_layout
         stage, layout = open_stage(path), None
     # The shot's own default prim (before any layers are composed over it):
     # every layer the tool writes names it too.

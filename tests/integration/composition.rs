@@ -521,6 +521,7 @@ fn read_in_parts_gives_what_one_process_reads(references: bool) {
 /// placements of one asset that differ in one layer) give, read so with
 /// one process and with two, the layer and report bytes and the warnings
 /// of a read of every placement on its own (`USDSTEREO_SHARED_ASSETS=0`).
+/// A set of few repeats is read in parts and shares nothing.
 #[test]
 fn placements_that_share_an_asset_give_what_each_read_alone_gives() {
     for references in [false, true] {
@@ -568,6 +569,23 @@ fn placements_that_share_an_asset_give_what_each_read_alone_gives() {
             }
         }
     }
+    // 200 placements of 150 assets: a quarter repeat. Read whole, the set
+    // would hold the whole stage while reading most of it: it is read in
+    // parts by two processes, and by one as a whole stage, each placement
+    // on its own both ways, the same bytes.
+    let dir = tempdir();
+    let v = py_json("tests/support/make_layout_set.py", [s(dir.path()), "--placements".into(), "200".into(), "--assets".into(), "150".into()]);
+    let set = PathBuf::from(v["set"].as_str().unwrap());
+    let read = |processes: &str| -> (Value, Vec<u8>) {
+        let out = dir.path().join(format!("few.p{processes}.stereo.usda"));
+        let r = usdstereo_env(["annotate", &s(&set), "--frames", "1001:1012", "-o", &s(&out), "-v"], &[("USDSTEREO_BRIDGE_PROCESSES", processes)]);
+        r.ok();
+        (read_stats(&r.stderr), std::fs::read(&out).unwrap())
+    };
+    let ((one, one_layer), (two, two_layer)) = (read("1"), read("2"));
+    assert!(one.get("shared_placements").is_none() && two.get("shared_placements").is_none(), "few repeats shared: {one} {two}");
+    assert!(two["parts"].as_u64().is_some_and(|n| n >= 7), "few repeats, 2 processes: not read in parts: {two}");
+    assert!(one_layer == two_layer, "few repeats: the layers of one and two processes differ");
 }
 
 /// The workers of a read in parts compose, and a fork of a process that

@@ -52,6 +52,8 @@ k // 32, the worker's when that is odd):
 
 With `--references` every placement references its asset instead (a set
 as a studio's is, bench case f): it is then cut by population masks.
+With `--assets N` the placements are of N assets (placement k of asset
+k % N), not 4.
 
 Prints {"set": path, "instanced": path, "moving": N} and, with
 --placements, "parts": {name: path}."""
@@ -213,7 +215,8 @@ def main():
     shot = os.path.join(out, "shot_camera.usda")
     make_scenes.write_shot(shot)
     scene = os.path.join(out, "scene_h.usdc")
-    make_scenes.write_layout_set(scene, "shot_camera.usda", ASSETS, count, MESHES, MOVING_EVERY)
+    assets = int(sys.argv[sys.argv.index("--assets") + 1]) if "--assets" in sys.argv else ASSETS
+    make_scenes.write_layout_set(scene, "shot_camera.usda", assets, count, MESHES, MOVING_EVERY)
     references = "--references" in sys.argv
     if references:
         as_references(scene)
