@@ -180,10 +180,12 @@ def open_stage(path, load=Usd.Stage.LoadAll, mask=None):
     return stage
 
 
-def open_in_parts(path, processes, camera=None):
+def open_in_parts(path, processes, camera=None, whole=True):
     """The stage at `path` opened for a read in parts by `processes`
     processes, and its `parts.Layout`; the whole stage and None when it is
-    not to be cut. A set of references is cut by population masks, found
+    not to be cut (with `whole` false: a stage and None, no payload loaded
+    for it, for a caller that only asks whether it is cut). A set of
+    references is cut by population masks, found
     from prim indices before anything is populated (`parts.open_masked`);
     a set of payloads by its payload prims, on the stage opened with none
     loaded (`parts.cut`). The indices' layer stays open for the stage, so
@@ -196,7 +198,7 @@ def open_in_parts(path, processes, camera=None):
     if layout is not None:
         return open_stage(path, Usd.Stage.LoadAll, layout.mask), layout
     stage = open_stage(path, Usd.Stage.LoadNone)
-    return stage, parts.cut(stage, processes, camera)
+    return stage, parts.cut(stage, processes, camera, load=whole)
 
 
 def _check_composition(stage, what):
@@ -2577,7 +2579,7 @@ def read_scene(out, request):
             # Shared or not as a read by several processes would be (the
             # same bytes whatever their number): a set they would cut
             # shares only if enough of its placements repeat.
-            probe, probe_layout = open_in_parts(path, 2, request.get("camera"))
+            probe, probe_layout = open_in_parts(path, 2, request.get("camera"), whole=False)
             sharing = probe_layout is None or _shares_enough(probe, probe_layout)
             del probe, probe_layout
         stage, layout = open_stage(path), None
