@@ -271,17 +271,17 @@ def _draws_type(type_name):
     return any(t.IsA(Usd.SchemaRegistry.GetTypeFromName(n)) for n in _DRAW_TYPE_NAMES)
 
 
-def cut(stage, processes, camera=None, load=True):
+def cut(stage, processes, camera=None):
     """The `Layout` of `stage` (opened with `Usd.Stage.LoadNone`) for
     `processes` processes; else, when it is not to be cut (see the
-    module's doc), None and every payload loaded (unless not `load`), as
-    the stage would have opened with `Usd.Stage.LoadAll`. `camera`: the
-    path of the camera the user named."""
+    module's doc), None and every payload loaded, as the stage would have
+    opened with `Usd.Stage.LoadAll`. `camera`: the path of the camera the
+    user named."""
     loadable = stage.FindLoadable()
     found = None
     if processes >= 2 and len(loadable) >= MIN_BLOCKS * BLOCK_ROOTS:
         found = _layout(stage, processes, camera, block_roots(len(loadable), processes))
-    if found is None and loadable and load:
+    if found is None and loadable:
         stage.Load()
     return found
 

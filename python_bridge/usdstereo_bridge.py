@@ -180,12 +180,10 @@ def open_stage(path, load=Usd.Stage.LoadAll, mask=None):
     return stage
 
 
-def open_in_parts(path, processes, camera=None, whole=True):
+def open_in_parts(path, processes, camera=None):
     """The stage at `path` opened for a read in parts by `processes`
     processes, and its `parts.Layout`; the whole stage and None when it is
-    not to be cut (with `whole` false: a stage and None, no payload loaded
-    for it, for a caller that only asks whether it is cut). A set of
-    references is cut by population masks, found
+    not to be cut. A set of references is cut by population masks, found
     from prim indices before anything is populated (`parts.open_masked`);
     a set of payloads by its payload prims, on the stage opened with none
     loaded (`parts.cut`). The indices' layer stays open for the stage, so
@@ -198,7 +196,7 @@ def open_in_parts(path, processes, camera=None, whole=True):
     if layout is not None:
         return open_stage(path, Usd.Stage.LoadAll, layout.mask), layout
     stage = open_stage(path, Usd.Stage.LoadNone)
-    return stage, parts.cut(stage, processes, camera, load=whole)
+    return stage, parts.cut(stage, processes, camera)
 
 
 def _check_composition(stage, what):
@@ -2568,20 +2566,17 @@ def read_scene(out, request):
     # Review colours follow material bindings and primvars that a placement
     # and its ancestors hand down: a read with them shares no asset.
     sharing = not colors and not request.get("include_generated") and os.environ.get(SHARED_ASSETS_VARIABLE) != "0"
-    if in_parts:
-        stage, layout = open_in_parts(path, workers.processes(), request.get("camera"))
+    if cuttable and (in_parts or sharing):
+        # One process finds the cut as two would, to share (or not) as
+        # they do: a set they would cut shares only if enough of its
+        # placements repeat (the same bytes whatever their number). A
+        # stage not cut comes back whole.
+        stage, layout = open_in_parts(path, workers.processes() if in_parts else 2, request.get("camera"))
         if layout is not None and sharing:
             sharing = _shares_enough(stage, layout)
-            if sharing:
-                stage, layout = open_stage(path), None
+        if layout is not None and (sharing or not in_parts):
+            stage, layout = open_stage(path), None
     else:
-        if sharing and cuttable:
-            # Shared or not as a read by several processes would be (the
-            # same bytes whatever their number): a set they would cut
-            # shares only if enough of its placements repeat.
-            probe, probe_layout = open_in_parts(path, 2, request.get("camera"), whole=False)
-            sharing = probe_layout is None or _shares_enough(probe, probe_layout)
-            del probe, probe_layout
         stage, layout = open_stage(path), None
     # The shot's own default prim (before any layers are composed over it):
     # every layer the tool writes names it too.
