@@ -43,6 +43,7 @@ import drawn  # noqa: E402
 import parts  # noqa: E402
 import shared_assets  # noqa: E402
 import skinning  # noqa: E402
+import time_samples  # noqa: E402
 import workers  # noqa: E402
 
 GENERATED_KEY = "usdstereo:generated"
@@ -545,8 +546,8 @@ def _parent_path(path):
 # What the traversal asks of a prim's type (SceneReader.kind).
 PrimKind = namedtuple("PrimKind", "imageable xformable gprim mesh point_instancer skel_root")
 # A plain gprim in SceneReader.plan_stage's chunks: its opinions are read
-# by the chunk's reader, from its parent's state.
-Unit = namedtuple("Unit", "prim kind parent_state")
+# by the chunk's reader, from its parent's state; `path`, its path string.
+Unit = namedtuple("Unit", "prim kind parent_state path")
 # The plan's entry for a unit (a plain gprim) and each prim below it:
 # nothing there is planned (SceneReader.plan_stage).
 BELOW_UNIT = (None, False, True)
@@ -623,14 +624,21 @@ class Chunk:
     def __iter__(self):
         for first, kind, parent, count in self.runs:
             prim = first
+            path = first.GetPath().pathString
+            # A sibling's path is its name below the run's parent: a name
+            # is one pxr call, a path string two (1.2 against 2.6 µs).
+            above = path[:path.rindex("/") + 1]
             for k in range(count):
                 if k:
                     prim = prim.GetFilteredNextSibling(Usd.PrimDefaultPredicate)
-                yield Unit(prim, kind, parent)
+                    path = above + prim.GetName()
+                # A Unit's fields, as a plain tuple (a namedtuple is made
+                # by a Python call: 0.4 µs a unit).
+                yield prim, kind, parent, path
 
     def unit(self, k):
-        """The chunk's unit `k` (counted from 0)."""
-        return next(itertools.islice(iter(self), k, None))
+        """The chunk's unit `k` (counted from 0), a `Unit`."""
+        return Unit._make(next(itertools.islice(iter(self), k, None)))
 
 
 class Captured:
@@ -785,6 +793,19 @@ def _any_varies(attrs):
     return False
 
 
+# Transform ops whose value type cannot hold a spline (vectors, a
+# quaternion, a matrix: Ts splines are scalar double, float and half
+# only); rotateX, rotateY, rotateZ and any op type not listed may.
+_OPS_WITHOUT_SPLINES = frozenset(("translate", "scale", "orient", "transform", "rotateXYZ", "rotateXZY",
+                                  "rotateYXZ", "rotateYZX", "rotateZXY", "rotateZYX"))
+
+
+def _may_hold_spline(op_name):
+    """Whether the transform op attribute `op_name` ("xformOp:TYPE[:SUFFIX]")
+    is of a type a spline may animate."""
+    return op_name.split(":", 2)[1] not in _OPS_WITHOUT_SPLINES
+
+
 def _visible_anywhere(v):
     return bool(v.static) if v.frames is None else bool(np.any(v.frames))
 
@@ -835,6 +856,15 @@ class SceneReader:
         self.shared_seen = set()
         self.shared_jobs = {}
         self.shared_relative = {}
+        # The stage prims that may hold an attribute animated by time
+        # samples (time_samples.py), found for a whole read (`read_stage`;
+        # None: not known), and the same while the reader of a chunk reads
+        # a unit's own prim and the prims that only group above it (plain
+        # stage prims, no instance proxy, none under value clips), None
+        # otherwise: where it does not hold a prim, the prim's transform
+        # ops, visibility and mesh arrays are not asked whether they vary.
+        self.sampled_prims = None
+        self.samples_known = None
         self._new_batch()
 
     def display_color(self, prim):
@@ -859,14 +889,17 @@ class SceneReader:
             self.kinds[name] = k
         return k
 
-    def inherited_state(self, prim, parent, names, clipped):
+    def inherited_state(self, prim, parent, names, clipped, sampled=True):
         """`prim`'s state, (purpose, visibility Track, transform varies,
         under value clips), from its parent's and its own opinions
         (`names`, `opinion_names`): the nearest authored purpose among
         Imageable prims (itself first), as UsdGeomImageable.ComputePurpose;
         visible where it and every Imageable ancestor are not invisible, as
         ComputeVisibility; its transform varies if its own or an ancestor's
-        may. Opinions not authored are the schema fallbacks, never read."""
+        may. Opinions not authored are the schema fallbacks, never read.
+        `sampled` False: no attribute of the prim is animated by time
+        samples or clips (`samples_known`), so only a scalar op, which a
+        spline may animate, is asked whether it varies."""
         purpose, vis, varies, _ = parent
         if "purpose" in names:
             attr = prim.GetAttribute("purpose")
@@ -874,7 +907,7 @@ class SceneReader:
                 purpose = attr.Get()
         if "visibility" in names and _visible_anywhere(vis):
             attr = prim.GetAttribute("visibility")
-            if attr.ValueMightBeTimeVarying():
+            if sampled and attr.ValueMightBeTimeVarying():
                 vis = both(vis, Track(frames=np.array([attr.Get(t) != UsdGeom.Tokens.invisible for t in self.time_codes])))
             elif attr.Get(self.time_codes[0]) == UsdGeom.Tokens.invisible:
                 vis = Track(False)
@@ -889,7 +922,8 @@ class SceneReader:
                 varies = prim.IsA(UsdGeom.Xformable) and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
             elif "xformOpOrder" in names:
                 for n in names:
-                    if n.startswith("xformOp:") and prim.GetAttribute(n).ValueMightBeTimeVarying():
+                    if n.startswith("xformOp:") and (sampled or _may_hold_spline(n)) \
+                            and prim.GetAttribute(n).ValueMightBeTimeVarying():
                         varies = UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
                         break
         return purpose, vis, varies, clipped
@@ -999,7 +1033,8 @@ class SceneReader:
         clipped = parent[3] or prim.HasAuthoredMetadata("clips")
         names = self.opinion_names(prim, clipped) if kind.imageable else ()
         if names:
-            state = self.inherited_state(prim, parent, names, clipped)
+            known = self.samples_known
+            state = self.inherited_state(prim, parent, names, clipped, known is None or clipped or path in known)
         else:
             state = parent if clipped == parent[3] else parent[:3] + (clipped,)
         if path == root_path and state[2]:
@@ -1217,6 +1252,11 @@ class SceneReader:
             jobs = self.plan_stage()
         chunks = [j for j in jobs if isinstance(j, Chunk)]
         protocol.send(self.out, {"type": "expect", "gprims": sum(map(len, chunks)) + len(jobs) - len(chunks)})
+        if chunks:
+            # Before the workers fork, who share it.
+            self.sampled_prims = time_samples.sampled_prims(self.stage)
+            if self.sampled_prims is not None:
+                self.stats["time_sampled_prims"] = len(self.sampled_prims)
         captured = workers.in_order(lambda k: self.read_units(chunks[k]), len(chunks))
         try:
             for job in jobs:
@@ -1499,7 +1539,7 @@ class SceneReader:
         gprim, instance, point instancer or SkelRoot), as `Pending` from
         the pseudo-root down."""
         prim = self.stage.GetPrimAtPath(path)
-        return Unit(prim, self.kind(prim), self.entry_above(prim))
+        return Unit(prim, self.kind(prim), self.entry_above(prim), prim.GetPath().pathString)
 
     def read_units(self, units):
         """Reads a chunk of plain gprims (`plan_stage`) into a `Captured`:
@@ -1512,7 +1552,7 @@ class SceneReader:
         try:
             for k, unit in enumerate(units):
                 try:
-                    self.read_unit(unit, captured.placements, units.below_of(unit.prim))
+                    self.read_unit(unit, captured.placements, units.below_of(unit[0]))
                 except ReadAlone:
                     # Nothing of it was captured: the bridge reads it when
                     # it replays the chunk, streaming its frames.
@@ -1552,18 +1592,28 @@ class SceneReader:
         a shape or curves, which the bridge alone reads); one with meshes
         only below it is read here, and left to the bridge, what it
         captured taken back, if one of them must stream its frames."""
-        prim, kind, parent = unit
-        if parent.__class__ is Pending:
-            parent, pruned = parent.resolved or self.pending_state(parent)
-            if pruned:
+        prim, kind, parent, path = unit
+        self.samples_known = self.sampled_prims
+        try:
+            if parent.__class__ is Pending:
+                parent, pruned = parent.resolved or self.pending_state(parent)
+                if pruned:
+                    return
+            state, verdict, names = self._filter(prim, path, kind, parent, None)
+            if verdict is PRUNE:
                 return
-        path = prim.GetPath().pathString
-        state, verdict, names = self._filter(prim, path, kind, parent, None)
-        if verdict is PRUNE:
-            return
-        if below:
-            self.read_alone()
-        mark = self.capture_mark(items) if below is not None and self.capture is not None else None
+            if below:
+                self.read_alone()
+            if below is None:
+                if verdict is VISIT:
+                    if state[3]:
+                        self.samples_known = None  # under value clips
+                    self.visit_gprim(prim, path, kind, state, names, None, path, items)
+                return
+        finally:
+            self.samples_known = None
+        # Below it, instance proxies may be met: pxr is asked about each prim.
+        mark = self.capture_mark(items) if self.capture is not None else None
         try:
             if verdict is VISIT:
                 self.visit_gprim(prim, path, kind, state, names, None, path, items)
@@ -1765,7 +1815,11 @@ class SceneReader:
                  attribute("holeIndices") if "holeIndices" in names else None)
         left_handed = "orientation" in names and attribute("orientation").Get() == UsdGeom.Tokens.leftHanded
         color = self.display_color(prim)
-        if points is None and not _any_varies(attrs):
+        # Arrays: no spline animates them, so where `samples_known` says no
+        # time sample does, they do not vary (the reader of a chunk's unit
+        # leaves it None for a prim under value clips).
+        known = self.samples_known
+        if points is None and ((known is not None and path not in known) or not _any_varies(attrs)):
             # Static (most meshes): each attribute read once, straight into
             # the batch (the layers of the general case below cost a fifth
             # of a plain mesh's read).
@@ -2344,8 +2398,8 @@ class PartReader:
                 captured = reader.read_units(chunk)
                 for n, record in enumerate(captured.records):
                     if isinstance(record, int):
-                        prim = chunk.unit(record).prim
-                        captured.records[n] = ("alone", prim.GetPath().pathString, chunk.below_of(prim))
+                        unit = chunk.unit(record)
+                        captured.records[n] = ("alone", unit.path, chunk.below_of(unit.prim))
                 yield {"block": k, "captured": captured}
             end.update(composition=composition.sort_errors(stage), used_layers=used_layers(stage))
             yield end

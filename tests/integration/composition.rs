@@ -588,6 +588,32 @@ fn placements_that_share_an_asset_give_what_each_read_alone_gives() {
     assert!(one_layer == two_layer, "few repeats: the layers of one and two processes differ");
 }
 
+/// A chunk's reader asks pxr whether an attribute varies only on the prims
+/// whose composition takes in a layer's time samples
+/// (python_bridge/time_samples.py). On a shot whose samples reach its
+/// prims through a sublayer (offset), references (one relocated), a
+/// payload, a variant, inherits, specializes, an internal reference, a
+/// value clip and a spline (tests/support/check_time_samples.py), every
+/// attribute pxr says may vary is one the reader still asks about, and
+/// the chunked read sends what one pass that asks about every prim sends:
+/// the same meshes, moving the same way, and the same placements.
+#[test]
+fn time_samples_reach_a_chunk_through_every_arc() {
+    let dir = tempdir();
+    let v = py_json("tests/support/check_time_samples.py", [dir.path()]);
+    assert_eq!(v["violations"], serde_json::json!([]), "{v}");
+    for (case, covered) in v["covered"].as_object().unwrap() {
+        assert_eq!(covered, true, "{case}: its attribute does not vary, so the case checks nothing: {v}");
+    }
+    // Not a vacuous answer: most prims are left out, and each case's prim is in.
+    let (attributes, answered) = (v["attributes"].as_u64().unwrap(), v["answered"].as_u64().unwrap());
+    assert!(answered * 10 > attributes * 9, "{v}");
+    assert!(v["sampled"].as_u64().unwrap() >= 12, "{v}");
+    let paths = py_json("tests/support/check_read_paths.py", [v["shot"].as_str().unwrap()]);
+    assert_eq!(paths["equal"], true, "the chunked read and one pass sent different things: {paths}");
+    assert!(paths["meshes"].as_u64().unwrap() > 300 && paths["animated_placements"].as_u64().unwrap() >= 3, "{paths}");
+}
+
 /// The workers of a read in parts compose, and a fork of a process that
 /// has composed can hang in its own first composition, on a lock of TBB's
 /// copied mid-use (docs/PLATFORM.md, "A forked child must not compose").

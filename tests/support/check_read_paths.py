@@ -16,6 +16,10 @@ composing its own blocks one at a time), against the one pass over the
 whole stage; it says so in "parts" (the blocks; null when the stage was
 not cut).
 
+A mesh is compared by its path and how its points move (not at all, per
+frame in its batch, or streamed frame by frame), a placement by its
+label and transform.
+
 Prints {"meshes": N, "shapes": N, "placements": N, "equal": bool,
 "first_difference": [what, index, chunked, one pass] or null,
 "animated_placements": N, "animated_blobs": N}: what each read sent: the
@@ -45,7 +49,14 @@ def recording_send(self, out, message):
     """What a read sends, as the names it carries."""
     kind = message.get("type")
     if kind == "meshes":
-        SENT.extend(("mesh", p) for p in message["paths"])
+        # Each mesh with how its points move: not ("static"), per frame in
+        # its batch (their hash), or in the `mesh_points` that follow it.
+        moving = {a["mesh"]: a["points"]["blob"] for a in message["animated"]}
+        streamed = set(message["streamed"])
+        for j, path in enumerate(message["paths"]):
+            motion = "streamed" if j in streamed else \
+                hashlib.sha1(self.blobs[moving[j]].tobytes()).hexdigest() if j in moving else "static"
+            SENT.append(("mesh", (path, motion)))
     elif kind == "shapes":
         SENT.extend(("shape", s["path"]) for s in message["shapes"])
     elif kind == "placements":
