@@ -472,16 +472,15 @@ def camera_samples(w, prim, times):
         "horizontal_aperture_offset": cam.GetHorizontalApertureOffsetAttr(),
         "vertical_aperture_offset": cam.GetVerticalApertureOffsetAttr(),
     }
-    for i, t in enumerate(times):
-        tc = Usd.TimeCode(t)
-        for key, attr in attrs.items():
-            out[key][i] = _float(attr, t, prim, attr.GetName())
-        rng = cam.GetClippingRangeAttr().Get(tc)
+    for key, attr in attrs.items():
+        out[key][:] = _floats(attr, times, prim, attr.GetName())
+    for i, rng in enumerate(_values(cam.GetClippingRangeAttr(), times)):
         if rng is None or len(rng) != 2:
             raise BridgeError("camera", f"{prim.GetPath()}: clippingRange is not a pair of numbers ({rng!r})")
         out["near"][i], out["far"][i] = float(rng[0]), float(rng[1])
-        proj = cam.GetProjectionAttr().Get(tc)
+    for proj in _values(cam.GetProjectionAttr(), times):
         proj_list.append("orthographic" if proj == UsdGeom.Tokens.orthographic else "perspective")
+    for i, t in enumerate(times):
         mats[i] = np.asarray(prim_world(prim, t)).reshape(16)
     d = {k: w.blob(v, "f64") for k, v in out.items()}
     d["path"] = str(prim.GetPath())
@@ -500,8 +499,7 @@ def stereo_attributes(w, prim, times):
     for key, name in STEREO_ATTRS.items():
         attr = prim.GetAttribute(name)
         if attr and attr.HasAuthoredValue():
-            vals = np.array([_float(attr, t, prim, name) for t in times])
-            d[key] = w.blob(vals, "f64")
+            d[key] = w.blob(_floats(attr, times, prim, name), "f64")
         else:
             d[key] = None
     for key, name in (("convergence_mode", "stereo:convergenceMode"), ("pivot", "stereo:pivot")):
@@ -510,12 +508,26 @@ def stereo_attributes(w, prim, times):
     return d
 
 
-def _float(attr, t, prim, name):
-    v = attr.Get(Usd.TimeCode(t))
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        raise BridgeError("camera", f"{prim.GetPath()}: {name} is not a number ({v!r})")
+def _values(attr, times):
+    """`attr`'s value on each of `times`: read once when pxr says it cannot
+    vary (ValueMightBeTimeVarying false: certainly constant; most of a
+    rig's attributes), else on every frame (a 240-frame rig's dozen
+    attributes read per frame cost 40 ms before any geometry is read)."""
+    if not attr.ValueMightBeTimeVarying():
+        return [attr.Get(Usd.TimeCode(times[0]))] * len(times)
+    return [attr.Get(Usd.TimeCode(t)) for t in times]
+
+
+def _floats(attr, times, prim, name):
+    """`_values` of a number attribute, as floats; a value that is not a
+    number is a BridgeError naming it."""
+    out = []
+    for v in _values(attr, times):
+        try:
+            out.append(float(v))
+        except (TypeError, ValueError):
+            raise BridgeError("camera", f"{prim.GetPath()}: {name} is not a number ({v!r})")
+    return np.array(out, dtype=np.float64)
 
 
 def read_rig(w, stage, path, camera, times):
