@@ -67,10 +67,12 @@ def sampled_prims(stage):
     for layer in stage.GetUsedLayers():
         if not layer.ListAllTimeSamples():
             continue
-        sites = sampled_sites(layer)
-        if not sites:
-            continue
+        # A value clip's layer is in no layer stack (clips are under
+        # `clipped` prims, always asked): not traversed.
         stacks = cache.FindAllLayerStacksUsingLayer(layer)
+        if not stacks:
+            continue
+        sites = sampled_sites(layer)
         for stack in stacks:
             for site in sites:
                 for dependency in cache.FindSiteDependencies(stack, site, _ANY_DEPENDENCY, False, False, False):
