@@ -1266,7 +1266,7 @@ class SceneReader:
         protocol.send(self.out, {"type": "expect", "gprims": sum(map(len, chunks)) + len(jobs) - len(chunks)})
         if chunks:
             # Before the workers fork, who share it.
-            self.sampled_prims = time_samples.sampled_prims(self.stage)
+            self.sampled_prims = time_samples.sampled_prims(self.stage, sum(map(len, chunks)), workers.processes())
             if self.sampled_prims is not None:
                 self.stats["time_sampled_prims"] = len(self.sampled_prims)
         captured = workers.in_order(lambda k: self.read_units(chunks[k]), len(chunks))

@@ -609,7 +609,12 @@ fn time_samples_reach_a_chunk_through_every_arc() {
     let (attributes, answered) = (v["attributes"].as_u64().unwrap(), v["answered"].as_u64().unwrap());
     assert!(answered * 10 > attributes * 9, "{v}");
     assert!(v["sampled"].as_u64().unwrap() >= 12, "{v}");
-    let paths = py_json("tests/support/check_read_paths.py", [v["shot"].as_str().unwrap()]);
+    for (what, ok) in v["budget"].as_object().unwrap() {
+        assert_eq!(ok, true, "the answer's budget: {what}: {v}");
+    }
+    // A stage this small spares less than the answer costs: the read is
+    // told to seek it anyway.
+    let paths = py_json_env("tests/support/check_read_paths.py", [v["shot"].as_str().unwrap()], &[("USDSTEREO_TIME_SAMPLE_SITES", "1")]);
     assert_eq!(paths["equal"], true, "the chunked read and one pass sent different things: {paths}");
     assert!(paths["meshes"].as_u64().unwrap() > 300 && paths["animated_placements"].as_u64().unwrap() >= 3, "{paths}");
 }

@@ -76,8 +76,17 @@ where
     I: IntoIterator<Item = S>,
     S: AsRef<std::ffi::OsStr>,
 {
+    py_env(script, args, &[])
+}
+
+/// [`py`] with `vars` added to its environment.
+pub fn py_env<I, S>(script: &str, args: I, vars: &[(&str, &str)]) -> Run
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
     let mut cmd = Command::new(python());
-    cmd.arg(root().join(script)).args(args).current_dir(root());
+    cmd.arg(root().join(script)).args(args).current_dir(root()).envs(vars.iter().copied());
     Run::from(cmd.output().expect("run python"))
 }
 
@@ -86,7 +95,16 @@ where
     I: IntoIterator<Item = S>,
     S: AsRef<std::ffi::OsStr>,
 {
-    let r = py(script, args);
+    py_json_env(script, args, &[])
+}
+
+/// [`py_json`] with `vars` added to the script's environment.
+pub fn py_json_env<I, S>(script: &str, args: I, vars: &[(&str, &str)]) -> Value
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
+    let r = py_env(script, args, vars);
     assert_eq!(r.code, 0, "{script} failed: {}", r.stderr);
     serde_json::from_str(&r.stdout).unwrap_or_else(|e| panic!("{script} printed no JSON ({e}): {}", r.stdout))
 }

@@ -38,7 +38,9 @@ static meshes (two chunks and more: the reader's chunks use the answer).
 Prints {"shot": path, "prims": N, "attributes": N, "varying": N,
 "sampled": N, "answered": N (attributes of prims the answer leaves out:
 never asked), "violations": [...], "spline_ops": N, "covered": {case:
-bool}} (each case's varying attribute reached the check)."""
+bool} (each case's varying attribute reached the check), "budget": {...}
+(the answer is not sought for a read of no prim, is when
+USDSTEREO_TIME_SAMPLE_SITES=1, is not when it is 0)}."""
 import json
 import os
 import sys
@@ -228,8 +230,18 @@ def main():
     os.makedirs(out, exist_ok=True)
     shot = write_shot(out)
     stage = Usd.Stage.Open(shot)
-    sampled = time_samples.sampled_prims(stage)
+    # Priced against a read of more prims than any: always worth it.
+    sampled = time_samples.sampled_prims(stage, 10 ** 12, 1)
     assert sampled is not None, "no Pcp cache to ask"
+    # Not sought for a read of no prim (it spares nothing), unless told
+    # to; never when told not to.
+    budget = {"no_prims": time_samples.sampled_prims(stage, 0, 2) is None}
+    for value in ("1", "0"):
+        os.environ[time_samples.VARIABLE] = value
+        budget[value] = time_samples.sampled_prims(stage, 0, 2)
+    del os.environ[time_samples.VARIABLE]
+    budget = {"none for no prims": budget["no_prims"], "sought when told": budget["1"] == sampled,
+              "none when told not to": budget["0"] is None}
     prims = attributes = varying = answered = spline_ops = 0
     violations, covered = [], {case: False for case in CASES}
     clipped_at = {}
@@ -259,7 +271,7 @@ def main():
                     violations.append(f"{attr.GetPath()}: varies, and the reader would not ask")
     print(json.dumps({"shot": shot, "prims": prims, "attributes": attributes, "varying": varying,
                       "sampled": len(sampled), "answered": answered, "violations": violations,
-                      "spline_ops": spline_ops, "covered": covered}))
+                      "spline_ops": spline_ops, "covered": covered, "budget": budget}))
     return 0
 
 
