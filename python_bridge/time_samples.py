@@ -48,9 +48,10 @@ So a layer's traversal is first priced, by what listing its time samples
 took (`ListAllTimeSamples` visits every spec too, in C++: the traversal
 took 2.4 to 7.9 times as long on bench (d), (e) and a flattened (d)), and
 when the listings and the traversals would cost more than the answer
-spares, the answer is not sought (every prim is asked, as without it). The price is
-a measured time, so which way a borderline stage goes may change from run
-to run; the read is the same either way (the layer is the same bytes).
+spares, the answer is not sought (every prim is asked, as without it).
+The price is a measured time, so which way a borderline stage goes may
+change from run to run; the read is the same either way (the layer is
+the same bytes).
 """
 import os
 import time

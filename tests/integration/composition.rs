@@ -605,7 +605,7 @@ fn time_samples_reach_a_chunk_through_every_arc() {
     for (case, covered) in v["covered"].as_object().unwrap() {
         assert_eq!(covered, true, "{case}: its attribute does not vary, so the case checks nothing: {v}");
     }
-    // Not a vacuous answer: most prims are left out, and each case's prim is in.
+    // Not a vacuous answer: nine attributes in ten are never asked about.
     let (attributes, answered) = (v["attributes"].as_u64().unwrap(), v["answered"].as_u64().unwrap());
     assert!(answered * 10 > attributes * 9, "{v}");
     assert!(v["sampled"].as_u64().unwrap() >= 12, "{v}");
