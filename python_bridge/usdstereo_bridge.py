@@ -933,12 +933,20 @@ class SceneReader:
             if clipped:
                 varies = prim.IsA(UsdGeom.Xformable) and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
             elif "xformOpOrder" in names:
-                for n in names:
-                    if n.startswith("xformOp:") and (sampled or _may_hold_spline(n)) \
-                            and prim.GetAttribute(n).ValueMightBeTimeVarying():
-                        varies = UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
-                        break
+                varies = self.own_ops_vary(prim, names, sampled)
         return purpose, vis, varies, clipped
+
+    @staticmethod
+    def own_ops_vary(prim, names, sampled):
+        """Whether the transform ops of `prim` (not under value clips; its
+        `names` hold an xformOpOrder) may vary: TransformMightBeTimeVarying,
+        asked only when an authored op may vary at all (`sampled`: as in
+        `inherited_state`)."""
+        for n in names:
+            if n.startswith("xformOp:") and (sampled or _may_hold_spline(n)) \
+                    and prim.GetAttribute(n).ValueMightBeTimeVarying():
+                return UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
+        return False
 
     def state_above(self, root, in_prototype):
         """The state `root`'s parent hands it: on the stage, the pseudo-root's;
@@ -1611,6 +1619,11 @@ class SceneReader:
                 parent, pruned = parent.resolved or self.pending_state(parent)
                 if pruned:
                     return
+            # The short lane, while no SkelRoot was met (a skinned mesh is
+            # read otherwise) and no generated prim is wanted (a review's).
+            if below is None and kind.mesh and not self.skel_roots and not self.include_generated \
+                    and self._read_plain_mesh(prim, path, parent, items):
+                return
             state, verdict, names = self._filter(prim, path, kind, parent, None)
             if verdict is PRUNE:
                 return
@@ -1635,6 +1648,39 @@ class SceneReader:
             if mark is not None:
                 self.capture_rollback(items, mark)
             raise
+
+    def _read_plain_mesh(self, prim, path, parent, items):
+        """`read_unit` of a mesh with nothing below it whose own opinions
+        only shape and place it, as `_filter` and `visit_gprim` would read
+        it (the same calls, without their layers: a set's meshes are
+        nearly all such, and the layers cost about a tenth of their read);
+        False, nothing read, for any other: under value clips, or with its
+        own purpose, visibility, orientation or holes, or animated points
+        or topology (the general path reads those)."""
+        if parent[3] or prim.HasAuthoredMetadata("clips"):
+            return False
+        names = prim.GetAuthoredPropertyNames()
+        if "purpose" in names or "visibility" in names or "orientation" in names or "holeIndices" in names:
+            return False
+        purpose, vis, varies, _ = parent
+        if path in self.exclude or is_generated(prim) or purpose in HIDDEN_PURPOSES or not _visible_anywhere(vis):
+            return True  # pruned, as `_filter` prunes it
+        attribute = prim.GetAttribute
+        attrs = (attribute("points") if "points" in names else None,
+                 attribute("faceVertexCounts") if "faceVertexCounts" in names else None,
+                 attribute("faceVertexIndices") if "faceVertexIndices" in names else None,
+                 None)
+        if self._mesh_varies(path, attrs):
+            return False
+        if not varies and "xformOpOrder" in names:
+            known = self.samples_known
+            varies = self.own_ops_vary(prim, names, known is None or path in known)
+        self.placing_once = True
+        data = self._static_mesh(attrs)
+        if data is not None:
+            mesh = self._emit_mesh(path, self.display_color(prim), False, data, None)
+            items.append((mesh, self.placed_transform(prim, path, None, varies, names), vis, path))
+        return True
 
     def capture_mark(self, items):
         """Where a chunk's capture stands (`items`: its placements): what
@@ -1827,25 +1873,12 @@ class SceneReader:
                  attribute("holeIndices") if "holeIndices" in names else None)
         left_handed = "orientation" in names and attribute("orientation").Get() == UsdGeom.Tokens.leftHanded
         color = self.display_color(prim)
-        # Arrays: no spline animates them, so where `samples_known` says no
-        # time sample does, they do not vary (the reader of a chunk's unit
-        # leaves it None for a prim under value clips).
-        known = self.samples_known
-        if points is None and ((known is not None and path not in known) or not _any_varies(attrs)):
+        if points is None and not self._mesh_varies(path, attrs):
             # Static (most meshes): each attribute read once, straight into
             # the batch (the layers of the general case below cost a fifth
             # of a plain mesh's read).
-            t = self.time_codes[0]
-            pts, counts, indices, holes = attrs
-            if pts is None or counts is None or indices is None:
-                return []
-            pts, counts, indices = pts.Get(t), counts.Get(t), indices.Get(t)
-            if pts is None or counts is None or indices is None or len(counts) == 0 or len(pts) == 0:
-                return []
-            holes = None if holes is None else holes.Get(t)
-            data = (np.asarray(pts, dtype=np.float32).reshape(-1, 3), np.asarray(counts, dtype=np.int32),
-                    np.asarray(indices, dtype=np.int32), NO_HOLES if holes is None else np.asarray(holes, dtype=np.int32))
-            return [(self._emit_mesh(path, color, left_handed, data, None), None, None)]
+            data = self._static_mesh(attrs)
+            return [] if data is None else [(self._emit_mesh(path, color, left_handed, data, None), None, None)]
 
         def topology(i):
             t = self.time_codes[i]
@@ -1889,6 +1922,29 @@ class SceneReader:
             # frame on one core, so forked workers read frames too.
             return self.emit_frames(path, color, left_handed, workers.in_order(read, len(frames), borrowed=True))
         return self.emit_frames(path, color, left_handed, (read(k) for k in range(len(frames))))
+
+    def _mesh_varies(self, path, attrs):
+        """Whether a mesh's `attrs` (points, counts, indices, holes; None where
+        not authored) may vary. Arrays: no spline animates them, so where
+        `samples_known` says no time sample does, they do not (the reader
+        of a chunk's unit leaves it None for a prim under value clips)."""
+        known = self.samples_known
+        return (known is None or path in known) and _any_varies(attrs)
+
+    def _static_mesh(self, attrs):
+        """A static mesh's (points, counts, indices, holes) arrays from its
+        `attrs` (as `_mesh_varies`), read on the first frame; None when it
+        draws nothing (no points or topology)."""
+        pts, counts, indices, holes = attrs
+        if pts is None or counts is None or indices is None:
+            return None
+        t = self.time_codes[0]
+        pts, counts, indices = pts.Get(t), counts.Get(t), indices.Get(t)
+        if pts is None or counts is None or indices is None or len(counts) == 0 or len(pts) == 0:
+            return None
+        holes = None if holes is None else holes.Get(t)
+        return (np.asarray(pts, dtype=np.float32).reshape(-1, 3), np.asarray(counts, dtype=np.int32),
+                np.asarray(indices, dtype=np.int32), NO_HOLES if holes is None else np.asarray(holes, dtype=np.int32))
 
     def add_drawn(self, prim, path, points=None):
         """Curves, points and NURBS, as the closed triangle meshes of
