@@ -240,8 +240,10 @@ def receive(stream):
     return header, blobs
 
 
-def array(ref, blobs):
-    """The numpy array a blob reference points at (writable, aligned)."""
+def array(ref, blobs, copy=True):
+    """The numpy array a blob reference points at: a copy (writable,
+    aligned), or with `copy` False a read-only view of the blob, for a
+    reader that copies it anyway."""
     dtype = _DTYPES[ref["dtype"]]
-    a = np.frombuffer(blobs[ref["blob"]], dtype=dtype).copy()
-    return a.reshape(ref["shape"])
+    a = np.frombuffer(blobs[ref["blob"]], dtype=dtype)
+    return (a.copy() if copy else a).reshape(ref["shape"])

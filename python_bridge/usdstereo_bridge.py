@@ -2817,9 +2817,11 @@ def _value(type_name, value, blobs, what):
         if cls is not None and isinstance(v, list):
             return cls(*v)
         return v
-    a = protocol.array(value, blobs)  # a fresh, aligned, C-ordered copy
     if is_array:
-        return cls.FromNumpy(a)
+        # FromNumpy copies the data into the Vt array: the blob is read
+        # in place (a copy first cost 13,000 copies on a city's layer).
+        return cls.FromNumpy(protocol.array(value, blobs, copy=False))
+    a = protocol.array(value, blobs)  # a fresh, aligned, C-ordered copy
     if type_name.startswith("matrix4"):
         return Gf.Matrix4d(*[float(x) for x in a.reshape(16)])
     if a.ndim == 0 or a.size == 1:
