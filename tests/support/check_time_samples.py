@@ -49,7 +49,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import time_samples  # noqa: E402
 import usdstereo_bridge as bridge  # noqa: E402
-from pxr import Gf, Sdf, Ts, Usd, UsdGeom, Vt  # noqa: E402
+from pxr import Gf, Sdf, Ts, Usd, Vt  # noqa: E402
 
 CUBE_POINTS = [(-1, -1, -1), (1, -1, -1), (1, 1, -1), (-1, 1, -1), (-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1)]
 CUBE_COUNTS = [4] * 6
@@ -157,7 +157,7 @@ def write_shot(out):
     mesh_spec(scene, "/World/Set/Overridden", samples={1: 0, 2: 6})
     mesh_spec(scene, "/World/Set/One", topology=True)
     spin = mesh_spec(scene, "/World/Set/Spin", points=0)
-    rotate = Sdf.AttributeSpec(spin, "xformOp:rotateX", Sdf.ValueTypeNames.Double)
+    Sdf.AttributeSpec(spin, "xformOp:rotateX", Sdf.ValueTypeNames.Double)  # its spline: below, through Usd
     Sdf.AttributeSpec(spin, "xformOpOrder", Sdf.ValueTypeNames.TokenArray).default = Vt.TokenArray(["xformOp:rotateX"])
     xform_spec(scene, "/World/Props")
     for k in range(3):
