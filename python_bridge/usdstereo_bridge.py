@@ -818,6 +818,19 @@ def _may_hold_spline(op_name):
     return op_name.split(":", 2)[1] not in _OPS_WITHOUT_SPLINES
 
 
+def _mesh_attributes(prim, names):
+    """A mesh's points, faceVertexCounts, faceVertexIndices and holeIndices
+    attributes, None where `names` (its authored properties) has none: the
+    schema's fallbacks, no points or topology (nothing drawn), no holes.
+    Spelled out, not a loop over the names: this runs once per mesh of a
+    set, and in Python 3.11 each comprehension is a call."""
+    attribute = prim.GetAttribute
+    return (attribute("points") if "points" in names else None,
+            attribute("faceVertexCounts") if "faceVertexCounts" in names else None,
+            attribute("faceVertexIndices") if "faceVertexIndices" in names else None,
+            attribute("holeIndices") if "holeIndices" in names else None)
+
+
 def _visible_anywhere(v):
     return bool(v.static) if v.frames is None else bool(np.any(v.frames))
 
@@ -1053,8 +1066,7 @@ class SceneReader:
         clipped = parent[3] or prim.HasAuthoredMetadata("clips")
         names = self.opinion_names(prim, clipped) if kind.imageable else ()
         if names:
-            known = self.samples_known
-            state = self.inherited_state(prim, parent, names, clipped, known is None or clipped or path in known)
+            state = self.inherited_state(prim, parent, names, clipped, clipped or self.may_be_sampled(path))
         else:
             state = parent if clipped == parent[3] else parent[:3] + (clipped,)
         if path == root_path and state[2]:
@@ -1665,16 +1677,11 @@ class SceneReader:
         purpose, vis, varies, _ = parent
         if path in self.exclude or is_generated(prim) or purpose in HIDDEN_PURPOSES or not _visible_anywhere(vis):
             return True  # pruned, as `_filter` prunes it
-        attribute = prim.GetAttribute
-        attrs = (attribute("points") if "points" in names else None,
-                 attribute("faceVertexCounts") if "faceVertexCounts" in names else None,
-                 attribute("faceVertexIndices") if "faceVertexIndices" in names else None,
-                 None)
+        attrs = _mesh_attributes(prim, names)
         if self._mesh_varies(path, attrs):
             return False
         if not varies and "xformOpOrder" in names:
-            known = self.samples_known
-            varies = self.own_ops_vary(prim, names, known is None or path in known)
+            varies = self.own_ops_vary(prim, names, self.may_be_sampled(path))
         self.placing_once = True
         data = self._static_mesh(attrs)
         if data is not None:
@@ -1864,14 +1871,8 @@ class SceneReader:
         # Only the attributes in `names` (authored) are read; the others are
         # the schema's fallbacks: no points or topology (nothing drawn), no
         # holes, right-handed.
-        # Spelled out, not a loop over the names: this runs once per mesh
-        # of a set, and in Python 3.11 each comprehension is a call.
-        attribute = prim.GetAttribute
-        attrs = (attribute("points") if "points" in names else None,
-                 attribute("faceVertexCounts") if "faceVertexCounts" in names else None,
-                 attribute("faceVertexIndices") if "faceVertexIndices" in names else None,
-                 attribute("holeIndices") if "holeIndices" in names else None)
-        left_handed = "orientation" in names and attribute("orientation").Get() == UsdGeom.Tokens.leftHanded
+        attrs = _mesh_attributes(prim, names)
+        left_handed = "orientation" in names and prim.GetAttribute("orientation").Get() == UsdGeom.Tokens.leftHanded
         color = self.display_color(prim)
         if points is None and not self._mesh_varies(path, attrs):
             # Static (most meshes): each attribute read once, straight into
@@ -1923,13 +1924,19 @@ class SceneReader:
             return self.emit_frames(path, color, left_handed, workers.in_order(read, len(frames), borrowed=True))
         return self.emit_frames(path, color, left_handed, (read(k) for k in range(len(frames))))
 
-    def _mesh_varies(self, path, attrs):
-        """Whether a mesh's `attrs` (points, counts, indices, holes; None where
-        not authored) may vary. Arrays: no spline animates them, so where
-        `samples_known` says no time sample does, they do not (the reader
-        of a chunk's unit leaves it None for a prim under value clips)."""
+    def may_be_sampled(self, path):
+        """Whether time samples may animate an attribute of the prim at
+        `path`: unless `samples_known` holds an answer that leaves it out
+        (the reader of a chunk's unit leaves it None for a prim under value
+        clips)."""
         known = self.samples_known
-        return (known is None or path in known) and _any_varies(attrs)
+        return known is None or path in known
+
+    def _mesh_varies(self, path, attrs):
+        """Whether a mesh's `attrs` (`_mesh_attributes`) may vary. Arrays: no
+        spline animates them, so where no time sample may (`may_be_sampled`),
+        they do not."""
+        return self.may_be_sampled(path) and _any_varies(attrs)
 
     def _static_mesh(self, attrs):
         """A static mesh's (points, counts, indices, holes) arrays from its
